@@ -1,0 +1,248 @@
+"""Contexts: the values (time, states, parameters) a system is evaluated at.
+
+Contexts are pytrees. The `with_*` methods return copies; the one mutable
+part is the `parameters` dict of a leaf context, so that the idiom
+`ctx.parameters["k"] = value` works inside a function being differentiated.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import TYPE_CHECKING, Any, Iterable
+
+import jax
+import jax.numpy as jnp
+
+from .errors import ParameterError
+from .state import LeafState
+
+if TYPE_CHECKING:  # pragma: no cover
+    from .diagram import Diagram
+    from .leaf_system import LeafSystem
+
+__all__ = ["LeafContext", "DiagramContext", "as_parameter_value"]
+
+
+def as_parameter_value(name: str, old: Any, value: Any) -> Any:
+    """`value` as an array with the dtype and shape of `old` where it fits."""
+    try:
+        new = jnp.asarray(value, dtype=jnp.result_type(old)) if old is not None else jnp.asarray(value)
+    except TypeError as exc:  # pragma: no cover - exotic dtypes
+        raise ParameterError(f"parameter '{name}': cannot use value {value!r}: {exc}") from None
+    return new
+
+
+class LeafContext:
+    """Time, `LeafState` and dynamic parameters of one block."""
+
+    __slots__ = ("owning_system", "time", "state", "parameters")
+
+    def __init__(self, owning_system: "LeafSystem", time: Any, state: LeafState, parameters: dict):
+        self.owning_system = owning_system
+        self.time = time
+        self.state = state
+        self.parameters = parameters
+
+    # -- pytree ---------------------------------------------------------------
+    def _tree_flatten(self):
+        return (self.time, self.state, self.parameters), self.owning_system
+
+    @classmethod
+    def _tree_unflatten(cls, system, children):
+        time, state, params = children
+        return cls(system, time, state, dict(params))
+
+    # -- access ---------------------------------------------------------------
+    @property
+    def system_id(self) -> int:
+        return self.owning_system.system_id
+
+    def __getitem__(self, system_id: Any) -> "LeafContext":
+        if system_id == self.owning_system.system_id:
+            return self
+        _reject_port_index(system_id)
+        raise KeyError(f"context of '{self.owning_system.name}' has no subcontext {system_id!r}")
+
+    @property
+    def continuous_state(self) -> Any:
+        return self.state.continuous_state
+
+    @property
+    def discrete_state(self) -> Any:
+        return self.state.discrete_state
+
+    @property
+    def mode(self) -> Any:
+        return self.state.mode
+
+    @property
+    def cache(self) -> tuple:
+        return self.state.cache
+
+    def _replace(self, **changes) -> "LeafContext":
+        fields = dict(time=self.time, state=self.state, parameters=dict(self.parameters))
+        fields.update(changes)
+        return LeafContext(self.owning_system, fields["time"], fields["state"], fields["parameters"])
+
+    def with_state(self, state: LeafState) -> "LeafContext":
+        return self._replace(state=state)
+
+    def with_continuous_state(self, value: Any) -> "LeafContext":
+        if self.state.continuous_state is None:
+            raise ParameterError(f"block '{self.owning_system.name}' has no continuous state to set")
+        return self._replace(state=self.state.with_continuous_state(value))
+
+    def with_discrete_state(self, value: Any) -> "LeafContext":
+        if self.state.discrete_state is None:
+            raise ParameterError(f"block '{self.owning_system.name}' has no discrete state to set")
+        return self._replace(state=self.state.with_discrete_state(value))
+
+    def with_mode(self, mode: Any) -> "LeafContext":
+        return self._replace(state=self.state.with_mode(mode))
+
+    def with_time(self, time: Any) -> "LeafContext":
+        return self._replace(time=jnp.asarray(time, dtype=jnp.float64))
+
+    def with_parameter(self, name: str, value: Any) -> "LeafContext":
+        return self.with_parameters({name: value})
+
+    def with_parameters(self, values: dict) -> "LeafContext":
+        params = dict(self.parameters)
+        for name, value in values.items():
+            if name not in params:
+                self.owning_system._raise_unknown_parameter(name)
+            params[name] = as_parameter_value(name, params[name], value)
+        return self._replace(parameters=params)
+
+    def __repr__(self) -> str:
+        return f"LeafContext({self.owning_system.name!r}, time={self.time})"
+
+
+class DiagramContext:
+    """Time plus one `LeafContext` per leaf block of a (nested) diagram."""
+
+    __slots__ = ("owning_system", "time", "subcontexts")
+
+    def __init__(self, owning_system: "Diagram", time: Any, subcontexts: dict):
+        self.owning_system = owning_system
+        self.time = time
+        self.subcontexts = subcontexts
+
+    def _tree_flatten(self):
+        keys = tuple(self.subcontexts)
+        return (self.time, tuple(self.subcontexts[k] for k in keys)), (self.owning_system, keys)
+
+    @classmethod
+    def _tree_unflatten(cls, aux, children):
+        system, keys = aux
+        time, subs = children
+        return cls(system, time, dict(zip(keys, subs)))
+
+    def __getitem__(self, system_id: Any):
+        if system_id == self.owning_system.system_id:
+            return self
+        _reject_port_index(system_id)
+        try:
+            return self.subcontexts[system_id]
+        except KeyError:
+            raise KeyError(
+                f"diagram '{self.owning_system.name}' has no leaf block with system_id {system_id!r}; "
+                "index the context with `block.system_id` of a leaf block in this diagram"
+            ) from None
+
+    def _leaf_items(self, field: str) -> list:
+        return [getattr(c.state, field) for c in self.subcontexts.values() if getattr(c.state, field) is not None]
+
+    @property
+    def continuous_state(self) -> list:
+        return self._leaf_items("continuous_state")
+
+    @property
+    def discrete_state(self) -> list:
+        return self._leaf_items("discrete_state")
+
+    @property
+    def mode(self) -> list:
+        return self._leaf_items("mode")
+
+    @property
+    def continuous_subcontexts(self) -> list:
+        return [c for c in self.subcontexts.values() if c.state.continuous_state is not None]
+
+    def _replace_subs(self, subs: dict, time: Any = None) -> "DiagramContext":
+        return DiagramContext(self.owning_system, self.time if time is None else time, subs)
+
+    def with_subcontext(self, system_id: Any, context: LeafContext) -> "DiagramContext":
+        if system_id not in self.subcontexts:
+            self[system_id]  # raises the helpful KeyError
+        subs = dict(self.subcontexts)
+        subs[system_id] = context
+        return self._replace_subs(subs)
+
+    def _with_leaf_list(self, field: str, values: Iterable) -> "DiagramContext":
+        values = list(values)
+        subs = dict(self.subcontexts)
+        owners = [k for k, c in subs.items() if getattr(c.state, field) is not None]
+        if len(values) != len(owners):
+            raise ParameterError(
+                f"expected a list of {len(owners)} {field} values (one per block that has one), got {len(values)}"
+            )
+        setter = {"continuous_state": "with_continuous_state", "discrete_state": "with_discrete_state",
+                  "mode": "with_mode"}[field]
+        for key, value in zip(owners, values):
+            subs[key] = getattr(subs[key], setter)(value)
+        return self._replace_subs(subs)
+
+    def with_continuous_state(self, values: Iterable) -> "DiagramContext":
+        return self._with_leaf_list("continuous_state", values)
+
+    def with_discrete_state(self, values: Iterable) -> "DiagramContext":
+        return self._with_leaf_list("discrete_state", values)
+
+    def with_mode(self, values: Iterable) -> "DiagramContext":
+        return self._with_leaf_list("mode", values)
+
+    def with_time(self, time: Any) -> "DiagramContext":
+        return self._replace_subs(dict(self.subcontexts), time=jnp.asarray(time, dtype=jnp.float64))
+
+    @property
+    def parameters(self) -> dict:
+        """A flat read-only view `{"block.param": value}` of every dynamic parameter."""
+        out = {}
+        for path, leaf in self.owning_system.leaf_paths().items():
+            for name, value in self.subcontexts[leaf.system_id].parameters.items():
+                out[f"{path}.{name}"] = value
+        return out
+
+    def with_parameter(self, path: str, value: Any) -> "DiagramContext":
+        return self.with_parameters({path: value})
+
+    def with_parameters(self, values: dict) -> "DiagramContext":
+        """Copy with parameters replaced, addressed by dot path `"block.param"`."""
+        subs = dict(self.subcontexts)
+        for path, value in values.items():
+            leaf, name = self.owning_system.resolve_parameter_path(path)
+            subs[leaf.system_id] = subs[leaf.system_id].with_parameter(name, value)
+        return self._replace_subs(subs)
+
+    def find_context_with_path(self, path: list[str] | str) -> LeafContext:
+        if isinstance(path, str):
+            path = path.split(".")
+        system = self.owning_system.find_system_with_path(".".join(path))
+        return self.subcontexts[system.system_id]
+
+    def __repr__(self) -> str:
+        return f"DiagramContext({self.owning_system.name!r}, time={self.time}, leaves={len(self.subcontexts)})"
+
+
+def _reject_port_index(key: Any) -> None:
+    from .ports import PortBase
+
+    if isinstance(key, PortBase):
+        raise TypeError(
+            f"a context is indexed by system_id, not by a port; to read port '{key.name}' use port.eval(context)"
+        )
+
+
+jax.tree_util.register_pytree_node(LeafContext, LeafContext._tree_flatten, LeafContext._tree_unflatten)
+jax.tree_util.register_pytree_node(DiagramContext, DiagramContext._tree_flatten, DiagramContext._tree_unflatten)

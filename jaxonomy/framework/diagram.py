@@ -1,0 +1,259 @@
+"""Diagrams: blocks wired together, nested to any depth."""
+
+from __future__ import annotations
+
+import copy
+from typing import Any, Iterator
+
+import jax.numpy as jnp
+
+from .context import DiagramContext
+from .errors import (
+    BuilderError,
+    DisconnectedInputError,
+    EmptyDiagramError,
+    ParameterError,
+    StaticParameterError,
+    SystemNameNotUniqueError,
+)
+from .leaf_system import LeafSystem
+from .ports import InputPort, OutputPort
+from .system_base import SystemBase
+
+__all__ = ["Diagram", "DiagramBuilder"]
+
+
+class Diagram(SystemBase):
+    """A built diagram. Children are reached by name: `diagram["plant"]`."""
+
+    def __init__(self, nodes, connection_map, exported_inputs, exported_outputs, name="root", ui_id=None):
+        super().__init__(name=name, ui_id=ui_id)
+        self.nodes: list[SystemBase] = list(nodes)
+        # {(dest_system, dest_index): (src_system, src_index)}
+        self.connection_map: dict = dict(connection_map)
+        self.exported_inputs: list[tuple[str, list[InputPort]]] = exported_inputs
+        self.exported_outputs: list[tuple[str, OutputPort]] = exported_outputs
+        self._parameter_overrides: dict[str, Any] = {}
+        for node in self.nodes:
+            node.parent = self
+        for index, (port_name, _) in enumerate(exported_inputs):
+            self.input_ports.append(InputPort(self, index, port_name))
+        for index, (port_name, inner) in enumerate(exported_outputs):
+            port = OutputPort(self, index, port_name, units=inner.units)
+            port.inner = inner
+            self.output_ports.append(port)
+
+    # -- structure --------------------------------------------------------------
+    def __getitem__(self, name: str) -> SystemBase:
+        for node in self.nodes:
+            if node.name == name:
+                return node
+        raise KeyError(
+            f"diagram '{self.name}' has no child named '{name}'; its children are {[n.name for n in self.nodes]}"
+        )
+
+    def __iter__(self) -> Iterator[SystemBase]:
+        return iter(self.nodes)
+
+    def __len__(self) -> int:
+        return len(self.nodes)
+
+    def find_system_with_path(self, path: str) -> SystemBase:
+        system: SystemBase = self
+        for part in path.split("."):
+            if not isinstance(system, Diagram):
+                raise KeyError(f"'{system.name}' is a leaf block; it has no child '{part}' (path '{path}')")
+            system = system[part]
+        return system
+
+    def leaves(self) -> list[LeafSystem]:
+        out: list[LeafSystem] = []
+        for node in self.nodes:
+            out.extend(node.leaves())
+        return out
+
+    def leaf_paths(self, prefix: str = "") -> dict[str, LeafSystem]:
+        out: dict[str, LeafSystem] = {}
+        for node in self.nodes:
+            path = f"{prefix}{node.name}"
+            if isinstance(node, Diagram):
+                out.update(node.leaf_paths(prefix=path + "."))
+            else:
+                out[path] = node
+        return out
+
+    def resolve_parameter_path(self, path: str) -> tuple[LeafSystem, str]:
+        """`"sub.block.param"` -> (block, "param"), with an error naming what exists."""
+        block_path, _, name = path.rpartition(".")
+        if not block_path:
+            raise ParameterError(f"parameter path '{path}' must look like 'block.param'")
+        try:
+            block = self.find_system_with_path(block_path)
+        except KeyError as exc:
+            raise ParameterError(f"parameter path '{path}': {exc.args[0]}") from None
+        if not isinstance(block, LeafSystem):
+            raise ParameterError(f"parameter path '{path}': '{block_path}' is a diagram, not a block")
+        if name in block._static_parameters:
+            raise StaticParameterError(
+                f"parameter '{path}' is static (it shapes the model); build a new block to change it"
+            )
+        if name not in block._dynamic_parameters:
+            block._raise_unknown_parameter(name)
+        return block, name
+
+    # -- parameters -------------------------------------------------------------
+    def list_parameters(self) -> dict[str, Any]:
+        out = {}
+        for path, leaf in self.leaf_paths().items():
+            defaults = dict(leaf.parameters)
+            for name in leaf._dynamic_parameters:
+                defaults[name] = self._parameter_overrides.get(f"{path}.{name}", defaults[name])
+            out.update({f"{path}.{k}": v for k, v in defaults.items()})
+        return out
+
+    def get_parameter(self, path: str) -> Any:
+        params = self.list_parameters()
+        if path not in params:
+            self.resolve_parameter_path(path)  # raises a helpful error
+        return params[path]
+
+    def with_parameters(self, values: dict[str, Any]) -> "Diagram":
+        """A view of this diagram with other parameter defaults.
+
+        It shares blocks (and compiled programs) with this diagram: no copy is made,
+        so ports of the original blocks stay valid.
+        """
+        for path in values:
+            self.resolve_parameter_path(path)
+        other = copy.copy(self)
+        other._parameter_overrides = {**self._parameter_overrides, **values}
+        return other
+
+    def with_parameter(self, path: str, value: Any) -> "Diagram":
+        return self.with_parameters({path: value})
+
+    # -- contexts ---------------------------------------------------------------
+    def create_context(self, time: float = 0.0, check_types: bool = True) -> DiagramContext:
+        from .plan import get_plan, resolve_deferred_defaults
+
+        get_plan(self)  # builds the plan: checks wiring and algebraic loops
+        subs = {}
+        for leaf in self.leaves():
+            subs[leaf.system_id] = leaf.create_context(time)  # leaf-level defaults
+        ctx = DiagramContext(self, jnp.asarray(time, dtype=jnp.float64), subs)
+        if self._parameter_overrides:
+            ctx = ctx.with_parameters(self._parameter_overrides)
+        return resolve_deferred_defaults(self, ctx)
+
+    def check_no_algebraic_loops(self) -> None:
+        from .plan import get_plan
+
+        get_plan(self)
+
+    def pprint(self) -> str:
+        lines = []
+
+        def walk(system: SystemBase, depth: int) -> None:
+            lines.append("  " * depth + f"{system.name} ({type(system).__name__})")
+            if isinstance(system, Diagram):
+                for child in system.nodes:
+                    walk(child, depth + 1)
+
+        walk(self, 0)
+        text = "\n".join(lines)
+        return text
+
+
+class DiagramBuilder:
+    """Collects systems and connections, then `build()`s a `Diagram`."""
+
+    def __init__(self, *, validate_rates_at_connect=None, unit_conversion="auto", auto_insert_rate_transitions=False):
+        self._nodes: list[SystemBase] = []
+        self._connections: dict = {}
+        self._exported_inputs: list[tuple[str, list[InputPort]]] = []
+        self._exported_outputs: list[tuple[str, OutputPort]] = []
+        self._built = False
+        self._unnamed_counts: dict[str, int] = {}
+
+    def _check_not_built(self) -> None:
+        if self._built:
+            raise BuilderError("DiagramBuilder: build has already been called; create a new DiagramBuilder")
+
+    def add(self, *systems: SystemBase):
+        self._check_not_built()
+        for system in systems:
+            if not isinstance(system, SystemBase):
+                raise BuilderError(f"DiagramBuilder.add: expected a LeafSystem or Diagram, got {type(system).__name__}")
+            if any(system is node for node in self._nodes):
+                raise BuilderError(f"System {system.name} is already registered with this builder")
+            if system.parent is not None:
+                raise BuilderError(
+                    f"System {system.name} already belongs to diagram '{system.parent.name}'; create a new block"
+                )
+            if not system.name_given:
+                base = system.name
+                while True:
+                    k = self._unnamed_counts.get(base, 0)
+                    self._unnamed_counts[base] = k + 1
+                    candidate = f"{base}_{k}"
+                    if all(n.name != candidate for n in self._nodes):
+                        break
+                system.name = candidate
+            elif any(n.name == system.name for n in self._nodes):
+                raise SystemNameNotUniqueError(
+                    f"System name {system.name} is not unique in this diagram; give each block its own name"
+                )
+            self._nodes.append(system)
+        return systems[0] if len(systems) == 1 else list(systems)
+
+    def _check_registered(self, system: SystemBase) -> None:
+        if not any(system is node for node in self._nodes):
+            raise BuilderError(f"System {system.name} is not registered; add it to the builder before connecting it")
+
+    def connect(self, src: OutputPort, dest: InputPort) -> None:
+        self._check_not_built()
+        if not isinstance(src, OutputPort):
+            raise BuilderError(f"connect: source {src!r} must be an output port (output_ports[i])")
+        if not isinstance(dest, InputPort):
+            raise BuilderError(f"connect: destination {dest!r} must be an input port (input_ports[i])")
+        self._check_registered(src.system)
+        self._check_registered(dest.system)
+        key = (dest.system, dest.index)
+        if key in self._connections or any(dest in targets for _, targets in self._exported_inputs):
+            raise BuilderError(
+                f"Input port {dest.index} ('{dest.name}') of {dest.system.name} is already connected; "
+                "disconnect it first or use another input"
+            )
+        self._connections[key] = (src.system, src.index)
+
+    def export_input(self, port: InputPort | list[InputPort], name: str | None = None) -> int:
+        self._check_not_built()
+        targets = port if isinstance(port, list) else [port]
+        for target in targets:
+            self._check_registered(target.system)
+            if (target.system, target.index) in self._connections:
+                raise BuilderError(f"Input port '{target.name}' of {target.system.name} is already connected")
+        name = name or f"{targets[0].system.name}_{targets[0].name}"
+        if any(n == name for n, _ in self._exported_inputs):
+            raise BuilderError(f"exported input name '{name}' is already used; pass another name")
+        self._exported_inputs.append((name, targets))
+        return len(self._exported_inputs) - 1
+
+    def export_output(self, port: OutputPort, name: str | None = None) -> int:
+        self._check_not_built()
+        self._check_registered(port.system)
+        name = name or f"{port.system.name}_{port.name}"
+        if any(n == name for n, _ in self._exported_outputs):
+            raise BuilderError(f"exported output name '{name}' is already used; pass another name")
+        self._exported_outputs.append((name, port))
+        return len(self._exported_outputs) - 1
+
+    def build(self, name: str = "root", ui_id: str | None = None, parameters: dict | None = None) -> Diagram:
+        self._check_not_built()
+        if not self._nodes:
+            raise EmptyDiagramError(f"DiagramBuilder: cannot build '{name}': no systems were added")
+        for port_name, targets in self._exported_inputs:
+            if not targets:
+                raise DisconnectedInputError(f"exported input '{port_name}' is not connected to any block input")
+        self._built = True
+        return Diagram(self._nodes, self._connections, self._exported_inputs, self._exported_outputs, name, ui_id)

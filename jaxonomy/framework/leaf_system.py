@@ -1,0 +1,434 @@
+"""`LeafSystem`: the base class of every block.
+
+A block declares what it has (parameters, ports, states, events) in its
+constructor. Callbacks follow one convention, `cb(time, state, *inputs,
+**params)`: `state` is the block's `LeafState`, `inputs` the values of its
+input ports, `params` its dynamic parameters.
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+from typing import Any, Callable, Sequence
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from .context import LeafContext
+from .errors import BuildError, ParameterError, StaticParameterError
+from .parameters import resolve
+from .ports import DependencyTicket, InputPort, OutputPort
+from .state import LeafState
+from .system_base import SystemBase
+
+__all__ = ["LeafSystem", "ZeroCrossingEvent", "PeriodicUpdate", "ContinuousStateSpec", "DIRECTIONS"]
+
+DIRECTIONS = ("crosses_zero", "positive_then_non_positive", "negative_then_non_negative", "edge_detection", "none")
+
+
+@dataclasses.dataclass
+class ContinuousStateSpec:
+    default: Any
+    ode: Callable | None
+    mass_matrix: np.ndarray | None
+    feedthrough: bool
+
+
+@dataclasses.dataclass
+class PeriodicUpdate:
+    """A periodic event. `target` is "discrete" (returns x_d+) or a cache index."""
+
+    callback: Callable | None
+    period: float
+    offset: float
+    target: Any = "discrete"
+
+
+@dataclasses.dataclass
+class ZeroCrossingEvent:
+    """A guard `g(t, state, *u, **p)` whose sign change (by `direction`) fires `reset_map`."""
+
+    guard: Callable
+    reset_map: Callable | None = None
+    direction: str = "crosses_zero"
+    start_mode: int | None = None
+    end_mode: int | None = None
+    terminal: bool = False
+    name: str | None = None
+
+
+@dataclasses.dataclass
+class CacheSpec:
+    default: Any
+    callback: Callable | None
+
+
+def _array_default(name: str, block: "LeafSystem", value: Any, shape=None, dtype=None, as_array=True) -> Any:
+    value = resolve(value)
+    if value is None:
+        if shape is None:
+            return None
+        return jnp.zeros(shape, dtype=dtype or jnp.float64)
+    if not as_array:
+        return value
+    if isinstance(value, (tuple, list)) and value and not _is_numeric_sequence(value):
+        return jax.tree_util.tree_map(jnp.asarray, value)
+    if hasattr(value, "_fields") or isinstance(value, dict):
+        return jax.tree_util.tree_map(jnp.asarray, value)
+    try:
+        arr = jnp.asarray(value, dtype=dtype)
+    except (TypeError, ValueError) as exc:
+        raise ParameterError(f"{type(block).__name__} '{block.name}': {name}={value!r} is not numeric: {exc}") from None
+    if arr.dtype == jnp.int64 and dtype is None and name != "mode":
+        arr = arr.astype(jnp.float64) if not isinstance(value, (bool, np.bool_)) else arr
+    return arr
+
+
+def _is_numeric_sequence(value: Any) -> bool:
+    try:
+        np.asarray(value, dtype=float)
+        return True
+    except (TypeError, ValueError):
+        return False
+
+
+class LeafSystem(SystemBase):
+    """Base class of blocks. Subclasses call `super().__init__(**kwargs)` first."""
+
+    characteristic_time = 1.0
+
+    def __init__(self, name: str | None = None, ui_id: str | None = None):
+        super().__init__(name=name, ui_id=ui_id)
+        self._dynamic_parameters: dict[str, Any] = {}
+        self._static_parameters: dict[str, Any] = {}
+        self._continuous: ContinuousStateSpec | None = None
+        self._discrete_default: Any = None
+        self._default_mode: int | None = None
+        self._periodic: list[PeriodicUpdate] = []
+        self._zero_crossings: list[ZeroCrossingEvent] = []
+        self._caches: list[CacheSpec] = []
+        self._project: Callable | None = None
+
+    # -- parameters -------------------------------------------------------------
+    def declare_dynamic_parameter(self, name: str, default_value: Any = None, shape=None, dtype=None, as_array=True):
+        if name in self._static_parameters:
+            raise StaticParameterError(
+                f"{type(self).__name__} '{self.name}': parameter '{name}' is already static; it cannot also be dynamic"
+            )
+        value = _array_default(name, self, default_value, shape, dtype, as_array)
+        if value is None:
+            raise ParameterError(f"{type(self).__name__} '{self.name}': dynamic parameter '{name}' needs a value")
+        self._dynamic_parameters[name] = value
+        self._structure_changed()
+
+    def declare_static_parameter(self, name: str, value: Any) -> None:
+        if name in self._dynamic_parameters:
+            raise StaticParameterError(
+                f"{type(self).__name__} '{self.name}': parameter '{name}' is already dynamic; it cannot also be static"
+            )
+        value = resolve(value)
+        if isinstance(value, list):
+            value = np.asarray(value)
+        self._static_parameters[name] = value
+        self._structure_changed()
+
+    def declare_static_parameters(self, **params: Any) -> None:
+        for name, value in params.items():
+            self.declare_static_parameter(name, value)
+
+    @property
+    def dynamic_parameters(self) -> dict:
+        return dict(self._dynamic_parameters)
+
+    @property
+    def static_parameters(self) -> dict:
+        return dict(self._static_parameters)
+
+    @property
+    def parameters(self) -> dict:
+        out = dict(self._static_parameters)
+        out.update(self._dynamic_parameters)
+        return out
+
+    def get_parameter(self, name: str) -> Any:
+        if name in self._dynamic_parameters:
+            return self._dynamic_parameters[name]
+        if name in self._static_parameters:
+            return self._static_parameters[name]
+        self._raise_unknown_parameter(name)
+
+    def list_parameters(self) -> dict:
+        return self.parameters
+
+    def _raise_unknown_parameter(self, name: str):
+        known = sorted(self._dynamic_parameters) + sorted(self._static_parameters)
+        raise ParameterError(
+            f"{type(self).__name__} '{self.name}' has no parameter '{name}'; its parameters are {known or 'none'}"
+        )
+
+    def with_parameter(self, name: str, value: Any) -> "LeafSystem":
+        """A copy of this block with a new default for one dynamic parameter."""
+        if name in self._static_parameters:
+            raise StaticParameterError(
+                f"{type(self).__name__} '{self.name}': '{name}' is static; build a new block to change it"
+            )
+        if name not in self._dynamic_parameters:
+            self._raise_unknown_parameter(name)
+        other = copy.copy(self)
+        other._dynamic_parameters = dict(self._dynamic_parameters)
+        other._dynamic_parameters[name] = jnp.asarray(value, dtype=jnp.result_type(self._dynamic_parameters[name]))
+        return other
+
+    # -- ports ------------------------------------------------------------------
+    def declare_input_port(self, name: str | None = None, prerequisites_of_calc=None, units: Any = None) -> int:
+        index = len(self.input_ports)
+        name = name if name is not None else f"in_{index}"
+        if name in self.ports:
+            raise BuildError(f"{type(self).__name__} '{self.name}': port name '{name}' is already used")
+        self.input_ports.append(InputPort(self, index, name, units))
+        self._structure_changed()
+        return index
+
+    def _feedthrough(self, requires_inputs: Any, prerequisites_of_calc: Sequence | None) -> tuple[int, ...] | None:
+        """Input indices a callback reads; None means "all inputs" (resolved lazily)."""
+        if requires_inputs is None:
+            if prerequisites_of_calc is None:
+                requires_inputs = True
+            else:
+                tickets = set(prerequisites_of_calc)
+                requires_inputs = bool(tickets & {DependencyTicket.u, DependencyTicket.all_sources})
+        if requires_inputs is True:
+            return None
+        if requires_inputs is False:
+            return ()
+        return tuple(int(i) for i in requires_inputs)
+
+    def declare_output_port(
+        self,
+        callback: Callable | None = None,
+        period: float | None = None,
+        offset: float = 0.0,
+        name: str | None = None,
+        prerequisites_of_calc=None,
+        default_value: Any = None,
+        requires_inputs: Any = None,
+        units: Any = None,
+    ) -> int:
+        index = len(self.output_ports)
+        name = name if name is not None else f"out_{index}"
+        if name in self.ports:
+            raise BuildError(f"{type(self).__name__} '{self.name}': port name '{name}' is already used")
+        port = OutputPort(self, index, name, units=units)
+        self.output_ports.append(port)
+        self.configure_output_port(index, callback, period, offset, prerequisites_of_calc, default_value,
+                                   requires_inputs)
+        return index
+
+    def configure_output_port(self, index: int, callback, period=None, offset=0.0, prerequisites_of_calc=None,
+                              default_value=None, requires_inputs=None) -> None:
+        port = self.output_ports[index]
+        period, offset = resolve(period), resolve(offset)
+        if period is not None:
+            # Sample-and-hold: the callback runs on a periodic event into a cache slot.
+            cache_index = self.declare_cache(callback, period=period, offset=offset, default_value=default_value)
+            port.cache_index = cache_index
+            port.callback = lambda time, state, *inputs, **params: state.cache[cache_index]
+            port.feedthrough = ()
+        else:
+            port.callback = callback
+            port.feedthrough = self._feedthrough(requires_inputs, prerequisites_of_calc)
+        self._structure_changed()
+
+    # -- states -----------------------------------------------------------------
+    def declare_continuous_state(
+        self,
+        shape=None,
+        default_value: Any = None,
+        dtype=None,
+        ode: Callable | None = None,
+        mass_matrix: Any = None,
+        as_array: bool = True,
+        requires_inputs: bool = True,
+        prerequisites_of_calc=None,
+        project: Callable | None = None,
+    ) -> None:
+        default = _array_default("continuous state", self, default_value, shape, dtype or jnp.float64, as_array)
+        if default is None:
+            raise BuildError(f"{type(self).__name__} '{self.name}': continuous state needs a shape or default_value")
+        default = jax.tree_util.tree_map(lambda a: jnp.asarray(a, dtype=jnp.float64), default)
+        mm = None
+        if mass_matrix is not None:
+            n = sum(int(np.size(a)) for a in jax.tree_util.tree_leaves(default))
+            mm = np.asarray(mass_matrix, dtype=float)
+            if mm.ndim == 1:
+                mm = np.diag(mm)
+            if mm.shape != (n, n):
+                raise BuildError(
+                    f"{type(self).__name__} '{self.name}': mass_matrix has shape {mm.shape}, "
+                    f"expected ({n}, {n}) or ({n},) for {n} states"
+                )
+            if np.array_equal(mm, np.eye(n)):
+                mm = None
+        if prerequisites_of_calc is not None:
+            requires_inputs = DependencyTicket.u in set(prerequisites_of_calc)
+        self._continuous = ContinuousStateSpec(default, ode, mm, bool(requires_inputs))
+        self._project = project
+        self._structure_changed()
+
+    def configure_continuous_state(self, *args, **kwargs) -> None:
+        self.declare_continuous_state(*args, **kwargs)
+
+    def declare_discrete_state(self, shape=None, default_value: Any = None, dtype=None, as_array=True, name=None):
+        """Declare the discrete state. `default_value` may be a callable
+        `f(*input_values) -> value`, resolved when a context is created (for
+        blocks whose state takes the shape of their input)."""
+        if callable(default_value) and not isinstance(default_value, (jnp.ndarray, np.ndarray)):
+            self._discrete_default = default_value
+        else:
+            value = _array_default("discrete state", self, default_value, shape, dtype, as_array)
+            if value is None:
+                raise BuildError(f"{type(self).__name__} '{self.name}': discrete state needs a shape or default_value")
+            self._discrete_default = value
+        self._structure_changed()
+
+    def declare_default_mode(self, mode: int) -> None:
+        self._default_mode = int(mode)
+        self._structure_changed()
+
+    def declare_continuous_state_output(self, name: str | None = None) -> int:
+        if self._continuous is None:
+            raise BuildError(
+                f"{type(self).__name__} '{self.name}': declare_continuous_state before declare_continuous_state_output"
+            )
+        return self.declare_output_port(
+            lambda time, state, *inputs, **params: state.continuous_state, name=name, requires_inputs=False
+        )
+
+    def declare_mode_output(self, name: str | None = None) -> int:
+        return self.declare_output_port(lambda time, state, *inputs, **params: state.mode, name=name,
+                                        requires_inputs=False)
+
+    def declare_cache(self, callback: Callable | None, period=None, offset=0.0, name=None,
+                      prerequisites_of_calc=None, default_value=None, requires_inputs=True) -> int:
+        index = len(self._caches)
+        default = default_value if callable(default_value) else _array_default("cache", self, default_value)
+        self._caches.append(CacheSpec(default, callback))
+        if period is not None:
+            self._periodic.append(PeriodicUpdate(callback, float(resolve(period)), float(resolve(offset)), index))
+        self._structure_changed()
+        return index
+
+    # -- events -----------------------------------------------------------------
+    def declare_periodic_update(self, callback: Callable | None = None, period: float | None = None,
+                                offset: float | None = None, enable_tracing=None) -> int:
+        if period is None and callback is not None:
+            raise BuildError(f"{type(self).__name__} '{self.name}': a periodic update needs a period")
+        offset = 0.0 if offset is None else offset
+        self._periodic.append(PeriodicUpdate(callback, _period(self, period), float(resolve(offset))))
+        self._structure_changed()
+        return len(self._periodic) - 1
+
+    def configure_periodic_update(self, index: int, callback: Callable, period: float, offset: float = 0.0) -> None:
+        self._periodic[index] = PeriodicUpdate(callback, _period(self, period), float(resolve(offset)))
+        self._structure_changed()
+
+    def declare_zero_crossing(
+        self,
+        guard: Callable,
+        reset_map: Callable | None = None,
+        start_mode: int | None = None,
+        end_mode: int | None = None,
+        direction: str = "crosses_zero",
+        terminal: bool = False,
+        name: str | None = None,
+        enable_tracing=None,
+    ) -> int:
+        if direction not in DIRECTIONS:
+            raise BuildError(
+                f"{type(self).__name__} '{self.name}': zero-crossing direction {direction!r} is not one of {DIRECTIONS}"
+            )
+        if (start_mode is not None or end_mode is not None) and self._default_mode is None:
+            raise BuildError(
+                f"{type(self).__name__} '{self.name}': call declare_default_mode before a zero crossing with modes"
+            )
+        self._zero_crossings.append(
+            ZeroCrossingEvent(guard, reset_map, direction, start_mode, end_mode, bool(terminal),
+                              name or f"zc_{len(self._zero_crossings)}")
+        )
+        self._structure_changed()
+        return len(self._zero_crossings) - 1
+
+    # -- queries ----------------------------------------------------------------
+    @property
+    def has_mass_matrix(self) -> bool:
+        return self._continuous is not None and self._continuous.mass_matrix is not None
+
+    @property
+    def mass_matrix(self) -> np.ndarray | None:
+        return None if self._continuous is None else self._continuous.mass_matrix
+
+    @property
+    def continuous_state_default(self) -> Any:
+        return None if self._continuous is None else self._continuous.default
+
+    @property
+    def zero_crossing_events(self) -> list[ZeroCrossingEvent]:
+        return list(self._zero_crossings)
+
+    @property
+    def periodic_updates(self) -> list[PeriodicUpdate]:
+        return list(self._periodic)
+
+    def get_feedthrough(self) -> list[tuple[int, int]]:
+        pairs = []
+        for port in self.output_ports:
+            ft = range(len(self.input_ports)) if port.feedthrough is None else port.feedthrough
+            pairs.extend((i, port.index) for i in ft)
+        return pairs
+
+    @property
+    def feedthrough_pairs(self) -> list[tuple[int, int]]:
+        return self.get_feedthrough()
+
+    def leaf_paths(self) -> dict:
+        return {self.name: self}
+
+    def leaves(self) -> list["LeafSystem"]:
+        return [self]
+
+    def resolve_parameter_path(self, path: str):
+        return self, path
+
+    # -- contexts ---------------------------------------------------------------
+    def default_state(self) -> LeafState:
+        """The state before deferred defaults (which need input values) are resolved."""
+        discrete = self._discrete_default
+        caches = tuple(c.default for c in self._caches)
+        mode = None if self._default_mode is None else jnp.asarray(self._default_mode, dtype=jnp.int64)
+        cont = None if self._continuous is None else self._continuous.default
+        return LeafState(name=self.name, continuous_state=cont, discrete_state=discrete, mode=mode, cache=caches)
+
+    def default_parameters(self) -> dict:
+        return dict(self._dynamic_parameters)
+
+    def create_context(self, time: float = 0.0, check_types: bool = True) -> LeafContext:
+        from .plan import resolve_deferred_defaults
+
+        ctx = LeafContext(self, jnp.asarray(time, dtype=jnp.float64), self.default_state(),
+                          self.default_parameters())
+        return resolve_deferred_defaults(self, ctx)
+
+    def eval_time_derivatives(self, context: LeafContext) -> Any:
+        from .plan import get_plan
+
+        plan = get_plan(self)
+        return plan.derivatives_of_context(context)[0]
+
+
+def _period(block: LeafSystem, period: Any) -> float:
+    value = float(resolve(period)) if period is not None else float("inf")
+    if not value > 0:
+        raise BuildError(f"{type(block).__name__} '{block.name}': period must be positive, got {value}")
+    return value

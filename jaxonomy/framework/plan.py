@@ -1,0 +1,478 @@
+"""The evaluation plan: a system compiled into flat, sorted evaluation steps.
+
+A root system (a leaf or a diagram) is flattened once into its leaf blocks.
+Every leaf input is resolved to its source (a leaf output, an external input
+of the root, a fixed value, or nothing), feedthrough edges are sorted
+topologically (an algebraic loop is reported here, naming every port), and
+the roles the simulator needs -- outputs, time derivatives, discrete updates,
+guards and resets -- are plain functions of `(t, states, params, inputs)`.
+Tracing them gives straight-line code.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any, Sequence
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from .context import DiagramContext, LeafContext
+from .errors import AlgebraicLoopError, BuildError, InputNotConnectedError, ShapeError
+from .leaf_system import LeafSystem, PeriodicUpdate, ZeroCrossingEvent
+from .ports import OutputPort
+from .system_base import SystemBase
+
+__all__ = ["EvaluationPlan", "get_plan", "eval_port", "resolve_deferred_defaults", "Source", "ZeroCrossingEntry"]
+
+
+@dataclasses.dataclass(frozen=True)
+class Source:
+    kind: str  # "output", "external", "fixed" or "unconnected"
+    leaf: int = -1
+    port: int = -1
+    value: Any = None
+
+
+@dataclasses.dataclass(frozen=True)
+class ZeroCrossingEntry:
+    leaf: int
+    event: ZeroCrossingEvent
+
+    @property
+    def label(self) -> str:
+        return self.event.name
+
+
+@dataclasses.dataclass(frozen=True)
+class PeriodicEntry:
+    leaf: int
+    update: PeriodicUpdate
+
+
+def _label(leaf: LeafSystem) -> str:
+    return f"{type(leaf).__name__} '{leaf.name}'"
+
+
+class EvaluationPlan:
+    """Flat evaluation steps for one root system. Built by `get_plan`."""
+
+    def __init__(self, root: SystemBase):
+        self.root = root
+        self.leaves: tuple[LeafSystem, ...] = tuple(root.leaves())
+        self.index = {leaf.system_id: i for i, leaf in enumerate(self.leaves)}
+        self.paths = self._leaf_paths(root)
+        self._parents: dict[int, Any] = {}
+        self._walk(root)
+        self.sources = [[self._resolve_input(leaf, k) for k in range(len(leaf.input_ports))] for leaf in self.leaves]
+        self.root_outputs = [self._resolve_output(port) for port in root.output_ports]
+        self.order = self._sort_outputs()
+        self.zero_crossings = [
+            ZeroCrossingEntry(i, ev) for i, leaf in enumerate(self.leaves) for ev in leaf._zero_crossings
+        ]
+        self.periodic = [PeriodicEntry(i, up) for i, leaf in enumerate(self.leaves) for up in leaf._periodic
+                         if up.callback is not None]
+        self.has_continuous = [leaf._continuous is not None for leaf in self.leaves]
+        self.num_external_inputs = len(root.input_ports)
+
+    # -- structure --------------------------------------------------------------
+    @staticmethod
+    def _leaf_paths(root: SystemBase) -> list[str]:
+        if isinstance(root, LeafSystem):
+            return [root.name]
+        return list(root.leaf_paths().keys())
+
+    def _walk(self, system: SystemBase) -> None:
+        for node in getattr(system, "nodes", ()):
+            self._parents[id(node)] = system
+            self._walk(node)
+
+    def _resolve_output(self, port: OutputPort) -> tuple[int, int]:
+        while not isinstance(port.system, LeafSystem):
+            port = port.inner
+        return self.index[port.system.system_id], port.index
+
+    def _resolve_input(self, system: SystemBase, k: int) -> Source:
+        port = system.input_ports[k]
+        while True:
+            if system is self.root:
+                return Source("external", port=k)
+            parent = self._parents[id(system)]
+            src = parent.connection_map.get((system, k))
+            if src is not None:
+                src_system, src_index = src
+                leaf, p = self._resolve_output(src_system.output_ports[src_index])
+                return Source("output", leaf, p)
+            exported = [e for e, (_, targets) in enumerate(parent.exported_inputs)
+                        if any(t.system is system and t.index == k for t in targets)]
+            if not exported:
+                if port.fixed_value is not None:
+                    return Source("fixed", value=port.fixed_value)
+                return Source("unconnected")
+            system, k = parent, exported[0]
+
+    def feedthrough(self, i: int, p: int) -> Sequence[int]:
+        ft = self.leaves[i].output_ports[p].feedthrough
+        return range(len(self.leaves[i].input_ports)) if ft is None else ft
+
+    def _sort_outputs(self) -> list[tuple[int, int]]:
+        nodes = [(i, p) for i, leaf in enumerate(self.leaves) for p in range(len(leaf.output_ports))]
+        deps = {}
+        for i, p in nodes:
+            deps[(i, p)] = [(s.leaf, s.port) for k in self.feedthrough(i, p)
+                            if (s := self.sources[i][k]).kind == "output"]
+        order, state = [], {}
+        for start in nodes:
+            if start in state:
+                continue
+            stack = [(start, iter(deps[start]))]
+            state[start] = "open"
+            path = [start]
+            while stack:
+                node, it = stack[-1]
+                nxt = next(it, None)
+                if nxt is None:
+                    stack.pop()
+                    path.pop()
+                    state[node] = "done"
+                    order.append(node)
+                elif state.get(nxt) == "open":
+                    self._raise_loop(path[path.index(nxt):])
+                elif nxt not in state:
+                    state[nxt] = "open"
+                    path.append(nxt)
+                    stack.append((nxt, iter(deps[nxt])))
+        return order
+
+    def _raise_loop(self, cycle: list[tuple[int, int]]) -> None:
+        steps = []
+        for i, p in reversed(cycle):
+            leaf = self.leaves[i]
+            steps.append(f"{self.paths[i]}.{leaf.output_ports[p].name}")
+        blocks = sorted({self.paths[i] for i, _ in cycle})
+        raise AlgebraicLoopError(
+            "Algebraic loop detected: " + " -> ".join(steps + steps[:1])
+            + f" (blocks: {', '.join(blocks)}). Every block in the loop passes its input straight to its output; "
+            "break the loop with a block that has state (Integrator, UnitDelay, ZeroOrderHold) or remove a connection."
+        )
+
+    # -- evaluation -------------------------------------------------------------
+    def evaluator(self, t, states, params, ext=()) -> "Evaluator":
+        return Evaluator(self, t, states, params, ext)
+
+    def derivatives(self, t, states, params, ext=()) -> tuple:
+        ev = self.evaluator(t, states, params, ext)
+        return tuple(ev.time_derivative(i) if self.has_continuous[i] else None for i in range(len(self.leaves)))
+
+    def derivatives_of_context(self, context) -> tuple:
+        t, states, params = context_arrays(self, context)
+        return self.derivatives(t, states, params, self.fixed_external_inputs())
+
+    def fixed_external_inputs(self) -> tuple:
+        values = []
+        for port in self.root.input_ports:
+            values.append(port.fixed_value if getattr(port, "fixed_value", None) is not None else None)
+        return tuple(values)
+
+    def guards(self, t, states, params, ext=()) -> jnp.ndarray:
+        if not self.zero_crossings:
+            return jnp.zeros((0,))
+        ev = self.evaluator(t, states, params, ext)
+        values = []
+        for entry in self.zero_crossings:
+            leaf = self.leaves[entry.leaf]
+            g = entry.event.guard(t, states[entry.leaf], *ev.inputs(entry.leaf), **params[entry.leaf])
+            g = jnp.asarray(g)
+            if g.size != 1:
+                raise ShapeError(f"{_label(leaf)}: zero-crossing guard '{entry.label}' must return a scalar, "
+                                 f"got shape {g.shape}")
+            values.append(jnp.reshape(g, ()).astype(jnp.float64))
+        return jnp.stack(values)
+
+    def guards_active(self, states) -> jnp.ndarray:
+        """Which zero crossings are armed (mode-gated events only when in start_mode)."""
+        if not self.zero_crossings:
+            return jnp.zeros((0,), dtype=bool)
+        active = []
+        for entry in self.zero_crossings:
+            if entry.event.direction == "none":
+                active.append(jnp.asarray(False))
+            elif entry.event.start_mode is None:
+                active.append(jnp.asarray(True))
+            else:
+                active.append(states[entry.leaf].mode == entry.event.start_mode)
+        return jnp.stack(active)
+
+    def apply_resets(self, t, states, params, ext, triggered) -> tuple:
+        """Apply the reset map of every triggered event (inputs seen before any reset)."""
+        ev = self.evaluator(t, states, params, ext)
+        new_states = list(states)
+        for z, entry in enumerate(self.zero_crossings):
+            i, event = entry.leaf, entry.event
+            old = new_states[i]
+            new = old
+            if event.reset_map is not None:
+                new = event.reset_map(t, old, *ev.inputs(i), **params[i])
+                _check_state(self.leaves[i], old, new, f"reset map of '{entry.label}'")
+            if event.end_mode is not None:
+                new = new.with_mode(event.end_mode)
+            new_states[i] = _select(triggered[z], new, old)
+        return tuple(new_states)
+
+    def discrete_update(self, t, states, params, ext, due) -> tuple:
+        """New states after the periodic events flagged in `due` (one bool per entry)."""
+        ev = self.evaluator(t, states, params, ext)
+        new_states = list(states)
+        for e, entry in enumerate(self.periodic):
+            i, up = entry.leaf, entry.update
+            old = new_states[i]
+            value = up.callback(t, states[i], *ev.inputs(i), **params[i])
+            if up.target == "discrete":
+                new = old.with_discrete_state(value)
+            else:
+                value = jax.tree_util.tree_map(jnp.asarray, value)
+                prev = old.cache[up.target]
+                if prev is not None and jax.tree_util.tree_structure(prev) == jax.tree_util.tree_structure(value):
+                    value = jax.tree_util.tree_map(lambda a, b: jnp.asarray(b, dtype=a.dtype).reshape(a.shape),
+                                                   prev, value)
+                new = old.with_cached_value(up.target, value)
+            new_states[i] = _select(due[e], new, old)
+        return tuple(new_states)
+
+    def outputs(self, t, states, params, ext, ports: Sequence[tuple[int, int]]) -> list:
+        ev = self.evaluator(t, states, params, ext)
+        return [ev.output(i, p) for i, p in ports]
+
+    def project(self, t, states) -> tuple:
+        new = list(states)
+        for i, leaf in enumerate(self.leaves):
+            if leaf._project is not None:
+                new[i] = states[i].with_continuous_state(leaf._project(states[i].continuous_state))
+        return tuple(new)
+
+
+def _select(flag, new, old):
+    return jax.tree_util.tree_map(lambda a, b: jnp.where(flag, a, b), new, old)
+
+
+def _check_state(leaf: LeafSystem, old, new, what: str) -> None:
+    from .state import LeafState
+
+    if not isinstance(new, LeafState):
+        raise ShapeError(f"{_label(leaf)}: the {what} must return a LeafState (use state.with_continuous_state(...)), "
+                         f"got {type(new).__name__}")
+    if jax.tree_util.tree_structure(new) != jax.tree_util.tree_structure(old):
+        raise ShapeError(f"{_label(leaf)}: the {what} changed the structure of the state")
+
+
+class Evaluator:
+    """Evaluates ports at one point, memoising each output (trace-time only)."""
+
+    def __init__(self, plan: EvaluationPlan, t, states, params, ext):
+        self.plan, self.t, self.states, self.params, self.ext = plan, t, states, params, ext
+        self.memo: dict[tuple[int, int], Any] = {}
+
+    def _source_value(self, i: int, k: int):
+        src = self.plan.sources[i][k]
+        if src.kind == "output":
+            return self.output(src.leaf, src.port)
+        if src.kind == "fixed":
+            return src.value
+        if src.kind == "external" and k < len(self.ext) and self.ext[k] is not None:
+            return self.ext[k]
+        leaf = self.plan.leaves[i]
+        port = leaf.input_ports[k]
+        raise InputNotConnectedError(
+            f"{_label(leaf)}: input {k} ('{port.name}') is not connected; connect it to an output, "
+            "or pin it with input_ports[%d].fix_value(value)" % k
+        )
+
+    def inputs(self, i: int, which: Sequence[int] | None = None) -> list:
+        n = len(self.plan.leaves[i].input_ports)
+        wanted = range(n) if which is None else set(which)
+        return [self._source_value(i, k) if k in wanted else None for k in range(n)]
+
+    def output(self, i: int, p: int):
+        key = (i, p)
+        if key in self.memo:
+            return self.memo[key]
+        # Compute upstream outputs first, iteratively (no deep Python recursion).
+        stack = [key]
+        while stack:
+            node = stack[-1]
+            if node in self.memo:
+                stack.pop()
+                continue
+            missing = [(s.leaf, s.port) for k in self.plan.feedthrough(*node)
+                       if (s := self.plan.sources[node[0]][k]).kind == "output" and (s.leaf, s.port) not in self.memo]
+            if missing:
+                stack.extend(missing)
+                continue
+            stack.pop()
+            self.memo[node] = self._call_output(*node)
+        return self.memo[key]
+
+    def _call_output(self, i: int, p: int):
+        leaf = self.plan.leaves[i]
+        port = leaf.output_ports[p]
+        if port.callback is None:
+            raise BuildError(f"{_label(leaf)}: output '{port.name}' has no callback; configure_output_port first")
+        inputs = self.inputs(i, self.plan.feedthrough(i, p))
+        return port.callback(self.t, self.states[i], *inputs, **self.params[i])
+
+    def time_derivative(self, i: int):
+        leaf = self.plan.leaves[i]
+        spec = leaf._continuous
+        x = self.states[i].continuous_state
+        if spec.ode is None:
+            return jax.tree_util.tree_map(jnp.zeros_like, x)
+        inputs = self.inputs(i) if spec.feedthrough else [None] * len(leaf.input_ports)
+        xdot = spec.ode(self.t, self.states[i], *inputs, **self.params[i])
+        try:
+            same = jax.tree_util.tree_structure(xdot) == jax.tree_util.tree_structure(x) and all(
+                jnp.shape(a) == jnp.shape(b) for a, b in zip(jax.tree_util.tree_leaves(xdot), jax.tree_util.tree_leaves(x))
+            )
+        except Exception:  # pragma: no cover - exotic return types
+            same = False
+        if not same:
+            shapes = jax.tree_util.tree_map(jnp.shape, xdot)
+            raise ShapeError(
+                f"{_label(leaf)}: the ODE returned shape {shapes}, but the continuous state has shape "
+                f"{jax.tree_util.tree_map(jnp.shape, x)}; return one derivative per state"
+            )
+        return jax.tree_util.tree_map(lambda a, b: jnp.asarray(a, dtype=b.dtype), xdot, x)
+
+    def time_derivative_all(self):
+        return tuple(self.time_derivative(i) if self.plan.has_continuous[i] else None
+                     for i in range(len(self.plan.leaves)))
+
+
+# -- plans on systems -----------------------------------------------------------
+def get_plan(system: SystemBase) -> EvaluationPlan:
+    """The plan of `system`, built once per structure and kept on the system."""
+    plan = system._plan_cache.get("plan")
+    if plan is None:
+        plan = EvaluationPlan(system)
+        system._plan_cache["plan"] = plan
+    return plan
+
+
+def context_arrays(plan: EvaluationPlan, context) -> tuple[Any, tuple, tuple]:
+    """(time, states, params) of a root context, leaves in plan order."""
+    if isinstance(context, LeafContext):
+        return context.time, (context.state,), (context.parameters,)
+    subs = context.subcontexts
+    leaves = plan.leaves
+    return (context.time, tuple(subs[l.system_id].state for l in leaves),
+            tuple(subs[l.system_id].parameters for l in leaves))
+
+
+def context_from_arrays(plan: EvaluationPlan, template, t, states, params=None):
+    """A root context like `template` holding `t` and `states`."""
+    if isinstance(template, LeafContext):
+        return LeafContext(template.owning_system, t, states[0],
+                           dict(template.parameters if params is None else params[0]))
+    subs = {}
+    for n, leaf in enumerate(plan.leaves):
+        old = template.subcontexts[leaf.system_id]
+        subs[leaf.system_id] = LeafContext(leaf, t, states[n], dict(old.parameters if params is None else params[n]))
+    return DiagramContext(template.owning_system, t, subs)
+
+
+def eval_port(port, context) -> Any:
+    """Value of an output port (of any block in the context's root) at `context`."""
+    root = context.owning_system
+    plan = get_plan(root)
+    inner = port
+    while not isinstance(inner.system, LeafSystem):
+        inner = inner.inner
+    if inner.system.system_id not in plan.index:
+        raise BuildError(f"port {port.name} of '{port.system.name}' is not part of '{root.name}'")
+    t, states, params = context_arrays(plan, context)
+    return plan.outputs(t, states, params, plan.fixed_external_inputs(),
+                        [(plan.index[inner.system.system_id], inner.index)])[0]
+
+
+def resolve_deferred_defaults(root: SystemBase, context):
+    """Fill state defaults that take the shape of a block's inputs.
+
+    Discrete states declared with a callable default, and sample-and-hold caches
+    without a default, are given zeros of the right shape by evaluating the
+    diagram abstractly (`jax.eval_shape`), a few passes for chains of them.
+    """
+    plan = get_plan(root)
+    t, states, params = context_arrays(plan, context)
+    pending = _pending(plan, states)
+    if not pending:
+        return context
+    resolved: dict = {}
+    for _ in range(4):
+        trial = _with_placeholders(plan, states, resolved)
+
+        def shapes(trial_states, trial_params):
+            ev = plan.evaluator(t, trial_states, trial_params, plan.fixed_external_inputs())
+            out = {}
+            for i, what in pending:
+                leaf = plan.leaves[i]
+                if what == "discrete":
+                    out[(i, what)] = leaf._discrete_default(*ev.inputs(i))
+                else:
+                    spec = leaf._caches[what]
+                    fn = spec.default if callable(spec.default) else spec.callback
+                    out[(i, what)] = fn(*ev.inputs(i)) if callable(spec.default) else fn(
+                        t, trial_states[i], *ev.inputs(i), **trial_params[i])
+            return out
+
+        shaped = jax.eval_shape(shapes, trial, params)
+        new = {k: jax.tree_util.tree_map(lambda s: jnp.zeros(s.shape, s.dtype), v) for k, v in shaped.items()}
+        stable = resolved and all(
+            jax.tree_util.tree_structure(new[k]) == jax.tree_util.tree_structure(resolved[k])
+            and all(a.shape == b.shape and a.dtype == b.dtype for a, b in
+                    zip(jax.tree_util.tree_leaves(new[k]), jax.tree_util.tree_leaves(resolved[k])))
+            for k in new)
+        resolved = new
+        if stable:
+            break
+    states = _with_placeholders(plan, states, resolved)
+    return context_from_arrays(plan, context, t, states, params)
+
+
+def _pending(plan: EvaluationPlan, states) -> list:
+    out = []
+    for i, leaf in enumerate(plan.leaves):
+        if callable(leaf._discrete_default):
+            out.append((i, "discrete"))
+        for c, spec in enumerate(leaf._caches):
+            if spec.default is None or callable(spec.default):
+                out.append((i, c))
+    return out
+
+
+def _with_placeholders(plan: EvaluationPlan, states, resolved) -> tuple:
+    new = list(states)
+    for i, leaf in enumerate(plan.leaves):
+        s = new[i]
+        if callable(leaf._discrete_default):
+            s = dataclasses.replace(s, discrete_state=resolved.get((i, "discrete"), jnp.zeros((), jnp.float64)))
+        cache = list(s.cache)
+        for c, spec in enumerate(leaf._caches):
+            if spec.default is None or callable(spec.default):
+                cache[c] = resolved.get((i, c), jnp.zeros((), jnp.float64))
+        new[i] = dataclasses.replace(s, cache=tuple(cache))
+    return tuple(new)
+
+
+def flat_mass_matrix(plan: EvaluationPlan, states) -> np.ndarray | None:
+    """Block-diagonal mass matrix of the flattened continuous state, or None."""
+    if not any(leaf.has_mass_matrix for leaf in plan.leaves):
+        return None
+    blocks = []
+    for i, leaf in enumerate(plan.leaves):
+        if not plan.has_continuous[i]:
+            continue
+        n = sum(int(np.size(a)) for a in jax.tree_util.tree_leaves(states[i].continuous_state))
+        blocks.append(leaf.mass_matrix if leaf.mass_matrix is not None else np.eye(n))
+    import scipy.linalg
+
+    return scipy.linalg.block_diag(*blocks)

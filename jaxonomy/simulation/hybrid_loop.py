@@ -1,0 +1,360 @@
+"""The hybrid loop: ODE steps, periodic updates and zero-crossing events.
+
+One loop iteration is either a periodic tick (discrete updates of every due
+block, all reading the pre-update state, then any event the update itself
+triggers) or one solver step attempt. An accepted step whose guards change
+sign is cut at the crossing, located by bisection on the solver's dense
+output; the reset maps then run. Each iteration writes at most two rows of
+the recording buffer (before and after a jump).
+
+The loop is a pure function of arrays, compiled once per structure by
+`simulator.Program`.
+"""
+
+from __future__ import annotations
+
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax.flatten_util import ravel_pytree
+
+from ..framework.plan import EvaluationPlan
+from .schedule import NEVER, Schedule
+from .solvers.base import Tolerances, initial_step
+
+__all__ = ["Carry", "HybridLoop", "Status"]
+
+
+class Status:
+    RUNNING = 0
+    DONE = 1
+    TERMINAL = 2
+    MAX_STEPS = 3
+    MAX_MAJOR = 4
+    NONFINITE = 5
+    STEP_TOO_SMALL = 6
+    ZENO = 7
+    BUFFER_FULL = 8
+
+
+class Carry(NamedTuple):
+    t: jax.Array
+    xc: jax.Array
+    rest: tuple  # leaf states with continuous_state removed
+    aux: Any  # solver state (e.g. FSAL derivative)
+    h: jax.Array
+    ticks: jax.Array  # next tick of each rate group (int64)
+    w0: jax.Array  # guard values at (t, x)
+    status: jax.Array
+    n_iter: jax.Array
+    n_accepted: jax.Array
+    n_rejected: jax.Array
+    n_major: jax.Array
+    event_counts: jax.Array
+    zeno_count: jax.Array
+    t_last_event: jax.Array
+    buf_t: jax.Array
+    buf_y: tuple
+    idx: jax.Array
+
+
+_DIRECTION_CODES = {"crosses_zero": 0, "positive_then_non_positive": 1, "negative_then_non_negative": 2,
+                    "edge_detection": 3, "none": 4}
+
+
+_PROBES = (0.25, 0.5, 0.75)
+
+
+def _triggered(codes: np.ndarray, w0, w1):
+    if codes.size == 0:
+        return jnp.zeros((0,), dtype=bool)
+    down = (w0 > 0) & (w1 <= 0)
+    up = (w0 < 0) & (w1 >= 0)
+    table = jnp.stack([down | up, down, up, w0 != w1, jnp.zeros_like(down)])
+    return table[jnp.asarray(codes), jnp.arange(codes.size)]
+
+
+class HybridLoop:
+    """Everything static about one simulation program."""
+
+    def __init__(self, plan: EvaluationPlan, template_states: tuple, solver, options, record_ports, buffer_rows: int,
+                 differentiable_events: bool):
+        self.plan = plan
+        self.solver = solver
+        self.options = options
+        self.record_ports = list(record_ports)
+        self.recording = bool(self.record_ports)
+        self.B = int(buffer_rows) if self.recording else 0
+        self.differentiable_events = differentiable_events
+        cont = tuple(s.continuous_state for s in template_states if s.continuous_state is not None)
+        _, self._unravel = ravel_pytree(cont)
+        self.cont_index = [i for i, s in enumerate(template_states) if s.continuous_state is not None]
+        self.schedule = Schedule([(e.update.period, e.update.offset) for e in plan.periodic])
+        self.entry_group = np.asarray(self.schedule.entry_group, dtype=np.int64)
+        self.codes = np.asarray([_DIRECTION_CODES[z.event.direction] for z in plan.zero_crossings], dtype=np.int64)
+        self.terminal = np.asarray([z.event.terminal for z in plan.zero_crossings], dtype=bool)
+        self.tol = Tolerances(
+            rtol=options.rtol, atol=options.atol,
+            h_min=options.min_minor_step_size or 0.0,
+            h_max=min(options.max_minor_step_size or np.inf, options.max_major_step_length or np.inf),
+        )
+        self.max_steps = int(options.max_steps) if options.max_steps else 1_000_000
+        self.max_major = int(options.max_major_steps) if options.max_major_steps else np.iinfo(np.int64).max
+
+    # -- state packing ------------------------------------------------------------
+    def split(self, states: tuple):
+        cont = tuple(states[i].continuous_state for i in self.cont_index)
+        xc, _ = ravel_pytree(cont)
+        rest = tuple(s.__class__(name=s.name, continuous_state=None, discrete_state=s.discrete_state, mode=s.mode,
+                                 cache=s.cache) for s in states)
+        return xc.astype(jnp.float64) if xc.size else jnp.zeros((0,), jnp.float64), rest
+
+    def join(self, xc, rest: tuple) -> tuple:
+        if not self.cont_index:
+            return rest
+        cont = self._unravel(xc)
+        states = list(rest)
+        for j, i in enumerate(self.cont_index):
+            s = rest[i]
+            states[i] = s.__class__(name=s.name, continuous_state=cont[j], discrete_state=s.discrete_state,
+                                    mode=s.mode, cache=s.cache)
+        return tuple(states)
+
+    def rhs(self, params, ext, rest):
+        def f(t, xc):
+            if xc.size == 0:
+                return xc
+            derivs = self.plan.derivatives(t, self.join(xc, rest), params, ext)
+            flat, _ = ravel_pytree(tuple(derivs[i] for i in self.cont_index))
+            return flat.astype(jnp.float64)
+
+        return f
+
+    def guards(self, t, xc, rest, params, ext):
+        return self.plan.guards(t, self.join(xc, rest), params, ext)
+
+    def record_values(self, t, xc, rest, params, ext) -> tuple:
+        if not self.record_ports:
+            return ()
+        vals = self.plan.outputs(t, self.join(xc, rest), params, ext, self.record_ports)
+        return tuple(jnp.asarray(v) for v in vals)
+
+    def record_shapes(self, t0, states, params, ext):
+        def f(states):
+            xc, rest = self.split(states)
+            return self.record_values(t0, xc, rest, params, ext)
+
+        return jax.eval_shape(f, states)
+
+    # -- time base ------------------------------------------------------------------
+    def tick_time(self, t0, tick):
+        return jnp.where(tick >= NEVER, jnp.inf, t0 + tick.astype(jnp.float64) / self.schedule.denominator)
+
+    # -- init -----------------------------------------------------------------------
+    def init(self, t0, tf, states, params, ext) -> Carry:
+        xc, rest = self.split(states)
+        f = self.rhs(params, ext, rest)
+        aux = self.solver.init(f, t0, xc)
+        if self.solver.adaptive:
+            h = initial_step(f, t0, xc, aux, self.solver.order, self.tol)
+        else:
+            h = jnp.asarray(self.solver.step_size, jnp.float64)
+        h = jax.lax.stop_gradient(jnp.minimum(h, jnp.maximum(tf - t0, 1e-300)))
+        ticks = jnp.asarray(self.schedule.offset_ticks, dtype=jnp.int64)
+        w0 = self.guards(t0, xc, rest, params, ext)
+        shapes = self.record_shapes(t0, states, params, ext)
+        buf_y = tuple(jnp.zeros((self.B + 2,) + s.shape, s.dtype) for s in shapes)
+        carry = Carry(
+            t=jnp.asarray(t0, jnp.float64), xc=xc, rest=rest, aux=aux, h=h, ticks=ticks, w0=w0,
+            status=jnp.asarray(Status.RUNNING), n_iter=jnp.asarray(0), n_accepted=jnp.asarray(0),
+            n_rejected=jnp.asarray(0), n_major=jnp.asarray(0),
+            event_counts=jnp.zeros((len(self.codes),), jnp.int64), zeno_count=jnp.asarray(0),
+            t_last_event=jnp.asarray(-jnp.inf), buf_t=jnp.zeros((self.B + 2,)), buf_y=buf_y,
+            idx=jnp.asarray(0),
+        )
+        row = self.record_values(t0, xc, rest, params, ext)
+        return self._write(carry, (t0, row), (t0, row), 1)
+
+    def _write(self, c: Carry, first, second, n_new) -> Carry:
+        if not self.recording:
+            return c
+        t_rows = jnp.stack([jnp.asarray(first[0], jnp.float64), jnp.asarray(second[0], jnp.float64)])
+        buf_t = jax.lax.dynamic_update_slice(c.buf_t, t_rows, (c.idx,))
+        buf_y = tuple(
+            jax.lax.dynamic_update_slice(b, jnp.stack([a1, a2]).astype(b.dtype), (c.idx,) + (0,) * (b.ndim - 1))
+            for b, a1, a2 in zip(c.buf_y, first[1], second[1])
+        )
+        return c._replace(buf_t=buf_t, buf_y=buf_y, idx=c.idx + n_new)
+
+    # -- loop -----------------------------------------------------------------------
+    def cond(self, c: Carry, tf) -> jax.Array:
+        if not self.recording:
+            return c.status == Status.RUNNING
+        return (c.status == Status.RUNNING) & (c.idx + 2 <= self.B)
+
+    def body(self, c: Carry, t0, tf, params, ext) -> Carry:
+        if self.schedule.num_groups:
+            t_tick = self.tick_time(t0, jnp.min(c.ticks))
+            at_tick = (c.t >= t_tick) & (c.t < tf)
+            c = jax.lax.cond(at_tick, lambda c: self._tick(c, t0, params, ext),
+                             lambda c: self._step(c, t_tick, tf, params, ext), c)
+        else:
+            c = self._step(c, jnp.asarray(jnp.inf), tf, params, ext)
+        c = c._replace(n_iter=c.n_iter + 1)
+        c = c._replace(status=jnp.where(c.status != Status.RUNNING, c.status,
+                                        jnp.where(c.t >= tf, Status.DONE,
+                                                  jnp.where(c.n_iter >= self.max_steps, Status.MAX_STEPS,
+                                                            jnp.where(c.n_major > self.max_major,
+                                                                      Status.MAX_MAJOR, Status.RUNNING)))))
+        return c
+
+    def _tick(self, c: Carry, t0, params, ext) -> Carry:
+        t_min = jnp.min(c.ticks)
+        group_due = c.ticks == t_min
+        due = group_due[jnp.asarray(self.entry_group)] if self.entry_group.size else jnp.zeros((0,), bool)
+        states = self.join(c.xc, c.rest)
+        states = self.plan.discrete_update(c.t, states, params, ext, due)
+        xc, rest = self.split(states)
+        period = jnp.asarray(self.schedule.period_ticks)
+        ticks = jnp.where(group_due, jnp.where(period >= NEVER, NEVER, c.ticks + period), c.ticks)
+        c = c._replace(xc=xc, rest=rest, ticks=ticks, n_major=c.n_major + 1)
+        # An update can itself trigger a zero crossing (e.g. a guard on a discrete state).
+        w1 = self.guards(c.t, xc, rest, params, ext)
+        trig = _triggered(self.codes, c.w0, w1) & self.plan.guards_active(self.join(xc, rest))
+        c = jax.lax.cond(jnp.any(trig), lambda c: self._apply_events(c, c.t, c.xc, trig, params, ext, None),
+                         lambda c: c._replace(w0=w1), c)
+        row = self.record_values(c.t, c.xc, c.rest, params, ext)
+        c = self._write(c, (c.t, row), (c.t, row), 1)
+        aux = self.solver.init(self.rhs(params, ext, c.rest), c.t, c.xc)
+        return c._replace(aux=aux)
+
+    def _step(self, c: Carry, t_tick, tf, params, ext) -> Carry:
+        t_end = jnp.minimum(tf, t_tick)
+        span = t_end - c.t
+        h = jnp.minimum(c.h, span)
+        snap = h >= span * (1 - 1e-12)
+        h = jnp.where(snap, span, h)
+        f = self.rhs(params, ext, c.rest)
+        res = self.solver.attempt(f, c.t, c.xc, h, c.aux, self.tol)
+        h_next = jax.lax.stop_gradient(jnp.clip(res.h_next, self.tol.h_min, self.tol.h_max))
+        accepted = res.accepted | (self.tol.h_min > 0) & (h <= self.tol.h_min)
+        t1 = jnp.where(snap, t_end, c.t + h)
+        too_small = ~accepted & (h_next < 1e-14 * jnp.maximum(1.0, jnp.abs(c.t)))
+        status = jnp.where(res.failed, Status.NONFINITE, jnp.where(too_small, Status.STEP_TOO_SMALL, c.status))
+
+        def rejected(c):
+            return c._replace(h=jnp.where(snap, jnp.minimum(h_next, span), h_next), n_rejected=c.n_rejected + 1)
+
+        def take(c):
+            x1_states = self.join(res.x1, c.rest)
+            active = self.plan.guards_active(x1_states)
+            w1 = self.guards(t1, res.x1, c.rest, params, ext)
+            c = c._replace(h=h_next, n_accepted=c.n_accepted + 1)
+            if not self.codes.size:
+                trig_any, lo, hi, w_ref = jnp.asarray(False), 0.0, 1.0, c.w0
+            else:
+                # Probe the dense output inside the step too, so a guard that changes
+                # sign twice within one long step is not missed.
+                thetas = jnp.asarray(_PROBES)
+                w_in = jax.vmap(lambda th: self.guards(c.t + th * h, self.solver.interpolate(res.dense, th),
+                                                       c.rest, params, ext))(thetas)
+                ws = jnp.concatenate([c.w0[None], w_in, w1[None]])
+                pair = jax.vmap(lambda a, b: _triggered(self.codes, a, b) & active)(ws[:-1], ws[1:])
+                pair_any = jnp.any(pair, axis=1)
+                k = jnp.argmax(pair_any)
+                grid = jnp.concatenate([jnp.zeros(1), thetas, jnp.ones(1)])
+                trig_any, lo, hi, w_ref = jnp.any(pair_any), grid[k], grid[k + 1], ws[k]
+
+            def plain(c):
+                row = self.record_values(t1, res.x1, c.rest, params, ext)
+                c = c._replace(t=t1, xc=res.x1, aux=res.aux, w0=w1)
+                return self._write(c, (t1, row), (t1, row), 1)
+
+            def event(c):
+                return self._locate_and_apply(c, h, res.dense, params, ext, lo, hi, w_ref)
+
+            return jax.lax.cond(trig_any, event, plain, c)
+
+        c = jax.lax.cond(accepted & ~res.failed, take, rejected, c)
+        return c._replace(status=jnp.where(c.status == Status.RUNNING, status, c.status))
+
+    def _locate_and_apply(self, c: Carry, h, dense, params, ext, lo, hi, w0) -> Carry:
+        interp = self.solver.interpolate
+        t_a, x_a, rest = c.t, c.xc, c.rest
+        active = self.plan.guards_active(self.join(x_a, rest))
+
+        def hit(theta):
+            x = interp(dense, theta)
+            return jnp.any(_triggered(self.codes, w0, self.guards(t_a + theta * h, x, rest, params, ext)) & active)
+
+        def bisect(_, bracket):
+            lo, hi = bracket
+            mid = 0.5 * (lo + hi)
+            found = hit(mid)
+            return jnp.where(found, lo, mid), jnp.where(found, mid, hi)
+
+        lo, hi = jax.lax.fori_loop(0, self.options.zc_bisection_loop_count, bisect,
+                                   (jnp.asarray(lo, jnp.float64), jnp.asarray(hi, jnp.float64)))
+        theta = jax.lax.stop_gradient(hi)
+        x_b = interp(jax.lax.stop_gradient(dense), theta)
+        w_b = self.guards(t_a + theta * h, x_b, rest, params, ext)
+        trig = _triggered(self.codes, w0, jax.lax.stop_gradient(w_b)) & active
+        if self.differentiable_events:
+            theta = self._implicit_theta(theta, h, dense, t_a, rest, params, ext, trig)
+        t_event = t_a + theta * h
+        x_event = interp(dense, theta)
+        return self._apply_events(c, t_event, x_event, trig, params, ext, x_a)
+
+    def _implicit_theta(self, theta, h, dense, t_a, rest, params, ext, trig):
+        """Value `theta`; derivative -dg/(dg/dtheta) (implicit function theorem).
+
+        The bisection result has no useful derivative; one Newton step on the
+        triggered guard's interpolant gives it without moving the value."""
+        first = jnp.argmax(trig)
+
+        def g(th):
+            return self.guards(t_a + th * h, self.solver.interpolate(dense, th), rest, params, ext)[first]
+
+        g_val, g_dot = jax.jvp(g, (theta,), (jnp.ones_like(theta),))
+        g_dot = jax.lax.stop_gradient(g_dot)
+        safe = jnp.abs(g_dot) > 1e-300
+        step = jnp.where(safe, (g_val - jax.lax.stop_gradient(g_val)) / jnp.where(safe, g_dot, 1.0), 0.0)
+        return theta - step
+
+    def _guards_leaving(self, t, xc, rest, params, ext):
+        """Guards after a reset. A sign-based guard left at exactly zero (a ball reset
+        to the ground) takes the sign it is moving towards, so its next crossing counts."""
+        w = self.guards(t, xc, rest, params, ext)
+        if not self.codes.size:
+            return w
+        f = self.rhs(params, ext, rest)
+        _, w_dot = jax.jvp(lambda tt, xx: self.guards(tt, xx, rest, params, ext),
+                           (t, xc), (jnp.ones_like(t), f(t, xc)))
+        sign_based = jnp.asarray(self.codes <= 2)
+        return jnp.where(sign_based & (w == 0), jnp.sign(w_dot) * 1e-300, w)
+
+    def _apply_events(self, c: Carry, t_event, x_event, trig, params, ext, x_prev) -> Carry:
+        states = self.join(x_event, c.rest)
+        row_before = self.record_values(t_event, x_event, c.rest, params, ext)
+        states = self.plan.apply_resets(t_event, states, params, ext, trig)
+        xc, rest = self.split(states)
+        w_after = self._guards_leaving(t_event, xc, rest, params, ext)
+        row_after = self.record_values(t_event, xc, rest, params, ext)
+        zeno_dt = 1e-9 * jnp.maximum(1.0, jnp.abs(t_event))
+        zeno_count = jnp.where(t_event - c.t_last_event < zeno_dt, c.zeno_count + 1, 0)
+        status = jnp.where(jnp.any(trig & jnp.asarray(self.terminal)), Status.TERMINAL, c.status)
+        status = jnp.where(zeno_count >= self.options.zeno_event_limit, Status.ZENO, status)
+        f = self.rhs(params, ext, rest)
+        aux = self.solver.init(f, t_event, xc)
+        # Restart the step size: the dynamics after a reset can differ completely.
+        h = c.h
+        if self.solver.adaptive:
+            h = jax.lax.stop_gradient(jnp.minimum(h, initial_step(f, t_event, xc, aux, self.solver.order, self.tol)))
+        c = c._replace(t=t_event, xc=xc, rest=rest, aux=aux, w0=w_after, h=h, n_major=c.n_major + 1,
+                       event_counts=c.event_counts + trig.astype(jnp.int64), zeno_count=zeno_count,
+                       t_last_event=t_event, status=status)
+        if x_prev is None:  # event at a tick: the tick records the row after
+            return c
+        return self._write(c, (t_event, row_before), (t_event, row_after), 2)

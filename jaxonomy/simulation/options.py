@@ -1,0 +1,136 @@
+"""`SimulatorOptions`: a small, validated set of knobs.
+
+Unknown names and conflicting combinations raise `OptionsError` instead of
+being ignored.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import difflib
+from typing import Any
+
+from ..framework.errors import OptionsError
+
+__all__ = ["SimulatorOptions", "SOLVER_ALIASES", "resolve_solver_name"]
+
+SOLVER_ALIASES = {
+    "auto": "auto",
+    "default": "auto",
+    "dopri5": "dopri5",
+    "rk45": "dopri5",
+    "non-stiff": "dopri5",
+    "bdf": "bdf",
+    "stiff": "bdf",
+    "rk4": "rk4",
+}
+
+
+def resolve_solver_name(method: str, has_mass_matrix: bool) -> str:
+    key = str(method).lower()
+    if key not in SOLVER_ALIASES:
+        raise OptionsError(
+            f"ode_solver_method={method!r} is not known; use one of {sorted(SOLVER_ALIASES)}"
+        )
+    name = SOLVER_ALIASES[key]
+    if name == "auto":
+        return "bdf" if has_mass_matrix else "dopri5"
+    if has_mass_matrix and name != "bdf":
+        raise OptionsError(
+            f"ode_solver_method={method!r} cannot integrate a model with a mass matrix (a DAE); use 'bdf' or 'auto'"
+        )
+    return name
+
+
+@dataclasses.dataclass(frozen=True, init=False)
+class SimulatorOptions:
+    """Options of `simulate`.
+
+    - `math_backend`: only "jax".
+    - `enable_autodiff` / `diff_mode`: "reverse" builds a checkpointed loop that
+      `jax.grad` can differentiate; "forward" a loop for `jax.jvp`/`jacfwd`.
+    - `max_major_steps`: budget of major steps (discrete updates, events and
+      intervals); `max_steps`: budget of solver steps. Running out raises.
+    - `buffer_length`: recording rows per chunk (host runs grow without limit;
+      under `jax.jit` it is the fixed size, and overflow raises).
+    - `ode_solver_method`, `rtol`, `atol`, `min_minor_step_size`,
+      `max_minor_step_size`, `max_major_step_length`.
+    - `zc_bisection_loop_count`: bisection iterations to locate an event.
+    - `max_checkpoints`: checkpoints of the reverse-mode loop.
+    """
+
+    math_backend: str = "jax"
+    enable_tracing: bool = True
+    enable_autodiff: bool = False
+    diff_mode: str | None = None
+    max_checkpoints: int | None = None
+    max_major_steps: int | None = None
+    max_major_step_length: float | None = None
+    max_steps: int | None = None
+    buffer_length: int | None = None
+    ode_solver_method: str = "auto"
+    rtol: float = 1e-6
+    atol: float = 1e-8
+    min_minor_step_size: float | None = None
+    max_minor_step_size: float | None = None
+    zc_bisection_loop_count: int = 40
+    zeno_event_limit: int = 100
+    return_context: bool = True
+
+    def __init__(self, **kwargs: Any):
+        names = [f.name for f in dataclasses.fields(self)]
+        aliases = {"max_major_step_size": "max_major_step_length"}
+        for key in list(kwargs):
+            if key in aliases:
+                kwargs[aliases[key]] = kwargs.pop(key)
+        for key in kwargs:
+            if key not in names:
+                close = difflib.get_close_matches(key, names, n=1)
+                hint = f"; did you mean '{close[0]}'?" if close else ""
+                raise OptionsError(f"SimulatorOptions has no option '{key}'{hint}")
+        for field in dataclasses.fields(self):
+            object.__setattr__(self, field.name, kwargs.get(field.name, field.default))
+        self._validate()
+
+    def _validate(self) -> None:
+        if self.math_backend != "jax":
+            raise OptionsError(
+                f"math_backend={self.math_backend!r} is not available; 'jax' is the only backend"
+            )
+        if not self.enable_tracing:
+            raise OptionsError("enable_tracing=False is not supported: every simulation is compiled with JAX")
+        modes = {None, "auto", "reverse", "forward", "none"}
+        if self.diff_mode not in modes:
+            raise OptionsError(f"diff_mode={self.diff_mode!r} must be one of {sorted(m for m in modes if m)}")
+        if self.diff_mode == "none" and self.enable_autodiff:
+            raise OptionsError("diff_mode='none' conflicts with enable_autodiff=True; drop one of them")
+        if self.diff_mode == "forward" and self.enable_autodiff:
+            raise OptionsError(
+                "diff_mode='forward' conflicts with enable_autodiff=True (reverse mode); drop one of them"
+            )
+        for name in ("rtol", "atol"):
+            if not getattr(self, name) > 0:
+                raise OptionsError(f"{name} must be positive, got {getattr(self, name)}")
+        for name in ("max_major_steps", "max_steps", "buffer_length", "max_checkpoints"):
+            value = getattr(self, name)
+            if value is not None and (int(value) != value or value < 1):
+                raise OptionsError(f"{name} must be a positive integer, got {value}")
+        for name in ("min_minor_step_size", "max_minor_step_size", "max_major_step_length"):
+            value = getattr(self, name)
+            if value is not None and not value > 0:
+                raise OptionsError(f"{name} must be positive, got {value}")
+        if (self.min_minor_step_size and self.max_minor_step_size
+                and self.min_minor_step_size > self.max_minor_step_size):
+            raise OptionsError("min_minor_step_size is larger than max_minor_step_size")
+        if not 1 <= self.zc_bisection_loop_count <= 200:
+            raise OptionsError("zc_bisection_loop_count must be between 1 and 200")
+        resolve_solver_name(self.ode_solver_method, False)
+
+    @property
+    def reverse_mode(self) -> bool:
+        return bool(self.enable_autodiff) or self.diff_mode == "reverse"
+
+    def replace(self, **changes: Any) -> "SimulatorOptions":
+        values = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
+        values.update(changes)
+        return SimulatorOptions(**values)

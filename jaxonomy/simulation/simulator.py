@@ -1,0 +1,354 @@
+"""`simulate`: a thin host function over programs compiled once per structure.
+
+A `Program` is keyed by the plan (the diagram's structure), the static
+options, the recorded ports and the shapes of the state and parameters --
+never by values. Parameters, initial states, t0 and tf are traced arrays, so a
+new value never compiles again. Programs live on the system
+(`system._plan_cache`), not in a process-wide table.
+
+Two ways to run:
+- host mode (no tracers in the inputs): a compiled `advance` runs the loop
+  until its recording buffer is full or the run ends; the host concatenates
+  chunks, so nothing is ever dropped, and raises clear errors on failure;
+- traced mode (inside the user's `jit`, `grad`, `vmap`): one fixed-size
+  program, a checkpointed loop for reverse mode; failures raise through
+  `equinox.error_if`.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ..framework.errors import (
+    BufferFullError,
+    BuildError,
+    SimulationError,
+    StepBudgetExceededError,
+    ZenoError,
+)
+from ..framework.leaf_system import LeafSystem
+from ..framework.plan import context_arrays, context_from_arrays, flat_mass_matrix, get_plan
+from ..framework.ports import OutputPort
+from .hybrid_loop import HybridLoop, Status
+from .options import SimulatorOptions, resolve_solver_name
+from .results import SimulationResults, SimulationStats
+
+__all__ = ["simulate", "Program", "get_program", "prepare_inputs"]
+
+_DEFAULT_CHUNK_ROWS = 2048
+_DEFAULT_TRACED_ROWS = 2048
+_DEFAULT_REVERSE_STEPS = 4096
+
+
+def _is_traced(tree) -> bool:
+    return any(isinstance(leaf, jax.core.Tracer) for leaf in jax.tree_util.tree_leaves(tree))
+
+
+def _make_solver(name: str, options: SimulatorOptions, mass_matrix):
+    if name == "dopri5":
+        from .solvers.dopri5 import Dopri5
+
+        return Dopri5()
+    if name == "rk4":
+        from .solvers.rk4 import RK4
+
+        return RK4(options.max_minor_step_size or 0.01)
+    from .solvers.bdf import BDF
+
+    return BDF(mass_matrix)
+
+
+class Program:
+    """The compiled functions for one structure and one set of static options."""
+
+    def __init__(self, plan, states, options: SimulatorOptions, record_ports, mode: str):
+        self.plan = plan
+        self.options = options
+        self.mode = mode  # "host", "forward" (traced, lax loop) or "reverse" (checkpointed loop)
+        mass = flat_mass_matrix(plan, states)
+        self.solver_name = resolve_solver_name(options.ode_solver_method, mass is not None)
+        solver = _make_solver(self.solver_name, options, mass)
+        if mode == "host":
+            rows = options.buffer_length or _DEFAULT_CHUNK_ROWS
+        else:
+            rows = options.buffer_length or _DEFAULT_TRACED_ROWS
+        if mode == "reverse" and not options.max_steps:
+            options = options.replace(max_steps=max(_DEFAULT_REVERSE_STEPS, 20 * (options.max_major_steps or 0)))
+        self.loop = HybridLoop(plan, states, solver, options, record_ports, rows,
+                               differentiable_events=(mode != "host"))
+        self.trace_count = 0
+        self._init = jax.jit(self._init_impl)
+        self._advance = jax.jit(self._advance_impl)
+
+    def _init_impl(self, t0, tf, states, params, ext):
+        self.trace_count += 1
+        return self.loop.init(t0, tf, states, params, ext)
+
+    def _advance_impl(self, carry, t0, tf, params, ext):
+        self.trace_count += 1
+        loop = self.loop
+        return jax.lax.while_loop(lambda c: loop.cond(c, tf), lambda c: loop.body(c, t0, tf, params, ext), carry)
+
+    def run_traced(self, t0, tf, states, params, ext):
+        loop = self.loop
+        carry = loop.init(t0, tf, states, params, ext)
+        if self.mode == "reverse":
+            import equinox.internal as eqxi
+
+            carry = eqxi.while_loop(lambda c: loop.cond(c, tf), lambda c: loop.body(c, t0, tf, params, ext), carry,
+                                    max_steps=loop.max_steps, kind="checkpointed",
+                                    checkpoints=self.options.max_checkpoints)
+        else:
+            carry = jax.lax.while_loop(lambda c: loop.cond(c, tf), lambda c: loop.body(c, t0, tf, params, ext),
+                                       carry)
+        # Still running means the buffer filled up (or the reverse-mode loop hit max_steps).
+        status = jnp.where((carry.status == Status.RUNNING) & loop.recording & (carry.idx + 2 > loop.B),
+                           Status.BUFFER_FULL,
+                           jnp.where(carry.status == Status.RUNNING, Status.MAX_STEPS, carry.status))
+        return carry._replace(status=status)
+
+
+def get_program(system, plan, states, params, options, record_ports, mode) -> Program:
+    shapes = jax.tree_util.tree_map(lambda a: (jnp.shape(a), jnp.result_type(a)), (states, params))
+    key = ("program", options, tuple(record_ports), mode, jax.tree_util.tree_structure((states, params)),
+           tuple(jax.tree_util.tree_leaves(shapes)))
+    cache = system._plan_cache
+    program = cache.get(key)
+    if program is None:
+        program = Program(plan, states, options, record_ports, mode)
+        cache[key] = program
+    return program
+
+
+def _resolve_recorded(plan, recorded_signals) -> tuple[list[str], list[tuple[int, int]]]:
+    if not recorded_signals:
+        return [], []
+    names, ports = [], []
+    for name, port in recorded_signals.items():
+        inner = port
+        if not isinstance(inner, OutputPort):
+            raise BuildError(f"recorded signal '{name}' must be an output port, got {type(port).__name__}")
+        while not isinstance(inner.system, LeafSystem):
+            inner = inner.inner
+        if inner.system.system_id not in plan.index:
+            raise BuildError(
+                f"recorded signal '{name}': block '{inner.system.name}' is not part of '{plan.root.name}'"
+            )
+        names.append(str(name))
+        ports.append((plan.index[inner.system.system_id], inner.index))
+    return names, ports
+
+
+def _normalise(tree, like=None):
+    """Concrete leaves as strongly typed arrays (so a Python float never retraces)."""
+
+    def conv(a, ref=None):
+        if isinstance(a, jax.core.Tracer):
+            return a
+        dtype = jnp.result_type(ref) if ref is not None else None
+        arr = np.asarray(a, dtype=dtype)
+        if dtype is None and arr.dtype == np.float32 and jax.config.jax_enable_x64:
+            arr = arr.astype(np.float64)
+        return jnp.asarray(arr)
+
+    if like is None:
+        return jax.tree_util.tree_map(conv, tree)
+    return jax.tree_util.tree_map(conv, tree, like)
+
+
+def prepare_inputs(system, context, t_span):
+    """Plan and normalised (t0, tf, states, params, ext) of one run."""
+    if context is None:
+        raise BuildError("simulate needs a context: pass system.create_context()")
+    if context.owning_system is not system and getattr(context.owning_system, "_plan_cache", None) is not \
+            system._plan_cache:
+        raise BuildError(
+            f"the context belongs to '{context.owning_system.name}', not to '{system.name}'; "
+            "create it with system.create_context()"
+        )
+    if t_span is None or len(t_span) != 2:
+        raise BuildError("simulate needs t_span=(t0, tf)")
+    plan = get_plan(system)
+    _, states, params = context_arrays(plan, context)
+    defaults = tuple(leaf.default_parameters() for leaf in plan.leaves)
+    params = tuple(
+        {k: _normalise(v, defaults[i].get(k)) if k in defaults[i] else _normalise(v) for k, v in p.items()}
+        for i, p in enumerate(params)
+    )
+    states = _normalise(states)
+    t0 = _normalise(jnp.asarray(t_span[0], jnp.float64) if isinstance(t_span[0], jax.core.Tracer)
+                    else np.float64(t_span[0]))
+    tf = _normalise(jnp.asarray(t_span[1], jnp.float64) if isinstance(t_span[1], jax.core.Tracer)
+                    else np.float64(t_span[1]))
+    ext = tuple(None if v is None else _normalise(v) for v in plan.fixed_external_inputs())
+    return plan, t0, tf, states, params, ext
+
+
+def simulate(
+    system,
+    context,
+    t_span=None,
+    options: SimulatorOptions | None = None,
+    results_options=None,
+    recorded_signals: dict | None = None,
+    postprocess: bool = True,
+    flatten: bool = False,
+    *,
+    tspan=None,
+) -> SimulationResults:
+    """Simulate `system` (a `LeafSystem` or `Diagram`) from `context` over `t_span`.
+
+    Returns `SimulationResults(context, time, outputs, ...)`; `time` and
+    `outputs` are None unless `recorded_signals={name: port}` is given. Works
+    under `jax.jit`, `jax.grad` (set `enable_autodiff=True`), `jax.jacfwd`
+    (`diff_mode="forward"`) and `jax.vmap`.
+
+    Raises `StepBudgetExceededError`, `SimulationError` (non-finite state,
+    step-size underflow), `ZenoError`, or `BufferFullError` (traced mode only).
+    """
+    if t_span is None:
+        t_span = tspan
+    options = options or SimulatorOptions()
+    plan, t0, tf, states, params, ext = prepare_inputs(system, context, t_span)
+    names, ports = _resolve_recorded(plan, recorded_signals)
+    traced = _is_traced((t0, tf, states, params, ext))
+    if traced:
+        mode = "reverse" if options.reverse_mode else "forward"
+    else:
+        mode = "host"
+    program = get_program(system, plan, states, params, options, ports, mode)
+    if traced:
+        return _finish_traced(program, plan, context, names, t0, tf, states, params, ext)
+    return _run_host(program, plan, context, names, t0, tf, states, params, ext)
+
+
+def _run_host(program: Program, plan, context, names, t0, tf, states, params, ext) -> SimulationResults:
+    carry = program._init(t0, tf, states, params, ext)
+    times, rows = [], []
+    while True:
+        carry = program._advance(carry, t0, tf, params, ext)
+        status = int(carry.status)
+        if program.loop.recording:
+            idx = int(carry.idx)
+            times.append(np.asarray(carry.buf_t)[:idx])
+            rows.append([np.asarray(b)[:idx] for b in carry.buf_y])
+            carry = carry._replace(idx=jnp.asarray(0))
+        if status != Status.RUNNING:
+            break
+    final_states = program.loop.join(carry.xc, carry.rest)
+    _raise_for_status(program, plan, status, carry, float(tf), final_states, params, ext)
+    time = outputs = None
+    if program.loop.recording:
+        time = np.concatenate(times)
+        outputs = {name: np.concatenate([r[j] for r in rows]) for j, name in enumerate(names)}
+    counts = np.asarray(carry.event_counts)
+    stats = SimulationStats(
+        accepted_steps=int(carry.n_accepted), rejected_steps=int(carry.n_rejected),
+        major_steps=int(carry.n_major), events=int(counts.sum()),
+        event_counts={f"{plan.paths[z.leaf]}.{z.label}": int(counts[k]) for k, z in enumerate(plan.zero_crossings)},
+    )
+    final = None
+    if program.options.return_context:
+        final = context_from_arrays(plan, context, carry.t, final_states, params)
+    return SimulationResults(context=final, time=time, outputs=outputs, parameters=None, stats=stats,
+                             num_samples=None if time is None else len(time))
+
+
+def _finish_traced(program: Program, plan, context, names, t0, tf, states, params, ext,
+                   raise_errors: bool = True) -> SimulationResults:
+    carry = program.run_traced(t0, tf, states, params, ext)
+    if raise_errors:
+        carry = _error_if_failed(program, carry)
+    loop = program.loop
+    final_states = loop.join(carry.xc, carry.rest)
+    time = outputs = None
+    if loop.recording:
+        valid = jnp.arange(loop.B) < carry.idx
+        last = jnp.maximum(carry.idx - 1, 0)
+
+        def pad(buf):
+            buf = buf[: loop.B]
+            mask = valid.reshape((-1,) + (1,) * (buf.ndim - 1))
+            return jnp.where(mask, buf, buf[last])
+
+        time = pad(carry.buf_t)
+        outputs = {name: pad(b) for name, b in zip(names, carry.buf_y)}
+    final = context_from_arrays(plan, context, carry.t, final_states, params)
+    return SimulationResults(context=final, time=time, outputs=outputs, parameters=None, stats=None,
+                             num_samples=carry.idx if loop.recording else None)
+
+
+_TRACED_MESSAGES = {
+    Status.MAX_STEPS: "the step budget ran out before the end time; raise SimulatorOptions(max_steps=...)",
+    Status.MAX_MAJOR: "max_major_steps ran out before the end time; raise SimulatorOptions(max_major_steps=...)",
+    Status.NONFINITE: "the state became non-finite (NaN or inf); run simulate outside jit to see which block",
+    Status.STEP_TOO_SMALL: "the step size underflowed; the model may be stiff (use ode_solver_method='bdf')",
+    Status.ZENO: "events accumulate in time (Zeno behaviour): the model chatters; run outside jit for details",
+    Status.BUFFER_FULL: "the recording buffer is full; raise SimulatorOptions(buffer_length=...)",
+}
+
+
+def _error_if_failed(program: Program, carry):
+    import equinox as eqx
+
+    failed = (carry.status != Status.DONE) & (carry.status != Status.TERMINAL)
+    codes = sorted(_TRACED_MESSAGES)
+    index = jnp.argmax(jnp.asarray(codes) == carry.status)
+    t = eqx.branched_error_if(carry.t, failed, index, [f"jaxonomy.simulate: {_TRACED_MESSAGES[c]}" for c in codes])
+    return carry._replace(t=t)
+
+
+def _nonfinite_blocks(program: Program, plan, carry, params, ext) -> list[str]:
+    states = program.loop.join(carry.xc, carry.rest)
+    bad = []
+    derivs = plan.derivatives(carry.t, states, params, ext)
+    for i, leaf in enumerate(plan.leaves):
+        leaves = jax.tree_util.tree_leaves((states[i].continuous_state, states[i].discrete_state, derivs[i]))
+        if any(not np.all(np.isfinite(np.asarray(a))) for a in leaves if np.asarray(a).dtype.kind == "f"):
+            bad.append(f"{type(leaf).__name__} '{plan.paths[i]}'")
+    return bad
+
+
+def _raise_for_status(program: Program, plan, status, carry, tf, final_states, params, ext) -> None:
+    t = float(carry.t)
+    opts = program.loop.options
+    if status in (Status.DONE, Status.TERMINAL):
+        return
+    if status == Status.MAX_STEPS:
+        raise StepBudgetExceededError(
+            f"simulation stopped at t={t:.6g} before t_end={tf:.6g}: the budget of max_steps={program.loop.max_steps} "
+            f"solver steps ran out ({int(carry.n_accepted)} accepted, {int(carry.n_rejected)} rejected); "
+            "raise SimulatorOptions(max_steps=...), or loosen rtol/atol"
+        )
+    if status == Status.MAX_MAJOR:
+        raise StepBudgetExceededError(
+            f"simulation stopped at t={t:.6g} before t_end={tf:.6g}: max_major_steps={opts.max_major_steps} "
+            "major steps (discrete updates and events) were used up; raise SimulatorOptions(max_major_steps=...)"
+        )
+    if status == Status.NONFINITE:
+        blocks = _nonfinite_blocks(program, plan, carry, params, ext)
+        where = f" in {', '.join(blocks)}" if blocks else ""
+        raise SimulationError(
+            f"the state became non-finite (NaN or inf) at t={t:.6g}{where}; check the model's equations and "
+            "parameters near that time"
+        )
+    if status == Status.STEP_TOO_SMALL:
+        raise SimulationError(
+            f"the step size underflowed at t={t:.6g}: the solver cannot make progress. The model may be stiff "
+            "(use ode_solver_method='bdf') or have a discontinuity that is not declared as an event"
+        )
+    if status == Status.ZENO:
+        counts = np.asarray(carry.event_counts)
+        z = plan.zero_crossings[int(np.argmax(counts))]
+        raise ZenoError(
+            f"Zeno behaviour at t={t:.9g}: event '{z.label}' of {type(plan.leaves[z.leaf]).__name__} "
+            f"'{plan.paths[z.leaf]}' fired {opts.zeno_event_limit} times in a row at almost the same time "
+            "(the model chatters); add a terminal condition, hysteresis, or stop the run before this time"
+        )
+    if status == Status.BUFFER_FULL:  # pragma: no cover - host mode drains chunks
+        raise BufferFullError("the recording buffer is full; raise SimulatorOptions(buffer_length=...)")
+    raise SimulationError(f"simulation ended with unexpected status {status}")  # pragma: no cover

@@ -1,0 +1,66 @@
+"""What every ODE solver gives the hybrid loop.
+
+A solver works on one flat state vector `x` and a right-hand side
+`rhs(t, x) -> xdot` (a closure over parameters and the non-continuous state).
+`attempt` tries one step of size `h` and says whether it was accepted, the
+new state, a dense-output payload for event location, and the next step size.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Callable, NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+__all__ = ["Tolerances", "StepResult", "error_norm", "initial_step", "next_step_size"]
+
+
+class Tolerances(NamedTuple):
+    rtol: float
+    atol: float
+    h_min: float
+    h_max: float
+
+
+class StepResult(NamedTuple):
+    accepted: jax.Array
+    x1: jax.Array
+    h_next: jax.Array
+    dense: Any
+    aux: Any
+    failed: jax.Array  # non-finite error estimate or solver breakdown
+
+
+def error_norm(err, x0, x1, tol: Tolerances):
+    """RMS norm of the error, scaled by atol + rtol*max(|x0|, |x1|) (Hairer & Wanner)."""
+    if err.size == 0:
+        return jnp.asarray(0.0)
+    scale = tol.atol + tol.rtol * jnp.maximum(jnp.abs(x0), jnp.abs(x1))
+    return jnp.sqrt(jnp.mean((err / scale) ** 2))
+
+
+def next_step_size(h, err_norm, order: int, safety=0.9, fac_min=0.2, fac_max=10.0):
+    """Integral step-size controller: h * safety * err^(-1/(order+1)), clipped."""
+    factor = jnp.where(
+        err_norm == 0.0, fac_max, safety * jnp.power(jnp.maximum(err_norm, 1e-16), -1.0 / (order + 1))
+    )
+    return h * jnp.clip(factor, fac_min, fac_max)
+
+
+def initial_step(rhs: Callable, t0, x0, f0, order: int, tol: Tolerances):
+    """Starting step size, as in Hairer, Norsett & Wanner, Solving ODEs I, II.4."""
+    if x0.size == 0:
+        return jnp.asarray(tol.h_max)
+    scale = tol.atol + tol.rtol * jnp.abs(x0)
+    d0 = jnp.sqrt(jnp.mean((x0 / scale) ** 2))
+    d1 = jnp.sqrt(jnp.mean((f0 / scale) ** 2))
+    h0 = jnp.where((d0 < 1e-5) | (d1 < 1e-5), 1e-6, 0.01 * d0 / d1)
+    h0 = jnp.minimum(h0, tol.h_max)
+    x1 = x0 + h0 * f0
+    f1 = rhs(t0 + h0, x1)
+    d2 = jnp.sqrt(jnp.mean(((f1 - f0) / scale) ** 2)) / h0
+    dmax = jnp.maximum(d1, d2)
+    h1 = jnp.where(dmax <= 1e-15, jnp.maximum(1e-6, h0 * 1e-3), (0.01 / dmax) ** (1.0 / (order + 1)))
+    h = jnp.minimum(100 * h0, h1)
+    return jnp.clip(jnp.where(jnp.isfinite(h), h, 1e-6), tol.h_min, tol.h_max)

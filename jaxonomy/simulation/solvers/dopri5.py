@@ -1,0 +1,60 @@
+"""Dormand-Prince 5(4) with FSAL and Hairer's 4th-order dense output.
+
+Coefficients from Dormand & Prince (1980) and the continuous extension of
+Hairer, Norsett & Wanner, Solving ODEs I (DOPRI5's CONTD5).
+"""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+
+from .base import StepResult, Tolerances, error_norm, next_step_size
+
+__all__ = ["Dopri5"]
+
+_C = (0.0, 1 / 5, 3 / 10, 4 / 5, 8 / 9, 1.0, 1.0)
+_A = (
+    (),
+    (1 / 5,),
+    (3 / 40, 9 / 40),
+    (44 / 45, -56 / 15, 32 / 9),
+    (19372 / 6561, -25360 / 2187, 64448 / 6561, -212 / 729),
+    (9017 / 3168, -355 / 33, 46732 / 5247, 49 / 176, -5103 / 18656),
+    (35 / 384, 0.0, 500 / 1113, 125 / 192, -2187 / 6784, 11 / 84),
+)
+# b - b_hat: the embedded error estimate.
+_E = (71 / 57600, 0.0, -71 / 16695, 71 / 1920, -17253 / 339200, 22 / 525, -1 / 40)
+# Dense output (CONTD5).
+_D = (-12715105075 / 11282082432, 0.0, 87487479700 / 32700410799, -10690763975 / 1880347072,
+      701980252875 / 199316789632, -1453857185 / 822651844, 69997945 / 29380423)
+
+
+class Dopri5:
+    name = "dopri5"
+    order = 5
+    adaptive = True
+    fsal = True
+
+    def init(self, rhs, t0, x0):
+        return rhs(t0, x0)
+
+    def attempt(self, rhs, t, x, h, k1, tol: Tolerances) -> StepResult:
+        ks = [k1]
+        for s in range(1, 7):
+            xs = x + h * sum(a * k for a, k in zip(_A[s], ks) if a != 0.0)
+            ks.append(rhs(t + _C[s] * h, xs))
+        x1 = xs  # stage 7 is evaluated at the 5th-order solution (FSAL)
+        err = h * sum(e * k for e, k in zip(_E, ks) if e != 0.0)
+        en = error_norm(err, x, x1, tol)
+        failed = ~jnp.isfinite(en)
+        accepted = (en <= 1.0) & ~failed
+        h_next = jnp.where(failed, h * 0.25, next_step_size(h, en, 4))
+        ydiff = x1 - x
+        bspl = h * ks[0] - ydiff
+        dense = (x, ydiff, bspl, ydiff - h * ks[6] - bspl, h * sum(d * k for d, k in zip(_D, ks) if d != 0.0))
+        return StepResult(accepted, x1, h_next, dense, ks[6], failed)
+
+    @staticmethod
+    def interpolate(dense, theta):
+        r1, r2, r3, r4, r5 = dense
+        return r1 + theta * (r2 + (1 - theta) * (r3 + theta * (r4 + (1 - theta) * r5)))
