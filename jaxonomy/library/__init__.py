@@ -1,0 +1,46 @@
+"""The block library. Every public block is re-exported here; `catalog()` lists them.
+
+Each family lives in its own module; this file only gathers their `__all__`.
+"""
+
+from __future__ import annotations
+
+import importlib
+
+_MODULES = (
+    "base",
+    "sources",
+    "random",
+    "math_ops",
+    "logic",
+    "routing",
+    "integrators",
+    "discrete",
+    "delay",
+    "nonlinear",
+    "tables",
+    "containers",
+    "data_source",
+    "rotations",
+    "physics",
+    "custom",
+    "expression",
+    "linear_system",
+    "pid",
+    "lqr",
+    "state_estimators",
+    "mpc",
+    "nmpc",
+)
+
+__all__: list[str] = []
+for _name in _MODULES:
+    _module = importlib.import_module(f"{__name__}.{_name}")
+    for _attr in _module.__all__:
+        globals()[_attr] = getattr(_module, _attr)
+        __all__.append(_attr)
+
+from .catalog import catalog, categories, get_block  # noqa: E402
+
+__all__ += ["catalog", "categories", "get_block"]
+del _name, _module, _attr, importlib

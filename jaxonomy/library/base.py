@@ -1,0 +1,45 @@
+"""Generic block shapes that most library blocks are made from."""
+
+from __future__ import annotations
+
+from typing import Any, Callable
+
+from ..framework.leaf_system import LeafSystem
+
+__all__ = ["FeedthroughBlock", "SourceBlock", "ReduceBlock"]
+
+
+class FeedthroughBlock(LeafSystem):
+    """One input, one output: `y = func(u, **params)` (direct feedthrough)."""
+
+    def __init__(self, func: Callable, parameters: dict[str, Any] | None = None, **kwargs):
+        super().__init__(**kwargs)
+        for name, value in (parameters or {}).items():
+            self.declare_dynamic_parameter(name, value)
+        self.declare_input_port()
+        self._func = func
+        self.declare_output_port(lambda time, state, u, **params: func(u, **params), requires_inputs=True)
+
+
+class SourceBlock(LeafSystem):
+    """No input, one output: `y = func(t, **params)`."""
+
+    def __init__(self, func: Callable, parameters: dict[str, Any] | None = None, **kwargs):
+        super().__init__(**kwargs)
+        for name, value in (parameters or {}).items():
+            self.declare_dynamic_parameter(name, value)
+        self._func = func
+        self.declare_output_port(lambda time, state, **params: func(time, **params), requires_inputs=False)
+
+
+class ReduceBlock(LeafSystem):
+    """`n_in` inputs, one output: `y = op(tuple_of_inputs, **params)`."""
+
+    def __init__(self, n_in: int, op: Callable, parameters: dict[str, Any] | None = None, **kwargs):
+        super().__init__(**kwargs)
+        for name, value in (parameters or {}).items():
+            self.declare_dynamic_parameter(name, value)
+        for _ in range(int(n_in)):
+            self.declare_input_port()
+        self._op = op
+        self.declare_output_port(lambda time, state, *inputs, **params: op(inputs, **params), requires_inputs=True)

@@ -1,0 +1,3 @@
+"""containers blocks (being written)."""
+
+__all__: list[str] = []

@@ -1,0 +1,3 @@
+"""custom blocks (being written)."""
+
+__all__: list[str] = []

@@ -1,0 +1,3 @@
+"""data_source blocks (being written)."""
+
+__all__: list[str] = []

@@ -1,0 +1,3 @@
+"""delay blocks (being written)."""
+
+__all__: list[str] = []

@@ -1,0 +1,3 @@
+"""discrete blocks (being written)."""
+
+__all__: list[str] = []

@@ -1,0 +1,3 @@
+"""expression blocks (being written)."""
+
+__all__: list[str] = []

@@ -1,0 +1,3 @@
+"""integrators blocks (being written)."""
+
+__all__: list[str] = []

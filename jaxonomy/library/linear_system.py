@@ -1,0 +1,3 @@
+"""linear_system blocks (being written)."""
+
+__all__: list[str] = []

@@ -1,0 +1,3 @@
+"""logic blocks (being written)."""
+
+__all__: list[str] = []

@@ -1,0 +1,3 @@
+"""lqr blocks (being written)."""
+
+__all__: list[str] = []

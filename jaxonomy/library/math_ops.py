@@ -1,0 +1,3 @@
+"""math_ops blocks (being written)."""
+
+__all__: list[str] = []

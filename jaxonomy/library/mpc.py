@@ -1,0 +1,3 @@
+"""mpc blocks (being written)."""
+
+__all__: list[str] = []

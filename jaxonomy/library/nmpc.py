@@ -1,0 +1,3 @@
+"""nmpc blocks (being written)."""
+
+__all__: list[str] = []

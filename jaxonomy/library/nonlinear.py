@@ -1,0 +1,3 @@
+"""nonlinear blocks (being written)."""
+
+__all__: list[str] = []

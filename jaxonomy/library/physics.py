@@ -1,0 +1,3 @@
+"""physics blocks (being written)."""
+
+__all__: list[str] = []

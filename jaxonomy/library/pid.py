@@ -1,0 +1,3 @@
+"""pid blocks (being written)."""
+
+__all__: list[str] = []

@@ -1,0 +1,3 @@
+"""random blocks (being written)."""
+
+__all__: list[str] = []

@@ -1,0 +1,3 @@
+"""rotations blocks (being written)."""
+
+__all__: list[str] = []

@@ -1,0 +1,3 @@
+"""routing blocks (being written)."""
+
+__all__: list[str] = []

@@ -1,0 +1,3 @@
+"""state_estimators blocks (being written)."""
+
+__all__: list[str] = []

@@ -1,0 +1,3 @@
+"""tables blocks (being written)."""
+
+__all__: list[str] = []
