@@ -1,0 +1,3 @@
+"""Example systems (being written)."""
+
+__all__: list[str] = []
