@@ -275,6 +275,8 @@ class HybridLoop:
             def event(c):
                 return self._locate_and_apply(c, h, res.dense, params, ext, lo, hi, w_ref)
 
+            if not self.codes.size:
+                return plain(c)
             return jax.lax.cond(trig_any, event, plain, c)
 
         c = jax.lax.cond(accepted & ~res.failed, take, rejected, c)

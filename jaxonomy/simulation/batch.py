@@ -1,0 +1,181 @@
+"""`simulate_batch`: many runs of one diagram in one compiled, vmapped program."""
+
+from __future__ import annotations
+
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ..framework.errors import BufferFullError, ParameterError, SimulationError
+from ..framework.plan import get_plan
+from .hybrid_loop import Status
+from .options import SimulatorOptions
+from .simulator import _resolve_recorded, get_program, prepare_inputs
+
+__all__ = ["simulate_batch", "BatchSimulationResults"]
+
+_STATUS_NAMES = {
+    Status.MAX_STEPS: "step budget (max_steps) exhausted",
+    Status.MAX_MAJOR: "max_major_steps exhausted",
+    Status.NONFINITE: "non-finite state",
+    Status.STEP_TOO_SMALL: "step size underflow",
+    Status.ZENO: "Zeno behaviour",
+}
+
+
+class BatchSimulationResults(NamedTuple):
+    """Outputs of a batch: `outputs[name]` has shape (N, T, ...) on the common grid `time` (T,).
+
+    Each run is recorded at its own solver steps and resampled linearly onto
+    `time` (the first run's grid unless `time_grid` was given).
+    `final_states` holds each leaf's final state, batched along axis 0.
+    """
+
+    time: np.ndarray
+    outputs: dict
+    final_time: np.ndarray
+    final_states: Any
+    num_samples: np.ndarray
+    used_vmap: bool = True
+
+    def mean(self, signal: str) -> np.ndarray:
+        return self.outputs[signal].mean(axis=0)
+
+    def std(self, signal: str) -> np.ndarray:
+        return self.outputs[signal].std(axis=0)
+
+    def percentile(self, signal: str, q) -> np.ndarray:
+        return np.percentile(self.outputs[signal], q, axis=0)
+
+
+def _batch_size(param_batches: dict, initial_states: dict) -> int:
+    sizes = {k: int(np.shape(v)[0]) for k, v in {**param_batches, **initial_states}.items() if np.ndim(v) > 0}
+    if not sizes:
+        raise ParameterError("simulate_batch needs at least one batched array in param_batches or initial_states")
+    if len(set(sizes.values())) != 1:
+        raise ParameterError(f"simulate_batch: the leading batch sizes differ: {sizes}; give every array the same N")
+    return next(iter(sizes.values()))
+
+
+def simulate_batch(
+    diagram,
+    t_span,
+    param_batches: dict[str, Any] | None = None,
+    options: SimulatorOptions | None = None,
+    recorded_signals: dict | None = None,
+    initial_states: dict[str, Any] | None = None,
+    time_grid: Any = None,
+    results_options=None,
+) -> BatchSimulationResults:
+    """Simulate `diagram` once per batch member, all members in one `jax.vmap`.
+
+    - `param_batches`: `{"block.param": array of shape (N, ...)}` (dot paths as
+      in `Diagram.list_parameters`).
+    - `initial_states`: `{"block": array (N, ...)}` replaces that block's
+      continuous initial state per member.
+    - `time_grid`: optional common output grid; default: the first run's.
+
+    Raises `ParameterError` for unknown paths or mismatched sizes and
+    `SimulationError` naming the members whose run failed (budget, NaN, ...).
+    """
+    options = options or SimulatorOptions()
+    param_batches = dict(param_batches or {})
+    initial_states = dict(initial_states or {})
+    if not recorded_signals:
+        raise ParameterError("simulate_batch needs recorded_signals={name: port}: the batch returns time series")
+    n = _batch_size(param_batches, initial_states)
+    context = diagram.create_context()
+    plan, t0, tf, states, params, ext = prepare_inputs(diagram, context, t_span)
+    names, ports = _resolve_recorded(plan, recorded_signals)
+
+    param_slots, batched_params = [], []
+    for path, values in param_batches.items():
+        leaf, pname = diagram.resolve_parameter_path(path) if hasattr(diagram, "resolve_parameter_path") else (
+            diagram, path.rpartition(".")[2])
+        i = plan.index[leaf.system_id]
+        ref = params[i][pname]
+        arr = jnp.asarray(np.asarray(values, dtype=np.asarray(ref).dtype))
+        if arr.shape[1:] != jnp.shape(ref):
+            raise ParameterError(
+                f"simulate_batch: '{path}' has shape {jnp.shape(ref)} per member, got {arr.shape[1:]} after the batch axis"
+            )
+        param_slots.append((i, pname))
+        batched_params.append(arr)
+    state_slots, batched_states = [], []
+    for block_name, values in initial_states.items():
+        leaf = diagram.find_system_with_path(block_name) if hasattr(diagram, "find_system_with_path") else diagram
+        i = plan.index[leaf.system_id]
+        ref = states[i].continuous_state
+        if ref is None:
+            raise ParameterError(f"simulate_batch: block '{block_name}' has no continuous state to batch")
+        arr = jnp.asarray(np.asarray(values, dtype=float))
+        if arr.shape[1:] != jnp.shape(ref):
+            raise ParameterError(
+                f"simulate_batch: initial state of '{block_name}' has shape {jnp.shape(ref)}, got {arr.shape[1:]}"
+            )
+        state_slots.append(i)
+        batched_states.append(arr)
+
+    rows = options.buffer_length or 1024
+    for _ in range(8):
+        program = get_program(diagram, plan, states, params, options.replace(buffer_length=rows), ports, "forward")
+        runner = _runner(program, tuple(param_slots), tuple(state_slots))
+        out = runner(t0, tf, states, params, ext, tuple(batched_params), tuple(batched_states))
+        status = np.asarray(out["status"])
+        if not np.any(status == Status.BUFFER_FULL):
+            break
+        rows *= 4
+    else:  # pragma: no cover - needs an absurd number of samples
+        raise BufferFullError("simulate_batch: runs need more than %d recorded rows; split the batch" % rows)
+    failed = np.nonzero((status != Status.DONE) & (status != Status.TERMINAL))[0]
+    if failed.size:
+        detail = ", ".join(f"member {k}: {_STATUS_NAMES.get(int(status[k]), int(status[k]))}" for k in failed[:10])
+        raise SimulationError(
+            f"simulate_batch: {failed.size} of {n} runs did not reach t_end ({detail}); "
+            "adjust their parameters or raise SimulatorOptions(max_steps=...)"
+        )
+    counts = np.asarray(out["idx"])
+    buf_t = np.asarray(out["time"])
+    grid = np.asarray(time_grid, dtype=float) if time_grid is not None else buf_t[0, : counts[0]]
+    outputs = {}
+    for j, name in enumerate(names):
+        buf = np.asarray(out["signals"][j])
+        res = np.empty((n, grid.size) + buf.shape[2:], dtype=np.result_type(buf.dtype, np.float64))
+        for k in range(n):
+            tk, yk = buf_t[k, : counts[k]], buf[k, : counts[k]]
+            flat = yk.reshape(counts[k], -1)
+            cols = [np.interp(grid, tk, flat[:, c]) for c in range(flat.shape[1])]
+            res[k] = np.stack(cols, axis=-1).reshape((grid.size,) + buf.shape[2:])
+        outputs[name] = res
+    return BatchSimulationResults(time=grid, outputs=outputs, final_time=np.asarray(out["t"]),
+                                  final_states=out["states"], num_samples=counts)
+
+
+def _runner(program, param_slots: tuple, state_slots: tuple):
+    key = ("batch_runner", param_slots, state_slots)
+    fn = program.__dict__.get(key)
+    if fn is not None:
+        return fn
+    loop = program.loop
+
+    def one(t0, tf, states, params, ext, pvals, svals):
+        params = list(dict(p) for p in params)
+        for (i, name), value in zip(param_slots, pvals):
+            params[i][name] = value
+        states = list(states)
+        for i, value in zip(state_slots, svals):
+            states[i] = states[i].with_continuous_state(value)
+        carry = program.run_traced(t0, tf, tuple(states), tuple(params), ext)
+        return {"time": carry.buf_t[: loop.B], "signals": tuple(b[: loop.B] for b in carry.buf_y),
+                "idx": carry.idx, "status": carry.status, "t": carry.t,
+                "states": loop.join(carry.xc, carry.rest)}
+
+    def batched(t0, tf, states, params, ext, pvals, svals):
+        program.trace_count += 1
+        return jax.vmap(one, in_axes=(None, None, None, None, None, 0, 0))(t0, tf, states, params, ext, pvals, svals)
+
+    fn = jax.jit(batched)
+    program.__dict__[key] = fn
+    return fn
