@@ -153,12 +153,17 @@ class HybridLoop:
         return jnp.where(tick >= NEVER, jnp.inf, t0 + tick.astype(jnp.float64) / self.schedule.denominator)
 
     # -- init -----------------------------------------------------------------------
+    def _initial_h(self, f, t0, xc, aux):
+        if hasattr(self.solver, "initial_h"):
+            return self.solver.initial_h(f, t0, xc, aux, self.tol)
+        return initial_step(f, t0, xc, aux, self.solver.order, self.tol)
+
     def init(self, t0, tf, states, params, ext) -> Carry:
         xc, rest = self.split(states)
         f = self.rhs(params, ext, rest)
         aux = self.solver.init(f, t0, xc)
         if self.solver.adaptive:
-            h = initial_step(f, t0, xc, aux, self.solver.order, self.tol)
+            h = self._initial_h(f, t0, xc, aux)
         else:
             h = jnp.asarray(self.solver.step_size, jnp.float64)
         h = jax.lax.stop_gradient(jnp.minimum(h, jnp.maximum(tf - t0, 1e-300)))
@@ -245,7 +250,8 @@ class HybridLoop:
         status = jnp.where(res.failed, Status.NONFINITE, jnp.where(too_small, Status.STEP_TOO_SMALL, c.status))
 
         def rejected(c):
-            return c._replace(h=jnp.where(snap, jnp.minimum(h_next, span), h_next), n_rejected=c.n_rejected + 1)
+            return c._replace(h=jnp.where(snap, jnp.minimum(h_next, span), h_next), aux=res.aux,
+                              n_rejected=c.n_rejected + 1)
 
         def take(c):
             x1_states = self.join(res.x1, c.rest)
@@ -353,7 +359,7 @@ class HybridLoop:
         # Restart the step size: the dynamics after a reset can differ completely.
         h = c.h
         if self.solver.adaptive:
-            h = jax.lax.stop_gradient(jnp.minimum(h, initial_step(f, t_event, xc, aux, self.solver.order, self.tol)))
+            h = jax.lax.stop_gradient(jnp.minimum(h, self._initial_h(f, t_event, xc, aux)))
         c = c._replace(t=t_event, xc=xc, rest=rest, aux=aux, w0=w_after, h=h, n_major=c.n_major + 1,
                        event_counts=c.event_counts + trig.astype(jnp.int64), zeno_count=zeno_count,
                        t_last_event=t_event, status=status)

@@ -52,7 +52,7 @@ class Dopri5:
         ydiff = x1 - x
         bspl = h * ks[0] - ydiff
         dense = (x, ydiff, bspl, ydiff - h * ks[6] - bspl, h * sum(d * k for d, k in zip(_D, ks) if d != 0.0))
-        return StepResult(accepted, x1, h_next, dense, ks[6], failed)
+        return StepResult(accepted, x1, h_next, dense, jnp.where(accepted, ks[6], k1), failed)
 
     @staticmethod
     def interpolate(dense, theta):

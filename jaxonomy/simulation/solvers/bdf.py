@@ -1,0 +1,216 @@
+"""Variable-order BDF (orders 1-5, numerical differentiation formulas) with a
+constant mass matrix, for stiff ODEs and semi-explicit index-1 DAEs.
+
+The method is the quasi-constant step-size NDF of Shampine & Reichelt, "The
+MATLAB ODE Suite" (SIAM J. Sci. Comput. 18, 1997): the solution history is a
+backward-difference array `D`, rescaled when the step changes; each step solves
+`M (psi + d) = c f(t, y_pred + d)` by a simplified Newton iteration with the
+iteration matrix `M - c J`. The Jacobian is exact (`jax.jacfwd`) and reused
+across steps until Newton fails to converge. With `M` singular, rows of zeros
+are algebraic equations `0 = g(y)`.
+
+One `attempt` is one try of one step, so the hybrid loop can stop it at
+events like any other solver.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import jax.scipy.linalg as jsl
+import numpy as np
+
+from .base import StepResult, Tolerances, error_norm, initial_step
+
+__all__ = ["BDF"]
+
+MAX_ORDER = 5
+NEWTON_MAXITER = 4
+MIN_FACTOR = 0.2
+MAX_FACTOR = 10.0
+
+_KAPPA = np.array([0.0, -0.1850, -1 / 9, -0.0823, -0.0415, 0.0])
+_GAMMA = np.concatenate([[0.0], np.cumsum(1.0 / np.arange(1, MAX_ORDER + 1))])
+_ALPHA = (1 - _KAPPA) * _GAMMA
+_ERROR_CONST = _KAPPA * _GAMMA + 1.0 / np.arange(1, MAX_ORDER + 2)
+
+
+class BDFState(NamedTuple):
+    D: jax.Array  # (MAX_ORDER + 3, n) differences, scaled to step h_D
+    order: jax.Array
+    h_D: jax.Array
+    n_equal: jax.Array
+    J: jax.Array
+    jac_current: jax.Array
+    f0: jax.Array  # derivative at the (re)start, for the initial step size
+
+
+def _rescale_matrix(order, factor):
+    """R(order, factor) @ U, embedded in a 6x6 identity outside the active block."""
+    size = MAX_ORDER + 1
+    i = jnp.arange(1, size)[:, None].astype(jnp.float64)
+    j = jnp.arange(1, size)[None, :].astype(jnp.float64)
+
+    def r(fac):
+        m = jnp.zeros((size, size))
+        m = m.at[1:, 1:].set((i - 1 - fac * j) / i)
+        m = m.at[0].set(1.0)
+        return jnp.cumprod(m, axis=0)
+
+    ru = r(factor) @ r(1.0)
+    idx = jnp.arange(size)
+    active = (idx[:, None] <= order) & (idx[None, :] <= order)
+    return jnp.where(active, ru, jnp.eye(size))
+
+
+def _change_D(D, order, factor):
+    ru = _rescale_matrix(order, factor)
+    head = ru.T @ D[: MAX_ORDER + 1]
+    return D.at[: MAX_ORDER + 1].set(head)
+
+
+class BDF:
+    name = "bdf"
+    order = 5
+    adaptive = True
+    fsal = False
+
+    def __init__(self, mass_matrix=None):
+        self.mass = None if mass_matrix is None else np.asarray(mass_matrix, dtype=float)
+
+    def _M(self, n):
+        return jnp.eye(n) if self.mass is None else jnp.asarray(self.mass)
+
+    def init(self, rhs, t0, x0):
+        n = x0.shape[0]
+        f0 = rhs(t0, x0)
+        if self.mass is not None:
+            # Consistent derivative of the differential part; algebraic rows get 0.
+            f0 = jnp.asarray(np.linalg.pinv(self.mass)) @ f0
+        D = jnp.zeros((MAX_ORDER + 3, n)).at[0].set(x0).at[1].set(f0)  # scaled to h = 1
+        J = jax.jacfwd(lambda y: rhs(t0, y))(x0) if n else jnp.zeros((0, 0))
+        return BDFState(D=D, order=jnp.asarray(1), h_D=jnp.asarray(1.0), n_equal=jnp.asarray(0), J=J,
+                        jac_current=jnp.asarray(True), f0=f0)
+
+    def initial_h(self, rhs, t0, x0, aux: BDFState, tol: Tolerances):
+        return initial_step(rhs, t0, x0, aux.f0, 1, tol)
+
+    def attempt(self, rhs, t, x, h, s: BDFState, tol: Tolerances) -> StepResult:
+        n = x.shape[0]
+        M = self._M(n)
+        order = s.order
+        # Bring the difference array to the step size asked for.
+        rescale = h != s.h_D
+        D = jnp.where(rescale, _change_D(s.D, order, h / s.h_D), s.D)
+        n_equal = jnp.where(rescale, 0, s.n_equal)
+        t_new = t + h
+        mask = (jnp.arange(MAX_ORDER + 3) <= order)[:, None]
+        y_pred = jnp.sum(jnp.where(mask, D, 0.0), axis=0)
+        scale = tol.atol + tol.rtol * jnp.abs(y_pred)
+        gamma = jnp.asarray(_GAMMA)
+        alpha = jnp.asarray(_ALPHA)[order]
+        kmask = (jnp.arange(1, MAX_ORDER + 3) <= order)
+        psi = jnp.sum(jnp.where(kmask[:, None], D[1:] * jnp.concatenate([gamma[1:], jnp.zeros(2)])[:, None], 0.0),
+                      axis=0) / alpha
+        c = h / alpha
+        newton_tol = max(10 * np.finfo(float).eps / tol.rtol, min(0.03, tol.rtol ** 0.5))
+
+        def newton(J):
+            lu = jsl.lu_factor(M - c * J)
+
+            def body(k, carry):
+                y, d, dy_norm_old, done, converged, n_iter = carry
+                f = rhs(t_new, y)
+                finite = jnp.all(jnp.isfinite(f))
+                dy = jsl.lu_solve(lu, c * f - M @ (psi + d))
+                dy_norm = jnp.sqrt(jnp.mean((dy / scale) ** 2))
+                rate = jnp.where(dy_norm_old > 0, dy_norm / jnp.where(dy_norm_old > 0, dy_norm_old, 1.0), jnp.nan)
+                has_rate = dy_norm_old > 0
+                diverging = has_rate & ((rate >= 1) | (rate ** (NEWTON_MAXITER - k) / (1 - rate) * dy_norm
+                                                        > newton_tol))
+                stop = done | ~finite | diverging
+                y_n = jnp.where(stop, y, y + dy)
+                d_n = jnp.where(stop, d, d + dy)
+                conv = ~stop & ((dy_norm == 0) | (has_rate & (rate / (1 - rate) * dy_norm < newton_tol)))
+                return (y_n, d_n, jnp.where(stop, dy_norm_old, dy_norm), stop | conv, converged | conv,
+                        jnp.where(done, n_iter, k + 1))
+
+            init = (y_pred, jnp.zeros_like(y_pred), jnp.asarray(-1.0), jnp.asarray(False), jnp.asarray(False),
+                    jnp.asarray(0))
+            y, d, _, _, converged, n_iter = jax.lax.fori_loop(0, NEWTON_MAXITER, body, init)
+            return converged, n_iter, y, d
+
+        converged, n_iter, y_new, d = newton(s.J)
+
+        def retry(_):
+            J_new = jax.jacfwd(lambda y: rhs(t_new, y))(y_pred)
+            conv2, n2, y2, d2 = newton(J_new)
+            return conv2, n2, y2, d2, J_new, jnp.asarray(True)
+
+        def keep(_):
+            return converged, n_iter, y_new, d, s.J, s.jac_current
+
+        converged, n_iter, y_new, d, J, jac_current = jax.lax.cond(
+            ~converged & ~s.jac_current, retry, keep, None)
+
+        safety = 0.9 * (2 * NEWTON_MAXITER + 1) / (2 * NEWTON_MAXITER + n_iter)
+        err_const = jnp.asarray(_ERROR_CONST)
+        en = error_norm(err_const[order] * d, y_new, y_new, tol)
+        en = jnp.where(converged, en, jnp.inf)
+        accepted = converged & (en <= 1.0)
+        failed = converged & ~jnp.isfinite(en)
+
+        # Rejected: shrink (halve when Newton failed).
+        reject_factor = jnp.where(converged, jnp.maximum(MIN_FACTOR, safety * en ** (-1.0 / (order + 1))), 0.5)
+        D_rej = _change_D(D, order, reject_factor)
+        h_rej = h * reject_factor
+
+        # Accepted: update the differences.
+        D_acc = D.at[order + 2].set(d - D[order + 1]).at[order + 1].set(d)
+
+        def accumulate(i, Dc):
+            k = MAX_ORDER - i  # from MAX_ORDER down to 0
+            return jnp.where(k <= order, Dc.at[k].add(Dc[k + 1]), Dc)
+
+        D_acc = jax.lax.fori_loop(0, MAX_ORDER + 1, accumulate, D_acc)
+        n_equal_acc = n_equal + 1
+        scale_new = tol.atol + tol.rtol * jnp.abs(y_new)
+        # Order selection after order + 1 steps of equal size.
+        e_m = jnp.where(order > 1, jnp.sqrt(jnp.mean((err_const[order - 1] * D_acc[order] / scale_new) ** 2)),
+                        jnp.inf)
+        e_p = jnp.where(order < MAX_ORDER,
+                        jnp.sqrt(jnp.mean((err_const[jnp.minimum(order + 1, MAX_ORDER)]
+                                           * D_acc[jnp.minimum(order + 2, MAX_ORDER + 2)] / scale_new) ** 2)),
+                        jnp.inf)
+        norms = jnp.stack([e_m, en, e_p])
+        expo = -1.0 / (order + jnp.arange(3))
+        factors = jnp.where(norms == 0, MAX_FACTOR, jnp.power(jnp.maximum(norms, 1e-300), expo))
+        factors = jnp.where(jnp.isfinite(norms), factors, 0.0)
+        change = n_equal_acc >= order + 1
+        delta = jnp.argmax(factors) - 1
+        new_order = jnp.where(change, jnp.clip(order + delta, 1, MAX_ORDER), order)
+        grow = jnp.minimum(MAX_FACTOR, safety * jnp.max(factors))
+        h_acc = jnp.where(change, h * grow, h)
+        n_equal_acc = jnp.where(change, 0, n_equal_acc)
+        D_acc = jnp.where(change, _change_D(D_acc, new_order, grow), D_acc)
+
+        D_out = jnp.where(accepted, D_acc, D_rej)
+        h_next = jnp.where(accepted, h_acc, h_rej)
+        aux = BDFState(
+            D=D_out, order=jnp.where(accepted, new_order, order), h_D=h_next,
+            n_equal=jnp.where(accepted, n_equal_acc, 0), J=J,
+            jac_current=jnp.where(accepted, False, jac_current), f0=s.f0,
+        )
+        dense = (D_acc, order, h)
+        return StepResult(accepted, y_new, h_next, dense, aux, failed)
+
+    @staticmethod
+    def interpolate(dense, theta):
+        D, order, h = dense
+        k = jnp.arange(MAX_ORDER)
+        x = (theta - 1 + k) / (1 + k)
+        x = jnp.where(k < order, x, 0.0)
+        p = jnp.cumprod(x)
+        return D[0] + p @ D[1: MAX_ORDER + 1]
