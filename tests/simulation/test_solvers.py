@@ -1,0 +1,154 @@
+"""Solvers: order of convergence, non-stiff accuracy, stiff problems against SciPy Radau, DAEs."""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+import jaxonomy as jx
+
+
+class Oscillator(jx.LeafSystem):
+    """x'' = -w^2 x, x(0)=1, x'(0)=0: x = cos(w t)."""
+
+    def __init__(self, w=2.0, **kwargs):
+        super().__init__(**kwargs)
+        self.declare_dynamic_parameter("w", w)
+        self.declare_continuous_state(default_value=jnp.array([1.0, 0.0]), ode=self._ode)
+        self.declare_continuous_state_output()
+
+    def _ode(self, time, state, w):
+        x, v = state.continuous_state
+        return jnp.array([v, -(w**2) * x])
+
+
+class Robertson(jx.LeafSystem):
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self.declare_continuous_state(default_value=jnp.array([1.0, 0.0, 0.0]), ode=self._ode)
+
+    def _ode(self, time, state):
+        y1, y2, y3 = state.continuous_state
+        return jnp.array([-0.04 * y1 + 1e4 * y2 * y3, 0.04 * y1 - 1e4 * y2 * y3 - 3e7 * y2**2, 3e7 * y2**2])
+
+
+class StiffVanDerPol(jx.LeafSystem):
+    def __init__(self, mu=1000.0, **kwargs):
+        super().__init__(**kwargs)
+        self.declare_dynamic_parameter("mu", mu)
+        self.declare_continuous_state(default_value=jnp.array([2.0, 0.0]), ode=self._ode)
+
+    def _ode(self, time, state, mu):
+        x, v = state.continuous_state
+        return jnp.array([v, mu * (1 - x * x) * v - x])
+
+
+def _final_error(method: str, h: float) -> float:
+    osc = Oscillator()
+    # A huge tolerance lets the step cap alone set the step: a fixed-step run.
+    opts = jx.SimulatorOptions(ode_solver_method=method, max_minor_step_size=h, rtol=1e3, atol=1e3)
+    res = jx.simulate(osc, osc.create_context(), (0.0, 2.0), options=opts)
+    return float(abs(res.context.continuous_state[0] - np.cos(4.0)))
+
+
+@pytest.mark.parametrize("method, order", [("rk4", 4), ("dopri5", 5)])
+def test_order_of_convergence(method, order):
+    errors = [_final_error(method, h) for h in (0.1, 0.05, 0.025)]
+    rates = np.log2(np.array(errors[:-1]) / np.array(errors[1:]))
+    assert np.all(np.abs(rates - order) < 0.35), rates
+
+
+@pytest.mark.parametrize("method", ["dopri5", "bdf"])
+def test_tolerance_controls_error(method):
+    osc = Oscillator()
+    errs = []
+    for rtol in (1e-5, 1e-8):
+        opts = jx.SimulatorOptions(ode_solver_method=method, rtol=rtol, atol=rtol)
+        res = jx.simulate(osc, osc.create_context(), (0.0, 10.0), options=opts)
+        errs.append(abs(float(res.context.continuous_state[0]) - np.cos(20.0)))
+    assert errs[1] < errs[0] / 50
+    assert errs[1] < 1e-5
+
+
+def test_exponential_decay_nonstiff():
+    class Decay(jx.LeafSystem):
+        def __init__(self, **kwargs):
+            super().__init__(**kwargs)
+            self.declare_dynamic_parameter("k", 1.5)
+            self.declare_continuous_state(default_value=jnp.array([1.0, 2.0, 3.0]), ode=self._ode)
+
+        def _ode(self, time, state, k):
+            return -k * state.continuous_state
+
+    blk = Decay()
+    res = jx.simulate(blk, blk.create_context(), (0.0, 3.0), options=jx.SimulatorOptions(rtol=1e-10, atol=1e-12))
+    np.testing.assert_allclose(res.context.continuous_state, np.array([1, 2, 3]) * np.exp(-4.5), rtol=1e-9)
+
+
+def _radau(f, y0, tf):
+    return solve_ivp(f, (0, tf), y0, method="Radau", rtol=1e-10, atol=1e-14).y[:, -1]
+
+
+def test_robertson_against_radau():
+    def f(t, y):
+        return [-0.04 * y[0] + 1e4 * y[1] * y[2], 0.04 * y[0] - 1e4 * y[1] * y[2] - 3e7 * y[1] ** 2, 3e7 * y[1] ** 2]
+
+    ref = _radau(f, [1.0, 0.0, 0.0], 1e5)
+    blk = Robertson()
+    opts = jx.SimulatorOptions(ode_solver_method="bdf", rtol=1e-8, atol=1e-12)
+    res = jx.simulate(blk, blk.create_context(), (0.0, 1e5), options=opts)
+    np.testing.assert_allclose(res.context.continuous_state, ref, rtol=1e-5)
+    assert res.stats.accepted_steps < 2000
+
+
+def test_stiff_van_der_pol_against_radau():
+    ref = solve_ivp(lambda t, y: [y[1], 1000 * (1 - y[0] ** 2) * y[1] - y[0]], (0, 3000), [2.0, 0.0],
+                    method="Radau", rtol=1e-10, atol=1e-10).y[:, -1]
+    blk = StiffVanDerPol()
+    opts = jx.SimulatorOptions(ode_solver_method="stiff", rtol=1e-8, atol=1e-8)
+    res = jx.simulate(blk, blk.create_context(), (0.0, 3000.0), options=opts)
+    np.testing.assert_allclose(res.context.continuous_state, ref, rtol=1e-4, atol=1e-6)
+
+
+def test_mass_matrix_dae_uses_bdf():
+    """x' = z, 0 = z + x (an index-1 DAE): x = exp(-t), z = -x."""
+
+    class DAE(jx.LeafSystem):
+        def __init__(self, **kwargs):
+            super().__init__(**kwargs)
+            self.declare_continuous_state(default_value=jnp.array([1.0, -1.0]), ode=self._rhs,
+                                          mass_matrix=jnp.array([1.0, 0.0]))
+            self.declare_continuous_state_output()
+
+        def _rhs(self, time, state):
+            x, z = state.continuous_state
+            return jnp.array([z, z + x])
+
+    blk = DAE()
+    assert blk.has_mass_matrix
+    res = jx.simulate(blk, blk.create_context(), (0.0, 2.0), options=jx.SimulatorOptions(rtol=1e-8, atol=1e-10),
+                      recorded_signals={"x": blk.output_ports[0]})
+    x, z = np.asarray(res.context.continuous_state)
+    np.testing.assert_allclose([x, z], [np.exp(-2.0), -np.exp(-2.0)], rtol=1e-6)
+    np.testing.assert_allclose(res.outputs["x"][:, 0], np.exp(-res.time), rtol=1e-5)
+    with pytest.raises(jx.JaxonomyError, match="mass matrix"):
+        jx.simulate(blk, blk.create_context(), (0.0, 1.0), options=jx.SimulatorOptions(ode_solver_method="dopri5"))
+
+
+def test_dense_output_locates_events_to_1e9():
+    """A guard on x = cos(2t) crossing zero at t = pi/4 + k pi/2."""
+
+    class Osc(Oscillator):
+        def __init__(self, **kwargs):
+            super().__init__(**kwargs)
+            self.declare_zero_crossing(lambda t, s, **p: s.continuous_state[0], direction="crosses_zero")
+
+    blk = Osc()
+    res = jx.simulate(blk, blk.create_context(), (0.0, 5.0), options=jx.SimulatorOptions(rtol=1e-10, atol=1e-12),
+                      recorded_signals={"x": blk.output_ports[0]})
+    t = res.time
+    found = t[1:][np.diff(t) == 0]
+    expected = np.pi / 4 + np.arange(3) * np.pi / 2  # crossings before t = 5
+    np.testing.assert_allclose(found, expected, atol=1e-9, rtol=0)
