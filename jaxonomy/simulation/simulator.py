@@ -37,7 +37,7 @@ from .hybrid_loop import HybridLoop, Status
 from .options import SimulatorOptions, resolve_solver_name
 from .results import SimulationResults, SimulationStats
 
-__all__ = ["simulate", "Program", "get_program", "prepare_inputs"]
+__all__ = ["simulate", "Program", "compile_count", "get_program", "prepare_inputs"]
 
 _DEFAULT_CHUNK_ROWS = 2048
 _DEFAULT_TRACED_ROWS = 2048
@@ -298,18 +298,31 @@ def _error_if_failed(program: Program, carry):
     failed = (carry.status != Status.DONE) & (carry.status != Status.TERMINAL)
     codes = sorted(_TRACED_MESSAGES)
     index = jnp.argmax(jnp.asarray(codes) == carry.status)
-    t = eqx.branched_error_if(carry.t, failed, index, [f"jaxonomy.simulate: {_TRACED_MESSAGES[c]}" for c in codes])
-    return carry._replace(t=t)
+    # Attach the check to everything the caller may use, so dead-code elimination keeps it.
+    guarded = (carry.t, carry.xc, carry.rest, carry.buf_t, carry.buf_y)
+    t, xc, rest, buf_t, buf_y = eqx.branched_error_if(
+        guarded, failed, index, [f"jaxonomy.simulate: {_TRACED_MESSAGES[c]}" for c in codes])
+    return carry._replace(t=t, xc=xc, rest=rest, buf_t=buf_t, buf_y=buf_y)
 
 
-def _nonfinite_blocks(program: Program, plan, carry, params, ext) -> list[str]:
-    states = program.loop.join(carry.xc, carry.rest)
+def _nonfinite_blocks(program: Program, plan, carry, params, ext, t_end: float) -> list[str]:
+    """Blocks whose state or derivative is non-finite somewhere in the failed step."""
+    loop = program.loop
+    xc = np.asarray(carry.xc)
     bad = []
-    derivs = plan.derivatives(carry.t, states, params, ext)
-    for i, leaf in enumerate(plan.leaves):
-        leaves = jax.tree_util.tree_leaves((states[i].continuous_state, states[i].discrete_state, derivs[i]))
-        if any(not np.all(np.isfinite(np.asarray(a))) for a in leaves if np.asarray(a).dtype.kind == "f"):
-            bad.append(f"{type(leaf).__name__} '{plan.paths[i]}'")
+    f0 = np.asarray(loop.rhs(params, ext, carry.rest)(carry.t, carry.xc))
+    for t_probe in np.linspace(float(carry.t), t_end, 9):
+        for x in (xc, xc + (t_probe - float(carry.t)) * f0):
+            states = loop.join(jnp.asarray(x), carry.rest)
+            derivs = plan.derivatives(jnp.asarray(t_probe), states, params, ext)
+            for i, leaf in enumerate(plan.leaves):
+                values = jax.tree_util.tree_leaves((states[i].continuous_state, states[i].discrete_state, derivs[i]))
+                label = f"{type(leaf).__name__} '{plan.paths[i]}'"
+                if label not in bad and any(not np.all(np.isfinite(np.asarray(a))) for a in values
+                                            if np.asarray(a).dtype.kind == "f"):
+                    bad.append(label)
+        if bad:
+            break
     return bad
 
 
@@ -330,11 +343,12 @@ def _raise_for_status(program: Program, plan, status, carry, tf, final_states, p
             "major steps (discrete updates and events) were used up; raise SimulatorOptions(max_major_steps=...)"
         )
     if status == Status.NONFINITE:
-        blocks = _nonfinite_blocks(program, plan, carry, params, ext)
+        t_end = min(tf, t + 4 * float(carry.h))  # the failed attempt was 4x the step now proposed
+        blocks = _nonfinite_blocks(program, plan, carry, params, ext, t_end)
         where = f" in {', '.join(blocks)}" if blocks else ""
         raise SimulationError(
-            f"the state became non-finite (NaN or inf) at t={t:.6g}{where}; check the model's equations and "
-            "parameters near that time"
+            f"the state became non-finite (NaN or inf) in the step from t={t:.6g} to t={t_end:.6g}{where}; "
+            "check the model's equations and parameters near that time"
         )
     if status == Status.STEP_TOO_SMALL:
         raise SimulationError(
@@ -352,3 +366,8 @@ def _raise_for_status(program: Program, plan, status, carry, tf, final_states, p
     if status == Status.BUFFER_FULL:  # pragma: no cover - host mode drains chunks
         raise BufferFullError("the recording buffer is full; raise SimulatorOptions(buffer_length=...)")
     raise SimulationError(f"simulation ended with unexpected status {status}")  # pragma: no cover
+
+
+def compile_count(system) -> int:
+    """How many times programs cached on `system` were traced (each trace is a compilation)."""
+    return sum(p.trace_count for p in system._plan_cache.values() if isinstance(p, Program))

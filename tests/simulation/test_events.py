@@ -1,0 +1,151 @@
+"""Zero-crossing events and periodic updates in the hybrid loop."""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jaxonomy as jx
+from jaxonomy.framework.errors import ZenoError
+
+
+class SineGuard(jx.LeafSystem):
+    """Continuous state x = sin(t) (x' = cos t); counts crossings in its discrete... mode."""
+
+    def __init__(self, direction: str, **kwargs):
+        super().__init__(**kwargs)
+        self.declare_continuous_state(default_value=jnp.array([0.0, 0.0]), ode=self._ode)
+        self.declare_continuous_state_output()
+        # state[1] counts events: each reset adds one.
+        self.declare_zero_crossing(self._guard, self._count, direction=direction)
+
+    def _ode(self, time, state):
+        return jnp.array([jnp.cos(time), 0.0])
+
+    def _guard(self, time, state):
+        return state.continuous_state[0] - 0.5
+
+    def _count(self, time, state):
+        x = state.continuous_state
+        return state.with_continuous_state(x.at[1].add(1.0))
+
+
+def _event_times(direction: str, tf: float = 13.0):
+    blk = SineGuard(direction)
+    res = jx.simulate(blk, blk.create_context(), (0.0, tf), options=jx.SimulatorOptions(rtol=1e-10, atol=1e-12),
+                      recorded_signals={"x": blk.output_ports[0]})
+    t = res.time
+    return t[1:][np.diff(t) == 0], res
+
+
+@pytest.mark.parametrize(
+    "direction, which",
+    [("crosses_zero", "both"), ("positive_then_non_positive", "down"), ("negative_then_non_negative", "up"),
+     ("none", "none")],
+)
+def test_each_direction(direction, which):
+    up = np.array([np.pi / 6 + 2 * np.pi * k for k in range(3)])
+    down = np.array([5 * np.pi / 6 + 2 * np.pi * k for k in range(2)])
+    expected = {"both": np.sort(np.concatenate([up, down])), "up": up, "down": down, "none": np.array([])}[which]
+    expected = expected[expected < 13.0]
+    times, res = _event_times(direction)
+    np.testing.assert_allclose(times, expected, atol=1e-9)
+    assert float(res.context.continuous_state[1]) == len(expected)
+
+
+def test_simultaneous_events_in_two_blocks():
+    builder = jx.DiagramBuilder()
+    a = builder.add(SineGuard("crosses_zero", name="a"))
+    b = builder.add(SineGuard("negative_then_non_negative", name="b"))
+    diagram = builder.build()
+    res = jx.simulate(diagram, diagram.create_context(), (0.0, 3.0),
+                      options=jx.SimulatorOptions(rtol=1e-10, atol=1e-12))
+    # Both blocks cross at pi/6 in the same step; both resets run.
+    assert float(res.context[a.system_id].continuous_state[1]) == 2.0
+    assert float(res.context[b.system_id].continuous_state[1]) == 1.0
+    assert res.stats.event_counts == {"a.zc_0": 2, "b.zc_0": 1}
+
+
+def test_event_right_after_a_discrete_update():
+    """A guard on a discrete state fires at the tick that changes it."""
+
+    class Latch(jx.LeafSystem):
+        def __init__(self, **kwargs):
+            super().__init__(**kwargs)
+            self.declare_discrete_state(default_value=jnp.array(-1.0))
+            self.declare_periodic_update(lambda t, s: jnp.where(t >= 0.35, 1.0, -1.0), period=0.1, offset=0.0)
+            self.declare_continuous_state(default_value=0.0, ode=lambda t, s: 1.0)
+            self.declare_zero_crossing(lambda t, s: s.discrete_state, self._mark,
+                                       direction="negative_then_non_negative")
+            self.declare_output_port(lambda t, s: s.continuous_state, requires_inputs=False)
+
+        def _mark(self, t, s):
+            return s.with_continuous_state(-100.0)
+
+    blk = Latch()
+    res = jx.simulate(blk, blk.create_context(), (0.0, 0.6), recorded_signals={"y": blk.output_ports[0]})
+    # The update at t=0.4 flips the guard; the reset runs at that same time.
+    k = int(np.argmin(res.outputs["y"]))
+    assert abs(res.time[k] - 0.4) < 1e-12
+    np.testing.assert_allclose(res.context.continuous_state, -100.0 + 0.2, atol=1e-9)
+
+
+def test_terminal_event_stops_the_run():
+    class Falling(jx.LeafSystem):
+        def __init__(self, **kwargs):
+            super().__init__(**kwargs)
+            self.declare_continuous_state(default_value=jnp.array([5.0, 0.0]),
+                                          ode=lambda t, s: jnp.array([s.continuous_state[1], -9.81]))
+            self.declare_zero_crossing(lambda t, s: s.continuous_state[0], direction="positive_then_non_positive",
+                                       terminal=True)
+
+    blk = Falling()
+    res = jx.simulate(blk, blk.create_context(), (0.0, 10.0))
+    assert abs(float(res.context.time) - np.sqrt(2 * 5.0 / 9.81)) < 1e-9
+
+
+def test_chattering_model_raises_a_clear_error():
+    class Chatter(jx.LeafSystem):
+        """A ball with restitution 0.5: infinitely many bounces before t ~ 3 s."""
+
+        def __init__(self, **kwargs):
+            super().__init__(**kwargs)
+            self.declare_continuous_state(default_value=jnp.array([1.0, 0.0]),
+                                          ode=lambda t, s: jnp.array([s.continuous_state[1], -9.81]))
+            self.declare_zero_crossing(lambda t, s: s.continuous_state[0],
+                                       lambda t, s: s.with_continuous_state(
+                                           jnp.array([0.0, -0.5 * s.continuous_state[1]])),
+                                       direction="positive_then_non_positive", name="bounce")
+
+    blk = Chatter(name="ball")
+    zeno_time = np.sqrt(2 / 9.81) * (1 + 2 * 0.5 / (1 - 0.5))
+    with pytest.raises(ZenoError, match=r"Zeno behaviour at t=.*event 'bounce' of Chatter 'ball'") as info:
+        jx.simulate(blk, blk.create_context(), (0.0, 10.0))
+    t_err = float(str(info.value).split("t=")[1].split(":")[0])
+    assert abs(t_err - zeno_time) < 1e-6
+
+
+def test_periodic_rates_do_not_drift():
+    class Counter(jx.LeafSystem):
+        def __init__(self, dt, **kwargs):
+            super().__init__(**kwargs)
+            self.declare_discrete_state(default_value=0.0)
+            self.declare_periodic_update(lambda t, s: s.discrete_state + 1.0, period=dt)
+            self.declare_output_port(lambda t, s: s.discrete_state, requires_inputs=False)
+
+    builder = jx.DiagramBuilder()
+    third = builder.add(Counter(1 / 3, name="third"))
+    tenth = builder.add(Counter(0.1, name="tenth"))
+    diagram = builder.build()
+    res = jx.simulate(diagram, diagram.create_context(), (0.0, 1000.0),
+                      recorded_signals={"a": third.output_ports[0], "b": tenth.output_ports[0]})
+    ctx = res.context
+    # Updates at 0, 1/3, ..., 999+2/3 (3000 of them) and 0, 0.1, ..., 999.9 (10000); none at t_end.
+    assert float(ctx[third.system_id].discrete_state) == 3000.0
+    assert float(ctx[tenth.system_id].discrete_state) == 10000.0
+    t = res.time
+    ticks_third = t[1:][(np.diff(t) == 0) & (np.diff(res.outputs["a"]) == 1)]
+    np.testing.assert_allclose(ticks_third, np.arange(3000) / 3, atol=1e-12 * 1000)
+    # Coinciding ticks of the two rates (every 1 s) are one major step, not two.
+    assert res.stats.major_steps == 3000 + 10000 - 1000
