@@ -391,6 +391,8 @@ class ExpressionODE(LeafSystem):
         self._rhs = [parse_expression(eq, names, where=f"{label}, equation for {s}'")
                      for s, eq in zip(states, equations)]
         self._state_names, self._input_names = tuple(states), tuple(inputs)
+        self._constructor_arguments = dict(states=list(states), equations=list(equations), parameters=params,
+                                           inputs=list(inputs), initial_state=initial_state)
         self.declare_static_parameters(states=tuple(states), equations=tuple(equations), inputs=tuple(inputs))
         for name, value in params.items():
             self.declare_dynamic_parameter(name, value)
@@ -450,6 +452,7 @@ class Expression(LeafSystem):
         _check_names(label, {"input": inputs, "parameter": list(params)})
         self._f = parse_expression(expression, set(inputs) | set(params), where=label)
         self._input_names = tuple(inputs)
+        self._constructor_arguments = dict(expression=expression, inputs=list(inputs), parameters=params)
         self.declare_static_parameters(expression=expression, inputs=tuple(inputs))
         for name, value in params.items():
             self.declare_dynamic_parameter(name, value)
