@@ -1,0 +1,523 @@
+"""A system opened at chosen ports, as pure functions `f(x, u)` and `h(x, u)`.
+
+`OpenLoopModel` is what `linearize`, `findop` and the finite-horizon LQR
+work on. It flattens the state of a root system (continuous states, or for a
+purely discrete system the discrete states and the sample-and-hold values
+other blocks read) into a vector `x`, stacks the values of the chosen input
+ports into `u`, and the chosen output ports into `y`:
+
+- continuous: `x' = f(x, u)`, `y = h(x, u)`;
+- discrete (every block updates with one period `dt`): `x[k+1] = f(x[k], u[k])`,
+  `y[k] = h(x[k], u[k])`, where a sample-and-hold output is measured as the
+  value it takes at the tick.
+
+An input port is *opened*: its value is `u` instead of what its connected
+source computes. That is how a loop is broken at a controller's or plant's
+input. Ports can be given as port objects, as strings `"block.path.port"`
+(the port's index or name) or as indices of the root system's own ports.
+
+Evaluation uses the framework's `EvaluationPlan`; nothing here is
+recompiled for new values of states, inputs or parameters.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import warnings
+from typing import Any, Callable, Sequence
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ..framework.errors import BuildError, JaxonomyError, ParameterError
+from ..framework.leaf_system import LeafSystem
+from ..framework.plan import Evaluator, context_arrays, get_plan
+from ..framework.ports import InputPort, OutputPort
+
+__all__ = ["OpenLoopModel", "PortSpec", "open_loop"]
+
+PortSpec = Any  # an InputPort/OutputPort, "block.path.port", or an int index of the root's ports
+
+
+class _OpenLoopEvaluator(Evaluator):
+    """An `Evaluator` where some leaf inputs read given values instead of their sources."""
+
+    def __init__(self, plan, t, states, params, ext, overrides: dict):
+        super().__init__(plan, t, states, params, ext)
+        self.overrides = overrides
+
+    def _source_value(self, i: int, k: int):
+        if (i, k) in self.overrides:
+            return self.overrides[(i, k)]
+        return super()._source_value(i, k)
+
+
+@dataclasses.dataclass(frozen=True)
+class _Packing:
+    """Which leaves of a pytree are float (and so enter the flat vector), and their shapes."""
+
+    treedef: Any
+    float_mask: tuple[bool, ...]
+    shapes: tuple[tuple[int, ...], ...]
+    dtypes: tuple[Any, ...]
+
+    @classmethod
+    def of(cls, tree) -> "_Packing":
+        leaves, treedef = jax.tree_util.tree_flatten(tree)
+        mask = tuple(bool(jnp.issubdtype(jnp.result_type(a), jnp.floating)) for a in leaves)
+        return cls(treedef, mask, tuple(tuple(jnp.shape(a)) for a in leaves),
+                   tuple(jnp.result_type(a) for a in leaves))
+
+    @property
+    def size(self) -> int:
+        return int(sum(math.prod(s) for s, f in zip(self.shapes, self.float_mask) if f))
+
+    def pack(self, tree) -> jax.Array:
+        leaves = jax.tree_util.tree_leaves(tree)
+        parts = [jnp.ravel(jnp.asarray(a, jnp.float64)) for a, f in zip(leaves, self.float_mask) if f]
+        return jnp.concatenate(parts) if parts else jnp.zeros((0,), jnp.float64)
+
+    def unpack(self, vec, template) -> Any:
+        """`template` with its float leaves taken from `vec`."""
+        leaves = jax.tree_util.tree_leaves(template)
+        out, start = [], 0
+        for a, f, shape, dtype in zip(leaves, self.float_mask, self.shapes, self.dtypes):
+            if f:
+                size = math.prod(shape)
+                out.append(jnp.reshape(vec[start:start + size], shape).astype(dtype))
+                start += size
+            else:
+                out.append(a)
+        return jax.tree_util.tree_unflatten(self.treedef, out)
+
+
+def _element_names(label: str, shape: tuple[int, ...]) -> list[str]:
+    if not shape:
+        return [label]
+    return [f"{label}[{', '.join(map(str, idx))}]" if len(shape) > 1 else f"{label}[{idx[0]}]"
+            for idx in np.ndindex(*shape)]
+
+
+def _port_index(system, spec: str, kind: str, whole: str) -> int:
+    ports = system.input_ports if kind == "input" else system.output_ports
+    if spec.lstrip("-").isdigit():
+        k = int(spec)
+        if not 0 <= k < len(ports):
+            raise BuildError(f"{kind} '{whole}': {type(system).__name__} '{system.name}' has {len(ports)} {kind} "
+                             f"port(s) ({[p.name for p in ports]}); index {k} is out of range")
+        return k
+    for port in ports:
+        if port.name == spec:
+            return port.index
+    raise BuildError(f"{kind} '{whole}': {type(system).__name__} '{system.name}' has no {kind} port '{spec}'; "
+                     f"its {kind} ports are {[p.name for p in ports]}")
+
+
+def _port_from_spec(root, spec: PortSpec, kind: str):
+    port_type = InputPort if kind == "input" else OutputPort
+    if isinstance(spec, port_type):
+        return spec
+    if isinstance(spec, (InputPort, OutputPort)):
+        raise BuildError(f"{spec!r} is an {spec.direction}put port, but an {kind} port was expected here")
+    if isinstance(spec, (int, np.integer)):
+        ports = root.input_ports if kind == "input" else root.output_ports
+        return ports[int(spec)]
+    if isinstance(spec, str):
+        path, _, port = spec.rpartition(".")
+        if not path:
+            raise BuildError(f"{kind} '{spec}' must look like 'block.port' (port index or name), "
+                             "e.g. 'plant.0'")
+        if isinstance(root, LeafSystem):
+            if path != root.name:
+                raise BuildError(f"{kind} '{spec}': the system is the single block '{root.name}'")
+            system = root
+        else:
+            try:
+                system = root.find_system_with_path(path)
+            except KeyError as exc:
+                raise BuildError(f"{kind} '{spec}': {exc.args[0]}") from None
+        index = _port_index(system, port, kind, spec)
+        return (system.input_ports if kind == "input" else system.output_ports)[index]
+    raise BuildError(f"cannot use {spec!r} as an {kind} port; pass a port, 'block.port' or an index")
+
+
+def _port_label(root, port) -> str:
+    names = []
+    system = port.system
+    while system is not None and system is not root:
+        names.append(system.name)
+        system = system.parent
+    path = ".".join(reversed(names)) or port.system.name
+    return f"{path}.{port.name}"
+
+
+def _leaf_targets(plan, port: InputPort) -> list[tuple[int, int]]:
+    """The leaf inputs an input port drives (an exported diagram input may drive several)."""
+    system = port.system
+    if isinstance(system, LeafSystem):
+        if system.system_id not in plan.index:
+            raise BuildError(f"input port {port.name} of '{system.name}' is not part of '{plan.root.name}'")
+        return [(plan.index[system.system_id], port.index)]
+    if system is plan.root:
+        return [(i, k) for i, srcs in enumerate(plan.sources) for k, s in enumerate(srcs)
+                if s.kind == "external" and s.port == port.index]
+    _, targets = system.exported_inputs[port.index]
+    out = []
+    for target in targets:
+        out.extend(_leaf_targets(plan, target))
+    return out
+
+
+def _leaf_output(plan, port: OutputPort) -> tuple[int, int]:
+    inner = port
+    while not isinstance(inner.system, LeafSystem):
+        inner = inner.inner
+    if inner.system.system_id not in plan.index:
+        raise BuildError(f"output port {port.name} of '{inner.system.name}' is not part of '{plan.root.name}'")
+    return plan.index[inner.system.system_id], inner.index
+
+
+def _as_list(specs) -> list:
+    if specs is None:
+        return []
+    if isinstance(specs, (list, tuple)):
+        return list(specs)
+    return [specs]
+
+
+class OpenLoopModel:
+    """A root system opened at `inputs` and measured at `outputs` (see the module docstring).
+
+    Build it with `open_loop(system, context, inputs, outputs, u0)`. Attributes:
+    `x0`, `u0` (flat operating-point vectors), `kind` ("continuous",
+    "discrete" or "static"), `dt`, `state_names`, `input_names`,
+    `output_names`; methods `f(x, u)`, `h(x, u)`, `fh(x, u)` (pure, traceable)
+    and `context_with(x)` (a context holding the state `x`).
+    """
+
+    def __init__(self, system, context, inputs: Sequence[PortSpec], outputs: Sequence[PortSpec],
+                 u0: Any = None, time: Any = None):
+        self.system = system
+        self.plan = plan = get_plan(system)
+        if context is None:
+            context = system.create_context()
+        self.context = context
+        t, states, params = context_arrays(plan, context)
+        self.t = jnp.asarray(context.time if time is None else time, jnp.float64)
+        self.states, self.params = states, params
+        self.ext = plan.fixed_external_inputs()
+
+        in_ports = [_port_from_spec(system, s, "input") for s in inputs]
+        out_ports = [_port_from_spec(system, s, "output") for s in outputs]
+        self.input_labels = [_port_label(system, p) for p in in_ports]
+        self.output_labels = [_port_label(system, p) for p in out_ports]
+        self.input_targets = [_leaf_targets(plan, p) for p in in_ports]
+        for label, targets in zip(self.input_labels, self.input_targets):
+            if not targets:
+                raise BuildError(f"input '{label}' does not lead to any block input")
+        self.output_locs = [_leaf_output(plan, p) for p in out_ports]
+        self._choose_kind()
+        self._u_values = self._input_values(u0)
+        self.u_packing = _Packing.of(self._u_values)
+        self.x_packing = _Packing.of(self._state_parts(states))
+        self.x0 = self.x_packing.pack(self._state_parts(states))
+        self.u0 = self.u_packing.pack(self._u_values)
+        self.y_packing = _Packing.of(jax.eval_shape(lambda x, u: self._outputs_tree(x, u), self.x0, self.u0))
+        self.state_names = self._state_names()
+        self.input_names = self._names(self.input_labels, self._u_values)
+        self.output_names = self._names(self.output_labels,
+                                        jax.eval_shape(lambda x, u: self._outputs_tree(x, u), self.x0, self.u0))
+
+    # -- structure ------------------------------------------------------------------
+    def _choose_kind(self) -> None:
+        plan = self.plan
+        self.cont_index = [i for i, has in enumerate(plan.has_continuous) if has]
+        finite = [e for e in plan.periodic if not math.isinf(e.update.period)]
+        periods = sorted({float(e.update.period) for e in finite})
+        self.dt = None
+        if self.cont_index:
+            self.kind = "continuous"
+            if finite:
+                blocks = sorted({plan.paths[e.leaf] for e in finite})
+                warnings.warn(
+                    f"'{plan.root.name}' mixes continuous states with periodic updates ({', '.join(blocks)}); "
+                    "the linearisation is continuous and holds their discrete states and sampled outputs fixed",
+                    stacklevel=4,
+                )
+        elif finite:
+            if len(periods) > 1:
+                blocks = {f"{plan.paths[e.leaf]} (dt={e.update.period:g})" for e in finite}
+                raise BuildError(
+                    f"'{plan.root.name}' has periodic updates at several rates: {', '.join(sorted(blocks))}; "
+                    "a discrete linearisation needs a single sample period"
+                )
+            self.kind = "discrete"
+            self.dt = periods[0]
+        else:
+            self.kind = "static"
+        self.periodic = finite
+        # Sample-and-hold values that some (not opened) input reads are states of a discrete system.
+        opened = {t for targets in self.input_targets for t in targets}
+        read = {(s.leaf, s.port) for i, srcs in enumerate(plan.sources) for k, s in enumerate(srcs)
+                if s.kind == "output" and (i, k) not in opened}
+        self.cache_states: dict[int, list[int]] = {}
+        self.disc_index: list[int] = []
+        if self.kind == "discrete":
+            updated = {}
+            for e in finite:
+                updated.setdefault(e.leaf, set()).add(e.update.target)
+            for i, targets in updated.items():
+                leaf = plan.leaves[i]
+                if "discrete" in targets and self.states[i].discrete_state is not None:
+                    self.disc_index.append(i)
+                held = {p.cache_index: p.index for p in leaf.output_ports if p.cache_index is not None}
+                caches = [c for c in targets if c != "discrete" and (c not in held or (i, held[c]) in read)]
+                if caches:
+                    self.cache_states[i] = sorted(caches)
+            self.disc_index.sort()
+
+    def _state_parts(self, states) -> tuple:
+        if self.kind == "continuous":
+            return tuple(states[i].continuous_state for i in self.cont_index)
+        if self.kind == "discrete":
+            return (tuple(states[i].discrete_state for i in self.disc_index),
+                    tuple(tuple(states[i].cache[c] for c in cs) for i, cs in sorted(self.cache_states.items())))
+        return ()
+
+    def _with_state_parts(self, states, parts) -> tuple:
+        new = list(states)
+        if self.kind == "continuous":
+            for j, i in enumerate(self.cont_index):
+                new[i] = dataclasses.replace(new[i], continuous_state=parts[j])
+        elif self.kind == "discrete":
+            disc, caches = parts
+            for j, i in enumerate(self.disc_index):
+                new[i] = dataclasses.replace(new[i], discrete_state=disc[j])
+            for (i, cs), values in zip(sorted(self.cache_states.items()), caches):
+                cache = list(new[i].cache)
+                for c, v in zip(cs, values):
+                    cache[c] = v
+                new[i] = dataclasses.replace(new[i], cache=tuple(cache))
+        return tuple(new)
+
+    def _states_from_x(self, x) -> tuple:
+        parts = self.x_packing.unpack(x, self._state_parts(self.states))
+        return self._with_state_parts(self.states, parts)
+
+    def _input_values(self, u0) -> tuple:
+        given = self._given_u0(u0)
+        ev = Evaluator(self.plan, self.t, self.states, self.params, self.ext)
+        values = []
+        for n, (label, targets) in enumerate(zip(self.input_labels, self.input_targets)):
+            if given[n] is not None:
+                values.append(jnp.asarray(given[n], jnp.float64) if np.issubdtype(np.asarray(given[n]).dtype,
+                                                                                  np.number)
+                              else jnp.asarray(given[n]))
+                continue
+            i, k = targets[0]
+            src = self.plan.sources[i][k]
+            value = None
+            if src.kind == "output":
+                value = ev.output(src.leaf, src.port)
+            elif src.kind == "fixed":
+                value = src.value
+            elif src.kind == "external" and src.port < len(self.ext):
+                value = self.ext[src.port]
+            if value is None:
+                value = jnp.zeros((), jnp.float64)
+                self._guessed = getattr(self, "_guessed", []) + [label]
+            values.append(jnp.asarray(value))
+        return tuple(values)
+
+    def _given_u0(self, u0) -> list:
+        n = len(self.input_labels)
+        if hasattr(u0, "input_values") and hasattr(u0, "residual"):  # an OperatingPoint (from findop)
+            values = list(u0.input_values)
+            if len(values) != n:
+                raise ParameterError(f"u0 is an operating point with {len(values)} input value(s), but "
+                                     f"{n} input(s) are opened here ({self.input_labels})")
+            return values
+        if u0 is None:
+            return [None] * n
+        if isinstance(u0, dict):
+            out = [None] * n
+            for key, value in u0.items():
+                if key not in self.input_labels:
+                    raise ParameterError(f"u0 names input '{key}', which is not among the inputs "
+                                         f"{self.input_labels}")
+                out[self.input_labels.index(key)] = value
+            return out
+        if isinstance(u0, (list, tuple)) and len(u0) == n and n != 1:
+            return list(u0)
+        if n == 1:
+            return [u0[0] if isinstance(u0, (list, tuple)) and len(u0) == 1 else u0]
+        raise ParameterError(f"u0 must give one value per input ({n}: {self.input_labels}), or a dict by name")
+
+    def _names(self, labels, values) -> tuple[str, ...]:
+        names = []
+        for label, value in zip(labels, values):
+            if jnp.issubdtype(value.dtype, jnp.floating):
+                names.extend(_element_names(label, tuple(value.shape)))
+        return tuple(names)
+
+    def _state_names(self) -> tuple[str, ...]:
+        plan = self.plan
+        names: list[str] = []
+        if self.kind == "continuous":
+            for i in self.cont_index:
+                self._tree_names(names, plan.paths[i], self.states[i].continuous_state)
+        elif self.kind == "discrete":
+            for i in self.disc_index:
+                self._tree_names(names, plan.paths[i], self.states[i].discrete_state)
+            for i, cs in sorted(self.cache_states.items()):
+                leaf = plan.leaves[i]
+                for c in cs:
+                    port = next((p for p in leaf.output_ports if p.cache_index == c), None)
+                    label = f"{plan.paths[i]}.{port.name if port else f'cache{c}'}(held)"
+                    self._tree_names(names, label, self.states[i].cache[c])
+        return tuple(names)
+
+    @staticmethod
+    def _tree_names(names: list, label: str, tree) -> None:
+        leaves = jax.tree_util.tree_leaves(tree)
+        for j, a in enumerate(leaves):
+            if jnp.issubdtype(jnp.result_type(a), jnp.floating):
+                names.extend(_element_names(label if len(leaves) == 1 else f"{label}.{j}", tuple(jnp.shape(a))))
+
+    # -- evaluation -------------------------------------------------------------------
+    def _evaluator(self, x, u, t):
+        states = self._states_from_x(x)
+        values = self.u_packing.unpack(u, self._u_values)
+        overrides = {target: v for targets, v in zip(self.input_targets, values) for target in targets}
+        return states, _OpenLoopEvaluator(self.plan, t, states, self.params, self.ext, overrides)
+
+    def _outputs_tree(self, x, u, t=None) -> tuple:
+        t = self.t if t is None else t
+        states, ev = self._evaluator(x, u, t)
+        out = []
+        for i, p in self.output_locs:
+            port = self.plan.leaves[i].output_ports[p]
+            if self.kind == "discrete" and port.cache_index is not None:
+                # A sampled output is measured as the value it takes at the tick.
+                spec = self.plan.leaves[i]._caches[port.cache_index]
+                out.append(spec.callback(t, states[i], *ev.inputs(i), **self.params[i]))
+            else:
+                out.append(ev.output(i, p))
+        return tuple(jnp.asarray(v) for v in out)
+
+    def f(self, x, u, t=None) -> jax.Array:
+        """x' (continuous) or x[k+1] (discrete) at state `x`, inputs `u` and time `t` (default the model's)."""
+        t = self.t if t is None else t
+        states, ev = self._evaluator(x, u, t)
+        if self.kind == "continuous":
+            return self.x_packing.pack(tuple(ev.time_derivative(i) for i in self.cont_index))
+        if self.kind == "discrete":
+            new = list(states)
+            for e in self.periodic:
+                i, up = e.leaf, e.update
+                value = up.callback(t, states[i], *ev.inputs(i), **self.params[i])
+                if up.target == "discrete":
+                    new[i] = new[i].with_discrete_state(value)
+                else:
+                    prev = new[i].cache[up.target]
+                    value = jax.tree_util.tree_map(jnp.asarray, value)
+                    if prev is not None and jax.tree_util.tree_structure(prev) == jax.tree_util.tree_structure(value):
+                        value = jax.tree_util.tree_map(
+                            lambda a, b: jnp.asarray(b, dtype=jnp.result_type(a)).reshape(jnp.shape(a)), prev, value)
+                    new[i] = new[i].with_cached_value(up.target, value)
+            return self.x_packing.pack(self._state_parts(new))
+        return jnp.zeros((0,), jnp.float64)
+
+    def h(self, x, u, t=None) -> jax.Array:
+        """The stacked outputs y at state `x`, inputs `u` and time `t`."""
+        return self.y_packing.pack(self._outputs_tree(x, u, t))
+
+    def fh(self, x, u, t=None) -> tuple[jax.Array, jax.Array]:
+        return self.f(x, u, t), self.h(x, u, t)
+
+    def input_values(self, u) -> tuple:
+        """The flat input vector `u` split into one value per input port."""
+        return self.u_packing.unpack(jnp.asarray(u, jnp.float64), self._u_values)
+
+    def context_with(self, x, u=None):
+        """A context like the model's holding state `x` (and, for the record, time t)."""
+        from ..framework.plan import context_from_arrays
+
+        states = self._states_from_x(jnp.asarray(x, jnp.float64))
+        return context_from_arrays(self.plan, self.context, self.t, states, self.params)
+
+    def check_guessed_inputs(self, error: Exception) -> None:
+        """Re-raise `error` with advice when an unconnected input was guessed as a scalar 0."""
+        guessed = getattr(self, "_guessed", [])
+        if guessed:
+            raise ParameterError(
+                f"input(s) {guessed} are not connected, so their operating-point value is unknown and the "
+                f"scalar 0.0 tried in its place failed ({type(error).__name__}: {error}); pass u0 with a value "
+                "of the right shape for each input"
+            ) from error
+        raise error
+
+
+def open_loop(system, context=None, inputs: PortSpec | Sequence[PortSpec] | None = None,
+              outputs: PortSpec | Sequence[PortSpec] | None = None, u0: Any = None,
+              time: Any = None) -> OpenLoopModel:
+    """An `OpenLoopModel` of `system` at `context` (default: `system.create_context()`).
+
+    `inputs`/`outputs` default to the root system's own input and output ports.
+    Raises `BuildError` for unknown ports, or several sample rates.
+    """
+    inputs = list(system.input_ports) if inputs is None else _as_list(inputs)
+    outputs = list(system.output_ports) if outputs is None else _as_list(outputs)
+    try:
+        return OpenLoopModel(system, context, inputs, outputs, u0=u0, time=time)
+    except JaxonomyError:
+        raise
+    except (TypeError, ValueError) as exc:
+        # Most likely an unconnected input guessed with the wrong shape.
+        raise ParameterError(
+            f"could not evaluate '{system.name}' at the operating point ({type(exc).__name__}: {exc}); if an "
+            "input is not connected, pass u0 with a value of the right shape for it"
+        ) from exc
+
+
+def jacobians(model: OpenLoopModel, x=None, u=None) -> tuple[jax.Array, ...]:
+    """(A, B, C, D): exact Jacobians of (f, h) at (x, u), default the operating point."""
+    x = model.x0 if x is None else jnp.asarray(x, jnp.float64)
+    u = model.u0 if u is None else jnp.asarray(u, jnp.float64)
+    fn = _compiled_jacobian(model)
+    try:
+        (A, B), (C, D) = fn(x, u)
+    except JaxonomyError:
+        raise
+    except (TypeError, ValueError) as exc:
+        model.check_guessed_inputs(exc)
+    return A, B, C, D
+
+
+def _compiled_jacobian(model: OpenLoopModel) -> Callable:
+    # Kept on the root system like its simulation programs; dropped when its structure changes.
+    cache = model.system._plan_cache
+    key = ("linearize", model.kind, tuple(tuple(t) for t in model.input_targets), tuple(model.output_locs),
+           model.x_packing, model.u_packing,
+           jax.tree_util.tree_structure((model.states, model.params)),
+           tuple((jnp.shape(a), jnp.result_type(a)) for a in jax.tree_util.tree_leaves((model.states,
+                                                                                          model.params))))
+    entry = cache.get(key)
+    if entry is None:
+        def jac(x, u, t, states, params):
+            m = _rebind(model, t, states, params)
+            return jax.jacfwd(m.fh, argnums=(0, 1))(x, u)
+
+        entry = jax.jit(jac)
+        cache[key] = entry
+    return lambda x, u: entry(x, u, model.t, model.states, model.params)
+
+
+def _rebind(model: OpenLoopModel, t, states, params) -> OpenLoopModel:
+    """A shallow copy of `model` evaluated at other (traced) time, states and parameters."""
+    other = object.__new__(OpenLoopModel)
+    other.__dict__.update(model.__dict__)
+    other.t, other.states, other.params = t, states, params
+    return other
