@@ -134,12 +134,15 @@ class Diagram(SystemBase):
 
     # -- contexts ---------------------------------------------------------------
     def create_context(self, time: float = 0.0, check_types: bool = True) -> DiagramContext:
+        from .context import LeafContext
         from .plan import get_plan, resolve_deferred_defaults
 
         get_plan(self)  # builds the plan: checks wiring and algebraic loops
+        t = jnp.asarray(time, dtype=jnp.float64)
         subs = {}
         for leaf in self.leaves():
-            subs[leaf.system_id] = leaf.create_context(time)  # leaf-level defaults
+            # Deferred defaults need the leaf's inputs: resolved below for the whole diagram.
+            subs[leaf.system_id] = LeafContext(leaf, t, leaf.default_state(), leaf.default_parameters())
         ctx = DiagramContext(self, jnp.asarray(time, dtype=jnp.float64), subs)
         if self._parameter_overrides:
             ctx = ctx.with_parameters(self._parameter_overrides)

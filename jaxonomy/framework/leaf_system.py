@@ -44,6 +44,7 @@ class PeriodicUpdate:
     period: float
     offset: float
     target: Any = "discrete"
+    absolute: bool = False
 
 
 @dataclasses.dataclass
@@ -322,11 +323,17 @@ class LeafSystem(SystemBase):
 
     # -- events -----------------------------------------------------------------
     def declare_periodic_update(self, callback: Callable | None = None, period: float | None = None,
-                                offset: float | None = None, enable_tracing=None) -> int:
+                                offset: float | None = None, enable_tracing=None, absolute_time: bool = False) -> int:
+        """A periodic update at t0 + offset + k*period (k = 0, 1, ...).
+
+        With `absolute_time=True` the updates sit at offset + k*period on the
+        absolute clock (the first one at or after t0): use it for edges at given
+        times, such as a step at `step_time`. A period of `inf` fires once."""
         if period is None and callback is not None:
             raise BuildError(f"{type(self).__name__} '{self.name}': a periodic update needs a period")
         offset = 0.0 if offset is None else offset
-        self._periodic.append(PeriodicUpdate(callback, _period(self, period), float(resolve(offset))))
+        self._periodic.append(PeriodicUpdate(callback, _period(self, period), float(resolve(offset)),
+                                             absolute=bool(absolute_time)))
         self._structure_changed()
         return len(self._periodic) - 1
 

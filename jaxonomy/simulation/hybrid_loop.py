@@ -46,6 +46,7 @@ class Carry(NamedTuple):
     aux: Any  # solver state (e.g. FSAL derivative)
     h: jax.Array
     ticks: jax.Array  # next tick of each rate group (int64)
+    den: jax.Array  # denominator of the tick time base (traced on purpose)
     w0: jax.Array  # guard values at (t, x)
     status: jax.Array
     n_iter: jax.Array
@@ -91,7 +92,7 @@ class HybridLoop:
         cont = tuple(s.continuous_state for s in template_states if s.continuous_state is not None)
         _, self._unravel = ravel_pytree(cont)
         self.cont_index = [i for i, s in enumerate(template_states) if s.continuous_state is not None]
-        self.schedule = Schedule([(e.update.period, e.update.offset) for e in plan.periodic])
+        self.schedule = Schedule([(e.update.period, e.update.offset, e.update.absolute) for e in plan.periodic])
         self.entry_group = np.asarray(self.schedule.entry_group, dtype=np.int64)
         self.codes = np.asarray([_DIRECTION_CODES[z.event.direction] for z in plan.zero_crossings], dtype=np.int64)
         self.terminal = np.asarray([z.event.terminal for z in plan.zero_crossings], dtype=bool)
@@ -149,8 +150,30 @@ class HybridLoop:
         return jax.eval_shape(f, states)
 
     # -- time base ------------------------------------------------------------------
-    def tick_time(self, t0, tick):
-        return jnp.where(tick >= NEVER, jnp.inf, t0 + tick.astype(jnp.float64) / self.schedule.denominator)
+    def group_times(self, t0, ticks, den):
+        """Time of each group's next update. Relative groups count ticks from t0,
+        absolute ones from 0. `den` is traced (it rides in the carry): XLA would turn
+        a division by a constant into a multiplication, one ulp off the grid."""
+        rel = t0 + ticks.astype(jnp.float64) / den
+        absolute = ticks.astype(jnp.float64) / den
+        times = jnp.where(jnp.asarray(self.schedule.absolute), absolute, rel)
+        return jnp.where(ticks >= NEVER, jnp.inf, times)
+
+    def first_ticks(self, t0):
+        """Each group's first tick: offset for relative groups; for absolute ones the
+        first offset + k*period at or after t0 (a one-shot in the past never fires)."""
+        sch = self.schedule
+        ticks = jnp.asarray(sch.offset_ticks, dtype=jnp.int64)
+        if not np.any(sch.absolute):
+            return ticks
+        period = jnp.asarray(sch.period_ticks)
+        finite = period < NEVER
+        t0_ticks = t0 * float(sch.denominator)
+        late = t0_ticks > ticks.astype(jnp.float64) + 1e-9
+        k = jnp.ceil((t0_ticks - ticks) / jnp.where(finite, period, 1).astype(jnp.float64) - 1e-9)
+        first = jnp.where(finite & late, ticks + k.astype(jnp.int64) * jnp.where(finite, period, 0), ticks)
+        first = jnp.where(~finite & late, NEVER, first)
+        return jnp.where(jnp.asarray(sch.absolute), first, ticks)
 
     # -- init -----------------------------------------------------------------------
     def _initial_h(self, f, t0, xc, aux):
@@ -167,12 +190,12 @@ class HybridLoop:
         else:
             h = jnp.asarray(self.solver.step_size, jnp.float64)
         h = jax.lax.stop_gradient(jnp.minimum(h, jnp.maximum(tf - t0, 1e-300)))
-        ticks = jnp.asarray(self.schedule.offset_ticks, dtype=jnp.int64)
+        ticks = self.first_ticks(t0)
         w0 = self.guards(t0, xc, rest, params, ext)
         shapes = self.record_shapes(t0, states, params, ext)
         buf_y = tuple(jnp.zeros((self.B + 2,) + s.shape, s.dtype) for s in shapes)
         carry = Carry(
-            t=jnp.asarray(t0, jnp.float64), xc=xc, rest=rest, aux=aux, h=h, ticks=ticks, w0=w0,
+            t=jnp.asarray(t0, jnp.float64), xc=xc, rest=rest, aux=aux, h=h, ticks=ticks, den=jnp.asarray(float(self.schedule.denominator)), w0=w0,
             status=jnp.asarray(Status.RUNNING), n_iter=jnp.asarray(0), n_accepted=jnp.asarray(0),
             n_rejected=jnp.asarray(0), n_major=jnp.asarray(0),
             event_counts=jnp.zeros((len(self.codes),), jnp.int64), zeno_count=jnp.asarray(0),
@@ -201,7 +224,7 @@ class HybridLoop:
 
     def body(self, c: Carry, t0, tf, params, ext) -> Carry:
         if self.schedule.num_groups:
-            t_tick = self.tick_time(t0, jnp.min(c.ticks))
+            t_tick = jnp.min(self.group_times(t0, c.ticks, c.den))
             at_tick = (c.t >= t_tick) & (c.t < tf)
             c = jax.lax.cond(at_tick, lambda c: self._tick(c, t0, params, ext),
                              lambda c: self._step(c, t_tick, tf, params, ext), c)
@@ -216,8 +239,8 @@ class HybridLoop:
         return c
 
     def _tick(self, c: Carry, t0, params, ext) -> Carry:
-        t_min = jnp.min(c.ticks)
-        group_due = c.ticks == t_min
+        times = self.group_times(t0, c.ticks, c.den)
+        group_due = times == jnp.min(times)
         due = group_due[jnp.asarray(self.entry_group)] if self.entry_group.size else jnp.zeros((0,), bool)
         states = self.join(c.xc, c.rest)
         states = self.plan.discrete_update(c.t, states, params, ext, due)
@@ -346,7 +369,16 @@ class HybridLoop:
     def _apply_events(self, c: Carry, t_event, x_event, trig, params, ext, x_prev) -> Carry:
         states = self.join(x_event, c.rest)
         row_before = self.record_values(t_event, x_event, c.rest, params, ext)
+        w_prev = self.guards(t_event, x_event, c.rest, params, ext)
         states = self.plan.apply_resets(t_event, states, params, ext, trig)
+        # Cascades: a reset can make another block's guard jump across zero (a relay
+        # switching a comparator downstream). Each event fires at most once per instant.
+        for _ in range(min(len(self.codes) - 1, 3)):
+            xc, rest = self.split(states)
+            w_now = self.guards(t_event, xc, rest, params, ext)
+            more = _triggered(self.codes, w_prev, w_now) & self.plan.guards_active(states) & ~trig
+            states = self.plan.apply_resets(t_event, states, params, ext, more)
+            trig, w_prev = trig | more, w_now
         xc, rest = self.split(states)
         w_after = self._guards_leaving(t_event, xc, rest, params, ext)
         row_after = self.record_values(t_event, xc, rest, params, ext)

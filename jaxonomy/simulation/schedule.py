@@ -31,16 +31,17 @@ def _fraction(x: float) -> Fraction:
 class Schedule:
     """Rate groups of a plan's periodic events, with integer ticks."""
 
-    def __init__(self, entries: Sequence[tuple[float, float]]):
-        keys: list[tuple[float, float]] = []
+    def __init__(self, entries: Sequence[tuple[float, float, bool]]):
+        keys: list[tuple[float, float, bool]] = []
         self.entry_group: list[int] = []
-        for period, offset in entries:
-            key = (float(period), float(offset))
+        for period, offset, absolute in entries:
+            key = (float(period), float(offset), bool(absolute))
             if key not in keys:
                 keys.append(key)
             self.entry_group.append(keys.index(key))
         self.groups = keys
-        fracs = [(None if math.isinf(p) else _fraction(p), _fraction(o)) for p, o in keys]
+        fracs = [(None if math.isinf(p) else _fraction(p), _fraction(o)) for p, o, _ in keys]
+        self.absolute = np.array([a for _, _, a in keys], dtype=bool)
         den = 1
         for p, o in fracs:
             for f in (p, o):
@@ -58,5 +59,5 @@ class Schedule:
 
     @property
     def min_period(self) -> float:
-        finite = [p for p, _ in self.groups if not math.isinf(p)]
+        finite = [p for p, _, _ in self.groups if not math.isinf(p)]
         return min(finite) if finite else math.inf

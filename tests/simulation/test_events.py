@@ -149,3 +149,63 @@ def test_periodic_rates_do_not_drift():
     np.testing.assert_allclose(ticks_third, np.arange(3000) / 3, atol=1e-12 * 1000)
     # Coinciding ticks of the two rates (every 1 s) are one major step, not two.
     assert res.stats.major_steps == 3000 + 10000 - 1000
+
+
+def test_tick_times_are_exact_grid_values():
+    class Sampler(jx.LeafSystem):
+        def __init__(self, **kwargs):
+            super().__init__(**kwargs)
+            self.declare_discrete_state(default_value=0.0)
+            self.declare_periodic_update(lambda t, s: t, period=0.05)
+            self.declare_output_port(lambda t, s: s.discrete_state, requires_inputs=False)
+
+    blk = Sampler()
+    res = jx.simulate(blk, blk.create_context(), (0.0, 2.0), recorded_signals={"y": blk.output_ports[0]})
+    samples = np.unique(res.outputs["y"])
+    expected = np.array([k / 20 for k in range(40)])  # correctly rounded k/20
+    assert np.array_equal(samples, expected)
+
+
+def test_absolute_time_updates_ignore_t0():
+    class Edge(jx.LeafSystem):
+        def __init__(self, **kwargs):
+            super().__init__(**kwargs)
+            self.declare_discrete_state(default_value=0.0)
+            self.declare_periodic_update(lambda t, s: t, period=np.inf, offset=1.0, absolute_time=True)
+            self.declare_periodic_update(lambda t, s: s.discrete_state, period=0.5, offset=0.25, absolute_time=True)
+
+    blk = Edge()
+    res = jx.simulate(blk, blk.create_context(), (0.6, 3.0))
+    assert float(res.context.discrete_state) == 1.0  # fired at absolute t = 1, not at 1.6
+    assert res.stats.major_steps == 1 + 5  # one-shot + updates at 0.75, 1.25, ..., 2.75
+    res = jx.simulate(blk, blk.create_context(), (1.5, 3.0))
+    assert float(res.context.discrete_state) == 0.0  # a one-shot in the past never fires
+
+
+def test_cascaded_events_fire_in_the_same_instant():
+    class Flip(jx.LeafSystem):
+        """Mode flips when its input crosses 0.5; outputs the mode."""
+
+        def __init__(self, **kwargs):
+            super().__init__(**kwargs)
+            self.declare_input_port()
+            self.declare_default_mode(0)
+            self.declare_zero_crossing(lambda t, s, u: u - 0.5, start_mode=0, end_mode=1,
+                                       direction="negative_then_non_negative")
+            self.declare_output_port(lambda t, s, u: s.mode.astype(float), requires_inputs=False)
+
+    class Ramp(jx.LeafSystem):
+        def __init__(self, **kwargs):
+            super().__init__(**kwargs)
+            self.declare_output_port(lambda t, s: t, requires_inputs=False)
+
+    builder = jx.DiagramBuilder()
+    ramp = builder.add(Ramp(name="ramp"))
+    first, second = builder.add(Flip(name="first"), Flip(name="second"))
+    builder.connect(ramp.output_ports[0], first.input_ports[0])
+    builder.connect(first.output_ports[0], second.input_ports[0])
+    diagram = builder.build()
+    res = jx.simulate(diagram, diagram.create_context(), (0.0, 1.0), recorded_signals={"m": second.output_ports[0]})
+    k = int(np.argmax(res.outputs["m"]))
+    assert abs(res.time[k] - 0.5) < 1e-9  # the second flip happens at the first one's instant
+    assert res.stats.event_counts == {"first.zc_0": 1, "second.zc_0": 1}
