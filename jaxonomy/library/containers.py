@@ -1,3 +1,560 @@
-"""containers blocks (being written)."""
+"""Container blocks: a submodel run under a condition, on a trigger, or replicated.
 
-__all__: list[str] = []
+A container wraps a submodel: a `LeafSystem`, a `Diagram` with exported
+ports, or a plain Python function of the inputs. The submodel's states become
+the container's own (see `_submodel.py`), so a container is an ordinary leaf
+block to the simulator.
+
+Port layout (the same for every container): the submodel's inputs first,
+as `in_0 ... in_{n-1}` in the submodel's order, then the control input
+(`enable`, `trigger` or `condition`) last. Outputs are `out_0 ...` in the
+submodel's order.
+
+Not supported inside a container: DAE submodels (mass matrices), `project`
+hooks, and submodel states whose shape follows an input (they are sized for
+scalar inputs). Terminal events of a submodel stop the run even while it is
+disabled.
+"""
+
+from __future__ import annotations
+
+import enum
+from typing import Any, Callable, Sequence
+
+import jax
+import jax.numpy as jnp
+
+from ..framework.errors import ParameterError, ShapeError
+from ..framework.metadata import ParamDoc, PortDoc, block_info
+from ._submodel import ContainerBase, Submodel, broadcast_like, per_output
+
+__all__ = [
+    "EnabledMode",
+    "EnabledStateMode",
+    "TriggerEdge",
+    "WhenDisabled",
+    "EnabledSubsystem",
+    "Conditional",
+    "TriggeredSubsystem",
+    "ForEach",
+    "ReplicatedFunction",
+]
+
+
+class EnabledMode(str, enum.Enum):
+    """What an enabled subsystem outputs while disabled."""
+
+    RESET = "reset"  # initial_value
+    HOLD = "hold"  # the last output before it was disabled
+
+
+class EnabledStateMode(str, enum.Enum):
+    """What happens to the submodel's states when it is enabled again."""
+
+    HOLD = "hold"  # continue from where they stopped
+    RESET = "reset"  # restart from their initial values
+
+
+WhenDisabled = EnabledMode
+
+
+class TriggerEdge(str, enum.Enum):
+    RISING = "rising"
+    FALLING = "falling"
+    EITHER = "either"
+
+
+def _enum(cls, value, label: str, name: str):
+    if isinstance(value, cls):
+        return value
+    try:
+        return cls(str(value).lower())
+    except ValueError:
+        allowed = [m.value for m in cls]
+        raise ParameterError(f"{label}: {name}={value!r} is not one of {allowed}") from None
+
+
+def _is_on(value, label: str, port: str):
+    value = jnp.asarray(value)
+    if value.size != 1:
+        raise ShapeError(f"{label}: the '{port}' input must be a scalar, got shape {value.shape}")
+    return jnp.reshape(value, ()) > 0
+
+
+class _GatedSubsystem(ContainerBase):
+    """Shared machinery of EnabledSubsystem and Conditional."""
+
+    _control_name = "enable"
+
+    def _build(self, submodel, n_inputs, output_mode, initial_value, hold_period, state_mode,
+               state_dynamics, initial_state, use_cond: bool) -> None:
+        label = f"{type(self).__name__} '{self.name}'"
+        self._label = label
+        self._output_mode = _enum(EnabledMode, output_mode, label, "mode")
+        self._state_mode = _enum(EnabledStateMode, state_mode, label, "state_mode")
+        self._use_cond = use_cond
+        sub = Submodel(label, submodel, n_inputs, state_dynamics, initial_state)
+        self._sub = sub
+        n = sub.n_inputs
+        self._n = n
+        self._initial = per_output(initial_value, sub.n_outputs, label, "initial_value")
+        self.declare_static_parameter("n_inputs", n)
+        for name, value in sub.param_defaults.items():
+            self.declare_dynamic_parameter(name, value)
+        for _ in range(n):
+            self.declare_input_port()
+        self.declare_input_port(self._control_name)
+        if sub.x0 is not None:
+            self.declare_continuous_state(default_value=sub.x0, ode=self._ode)
+        # `on` gates the derivatives. It changes only at events (the control's edges, and a first tick at
+        # t0 that reads the control), so no solver step straddles a switch of the dynamics.
+        discrete = {"sub": sub.rest0, "tick": jnp.asarray(0, jnp.int64), "on": jnp.asarray(True)}
+        self.declare_discrete_state(default_value=discrete)
+        self.declare_periodic_update(self._update, period=sub.base_period if sub.has_periodic else float("inf"),
+                                     offset=0.0)
+        self._held = None
+        if self._output_mode is EnabledMode.HOLD:
+            # Held outputs as (valid, values), sized from the submodel's outputs when a context is made.
+            self._held = self.declare_cache(
+                self._refresh_held if hold_period is not None else None,
+                period=hold_period,
+                default_value=lambda *inputs: (jnp.asarray(False), self._zero_outputs(inputs)),
+            )
+        elif hold_period is not None:
+            raise ParameterError(f"{label}: hold_period={hold_period} only applies with mode='hold'; drop it or "
+                                 "set mode='hold'")
+        for j in range(sub.n_outputs):
+            self.declare_output_port(self._output_callback(j),
+                                     requires_inputs=sorted(set(sub.output_feedthrough[j]) | {n}))
+        self.declare_zero_crossing(self._enable_guard, self._enable_reset, direction="edge_detection",
+                                   name=f"{self._control_name}_edge")
+        for k, z in enumerate(sub.zero_crossings):
+            self.declare_zero_crossing(self._sub_guard(k), self._sub_reset(k), direction=z.event.direction,
+                                       terminal=z.event.terminal, name=f"sub_{z.label}")
+
+    # -- helpers --------------------------------------------------------------------
+    def _pieces(self, state, inputs):
+        xc = state.continuous_state
+        return xc, state.discrete_state["sub"], tuple(inputs[: self._n])
+
+    def _on(self, inputs):
+        return _is_on(inputs[self._n], self._label, self._control_name)
+
+    def _zero_outputs(self, inputs):
+        xc, rest = self._sub.default_states()
+        ys = self._sub.outputs(0.0, xc, rest, dict(self._sub.param_defaults), tuple(inputs[: self._n]))
+        return tuple(jax.tree_util.tree_map(jnp.zeros_like, y) for y in ys)
+
+    # -- callbacks ------------------------------------------------------------------
+    def _ode(self, time, state, *inputs, **params):
+        xc, rest, ext = self._pieces(state, inputs)
+        xdot = self._sub.derivative(time, xc, rest, params, ext)
+        return jnp.where(state.discrete_state["on"], xdot, jnp.zeros_like(xdot))
+
+    def _update(self, time, state, *inputs, **params):
+        xc, rest, ext = self._pieces(state, inputs)
+        d = state.discrete_state
+        on = self._on(inputs)
+        new_rest = rest
+        if self._sub.has_periodic:
+            new_rest = self._sub.update(time, xc, rest, params, ext, self._sub.due(d["tick"]) & on)
+        return {"sub": new_rest, "tick": d["tick"] + 1, "on": on}
+
+    def _refresh_held(self, time, state, *inputs, **params):
+        xc, rest, ext = self._pieces(state, inputs)
+        on = self._on(inputs)
+        valid, held = state.cache[self._held]
+        ys = tuple(self._sub.outputs(time, xc, rest, params, ext))
+        new = jax.tree_util.tree_map(lambda a, b: jnp.where(on, a, b), ys, held)
+        return (valid | on, new)
+
+    def _output_callback(self, j: int):
+        def output(time, state, *inputs, **params):
+            xc, rest, ext = self._pieces(state, inputs)
+            on = self._on(inputs)
+
+            def active(_):
+                return self._sub.outputs(time, xc, rest, params, ext, which=[j])[0]
+
+            like = jax.eval_shape(active, None)
+            off = broadcast_like(self._initial[j], like)
+            if self._output_mode is EnabledMode.HOLD:
+                valid, held = state.cache[self._held]
+                off = jax.tree_util.tree_map(lambda h, o: jnp.where(valid, h, o), held[j], off)
+            if self._use_cond:
+                return jax.lax.cond(on, active, lambda _: off, None)
+            y = active(None)
+            return jax.tree_util.tree_map(lambda a, b: jnp.where(on, a, b), y, off)
+
+        return output
+
+    def _enable_guard(self, time, state, *inputs, **params):
+        return jnp.where(self._on(inputs), 1.0, -1.0)
+
+    def _enable_reset(self, time, state, *inputs, **params):
+        xc, rest, ext = self._pieces(state, inputs)
+        on = self._on(inputs)  # the value after the edge
+        if self._output_mode is EnabledMode.HOLD:
+            # Disabled now: keep the outputs the submodel had at the edge.
+            valid, held = state.cache[self._held]
+            ys = tuple(self._sub.outputs(time, xc, rest, params, ext))
+            held = jax.tree_util.tree_map(lambda h, y: jnp.where(on, h, y), held, ys)
+            state = state.with_cached_value(self._held, (valid | ~on, held))
+        new_rest = rest
+        if self._state_mode is EnabledStateMode.RESET:
+            # Enabled now: restart the submodel from its initial state.
+            x0, rest0 = self._sub.default_states()
+            new_rest = jax.tree_util.tree_map(lambda a, b: jnp.where(on, a, b), rest0, rest)
+            if xc is not None:
+                state = state.with_continuous_state(jnp.where(on, x0, xc))
+        return state.with_discrete_state({**state.discrete_state, "sub": new_rest, "on": on})
+
+    def _sub_guard(self, k: int):
+        def guard(time, state, *inputs, **params):
+            xc, rest, ext = self._pieces(state, inputs)
+            return self._sub.guard(k, time, xc, rest, params, ext)
+
+        return guard
+
+    def _sub_reset(self, k: int):
+        def reset(time, state, *inputs, **params):
+            xc, rest, ext = self._pieces(state, inputs)
+            new_xc, new_rest = self._sub.reset(k, time, xc, rest, params, ext, gate=state.discrete_state["on"])
+            state = state.with_discrete_state({**state.discrete_state, "sub": new_rest})
+            if new_xc is not None:
+                state = state.with_continuous_state(new_xc)
+            return state
+
+        return reset
+
+
+_SUBMODEL_DOC = ParamDoc(
+    "The submodel: a LeafSystem, a Diagram with exported inputs and outputs, or a Python function of the "
+    "inputs returning one output.", type="system"
+)
+_N_INPUTS_DOC = ("Number of data inputs. For a function it is the number of its arguments; for a system it "
+                 "must equal its number of input ports.")
+
+
+def _example_double(u):
+    return 2.0 * u
+
+
+@block_info(
+    category="containers",
+    summary="Runs a submodel only while its enable input is positive.",
+    description=(
+        "While `enable > 0` the submodel runs: its outputs pass through, its continuous states integrate and "
+        "its periodic updates fire at their own rates. While disabled the continuous states are frozen, "
+        "periodic updates are skipped, and the outputs are `initial_value` (mode 'reset') or the outputs the "
+        "submodel had when it was disabled (mode 'hold'). With state_mode 'reset' the submodel's states "
+        "restart from their initial values at every enabling edge. Edges of `enable` are located as events. "
+        "Inputs: the submodel's inputs `in_0...`, then `enable` (last)."
+    ),
+    parameters={
+        "submodel": _SUBMODEL_DOC,
+        "n_inputs": _N_INPUTS_DOC,
+        "mode": ParamDoc("Output while disabled: 'reset' (initial_value) or 'hold' (last output).",
+                         choices=("reset", "hold"), type="str"),
+        "initial_value": "Output while disabled (mode 'reset') or before the first hold; a scalar, or one "
+                         "value per output.",
+        "hold_period": ParamDoc("Optional: also sample the held output every hold_period while enabled (it is "
+                                "always captured at the disabling edge).", unit="s", type="float"),
+        "state_mode": ParamDoc("States at an enabling edge: 'hold' (continue) or 'reset' (restart from the "
+                               "initial state).", choices=("hold", "reset"), type="str"),
+        "state_dynamics": ParamDoc("For a function submodel: x' = state_dynamics(x, *inputs); the output is "
+                                   "then submodel(x, *inputs).", type="callable"),
+        "initial_state": "For a function submodel with state_dynamics: x(t0).",
+    },
+    inputs=[PortDoc("in_{i}", "Input i of the submodel."), PortDoc("enable", "Runs the submodel while > 0.")],
+    outputs=[PortDoc("out_{i}", "Output i of the submodel, or the disabled value.")],
+    example="EnabledSubsystem(lambda u: 2.0 * u, n_inputs=1, mode='hold')",
+    example_args={"submodel": _example_double},
+    mcp=False,
+)
+class EnabledSubsystem(_GatedSubsystem):
+    def __init__(self, submodel: Any, n_inputs: int = 1, mode: EnabledMode | str = EnabledMode.RESET,
+                 initial_value: Any = 0.0, hold_period: float | None = None,
+                 state_mode: EnabledStateMode | str = EnabledStateMode.HOLD, state_dynamics: Callable | None = None,
+                 initial_state: Any = None, **kwargs):
+        super().__init__(**kwargs)
+        self._build(submodel, n_inputs, mode, initial_value, hold_period, state_mode, state_dynamics,
+                    initial_state, use_cond=False)
+
+
+@block_info(
+    category="containers",
+    summary="Evaluates a submodel only while a condition holds (an if-action subsystem).",
+    description=(
+        "Like EnabledSubsystem, but the outputs are computed with `jax.lax.cond`: while the condition is "
+        "false the submodel's outputs are not evaluated at all (so a branch that would divide by zero or "
+        "produce NaN there does no harm, also in gradients). States hold while the condition is false. "
+        "Inputs: the submodel's inputs `in_0...`, then `condition` (last)."
+    ),
+    parameters={
+        "submodel": _SUBMODEL_DOC,
+        "n_inputs": _N_INPUTS_DOC,
+        "when_disabled": ParamDoc("Output while the condition is false: 'reset' (initial_value) or 'hold' "
+                                  "(last output).", choices=("reset", "hold"), type="str"),
+        "initial_value": "Output while the condition is false (or before the first hold); a scalar, or one "
+                         "value per output.",
+        "hold_period": ParamDoc("Optional: also sample the held output every hold_period while the condition "
+                                "holds.", unit="s", type="float"),
+    },
+    inputs=[PortDoc("in_{i}", "Input i of the submodel."),
+            PortDoc("condition", "Evaluates the submodel while > 0 (or True).")],
+    outputs=[PortDoc("out_{i}", "Output i of the submodel, or the value while the condition is false.")],
+    example="Conditional(lambda u: jnp.sqrt(u), n_inputs=1)",
+    example_args={"submodel": _example_double},
+    mcp=False,
+)
+class Conditional(_GatedSubsystem):
+    _control_name = "condition"
+
+    def __init__(self, submodel: Any, n_inputs: int = 1, when_disabled: EnabledMode | str = EnabledMode.RESET,
+                 initial_value: Any = 0.0, hold_period: float | None = None, **kwargs):
+        super().__init__(**kwargs)
+        self._build(submodel, n_inputs, when_disabled, initial_value, hold_period, EnabledStateMode.HOLD,
+                    None, None, use_cond=True)
+
+
+@block_info(
+    category="containers",
+    summary="Runs a submodel once at each edge of its trigger input and holds its outputs.",
+    description=(
+        "At every trigger edge (rising, falling or either; `trigger > 0` is high) the submodel's outputs are "
+        "computed from the inputs at that instant and held until the next edge, and each periodic update of "
+        "the submodel fires once (so a UnitDelay inside delays by one trigger). Before the first edge the "
+        "outputs are `initial_value`. With sample_period=0 edges are located as events; with "
+        "sample_period > 0 the trigger is sampled every sample_period. The submodel must not have continuous "
+        "states. Inputs: the submodel's inputs `in_0...`, then `trigger` (last)."
+    ),
+    parameters={
+        "submodel": _SUBMODEL_DOC,
+        "n_inputs": _N_INPUTS_DOC,
+        "edge": ParamDoc("Which edges run the submodel.", choices=("rising", "falling", "either"), type="str"),
+        "sample_period": ParamDoc("0: detect edges as events; > 0: sample the trigger with this period.",
+                                  unit="s"),
+        "initial_value": "Outputs before the first trigger; a scalar, or one value per output.",
+    },
+    inputs=[PortDoc("in_{i}", "Input i of the submodel."), PortDoc("trigger", "Edges of this signal run it.")],
+    outputs=[PortDoc("out_{i}", "Output i of the submodel at the last trigger.")],
+    example="TriggeredSubsystem(lambda u: 2.0 * u, edge='rising')",
+    example_args={"submodel": _example_double},
+    mcp=False,
+)
+class TriggeredSubsystem(ContainerBase):
+    def __init__(self, submodel: Any, n_inputs: int = 1, edge: TriggerEdge | str = TriggerEdge.RISING,
+                 sample_period: float = 0.0, initial_value: Any = 0.0, **kwargs):
+        super().__init__(**kwargs)
+        label = f"{type(self).__name__} '{self.name}'"
+        self._label = label
+        self._edge = _enum(TriggerEdge, edge, label, "edge")
+        sub = Submodel(label, submodel, n_inputs)
+        if sub.x0 is not None:
+            raise ParameterError(
+                f"{label}: the submodel has continuous states; a triggered subsystem runs only at its trigger "
+                "instants. Use EnabledSubsystem for continuous dynamics"
+            )
+        if sub.zero_crossings:
+            raise ParameterError(f"{label}: the submodel declares zero-crossing events, which a triggered "
+                                 "subsystem cannot run; remove them or use EnabledSubsystem")
+        sample_period = float(sample_period)
+        if sample_period < 0:
+            raise ParameterError(f"{label}: sample_period={sample_period} must be >= 0 (0 detects edges as events)")
+        self._sub, self._n = sub, sub.n_inputs
+        self._initial = per_output(initial_value, sub.n_outputs, label, "initial_value")
+        self.declare_static_parameters(n_inputs=sub.n_inputs, sample_period=sample_period)
+        for name, value in sub.param_defaults.items():
+            self.declare_dynamic_parameter(name, value)
+        for _ in range(sub.n_inputs):
+            self.declare_input_port()
+        self.declare_input_port("trigger")
+        # `trigger` is the level at the last sample; `primed` is False until the first sample, so a
+        # trigger that is already high at t0 is not taken for a rising edge.
+        self.declare_discrete_state(default_value={"sub": sub.rest0, "fired": jnp.asarray(False),
+                                                   "trigger": jnp.asarray(False), "primed": jnp.asarray(False)})
+        zeros = lambda *inputs: self._zero_outputs(inputs)  # noqa: E731
+        if sample_period > 0:
+            self.declare_periodic_update(self._sampled_update, period=sample_period)
+            self._held = self.declare_cache(self._sampled_outputs, period=sample_period, default_value=zeros)
+        else:
+            self._held = self.declare_cache(None, default_value=zeros)
+            self.declare_zero_crossing(self._guard, self._reset, direction="edge_detection", name="trigger_edge")
+        for j in range(sub.n_outputs):
+            self.declare_output_port(self._output_callback(j), requires_inputs=False)
+
+    def _zero_outputs(self, inputs):
+        ys = self._sub.outputs(0.0, None, self._sub.rest0, dict(self._sub.param_defaults), tuple(inputs[: self._n]))
+        return tuple(jax.tree_util.tree_map(jnp.zeros_like, y) for y in ys)
+
+    def _high(self, inputs):
+        return _is_on(inputs[self._n], self._label, "trigger")
+
+    def _fires(self, before, after):
+        if self._edge is TriggerEdge.RISING:
+            return ~before & after
+        if self._edge is TriggerEdge.FALLING:
+            return before & ~after
+        return before != after
+
+    def _run(self, time, state, inputs, params, fire):
+        """(new discrete state, new held outputs) when `fire`, else the old ones."""
+        d = state.discrete_state
+        ext = tuple(inputs[: self._n])
+        ys = tuple(self._sub.outputs(time, None, d["sub"], params, ext))
+        rest = self._sub.update_all(time, None, d["sub"], params, ext) if self._sub.has_periodic else d["sub"]
+        rest = jax.tree_util.tree_map(lambda a, b: jnp.where(fire, a, b), rest, d["sub"])
+        held = jax.tree_util.tree_map(lambda a, b: jnp.where(fire, a, b), ys, state.cache[self._held])
+        new_d = {"sub": rest, "fired": d["fired"] | fire, "trigger": self._high(inputs), "primed": jnp.asarray(True)}
+        return new_d, held
+
+    def _guard(self, time, state, *inputs, **params):
+        return jnp.where(self._high(inputs), 1.0, -1.0)
+
+    def _reset(self, time, state, *inputs, **params):
+        after = self._high(inputs)  # the value after the edge; before it was the opposite
+        fire = self._fires(~after, after)
+        new_d, held = self._run(time, state, inputs, params, fire)
+        return state.with_discrete_state(new_d).with_cached_value(self._held, held)
+
+    def _sampled_fire(self, state, inputs):
+        d = state.discrete_state
+        return d["primed"] & self._fires(d["trigger"], self._high(inputs))
+
+    def _sampled_update(self, time, state, *inputs, **params):
+        return self._run(time, state, inputs, params, self._sampled_fire(state, inputs))[0]
+
+    def _sampled_outputs(self, time, state, *inputs, **params):
+        return self._run(time, state, inputs, params, self._sampled_fire(state, inputs))[1]
+
+    def _output_callback(self, j: int):
+        def output(time, state, *inputs, **params):
+            held = state.cache[self._held][j]
+            off = broadcast_like(self._initial[j], held)
+            fired = state.discrete_state["fired"]
+            return jax.tree_util.tree_map(lambda h, o: jnp.where(fired, h, o), held, off)
+
+        return output
+
+
+@block_info(
+    category="containers",
+    summary="Runs n copies of a submodel side by side (jax.vmap over a leading axis).",
+    description=(
+        "Each input marked in `in_axes` (all of them by default) carries a leading axis of length n; copy k "
+        "of the submodel sees slice k. Inputs with in_axes None are shared by every copy. Each copy has its "
+        "own states (stacked along a leading axis of the container's state) and all copies share the "
+        "submodel's parameters. Outputs gain a leading axis of length n. Zero-crossing events of the "
+        "submodel are tracked for every copy."
+    ),
+    parameters={
+        "submodel": _SUBMODEL_DOC,
+        "n": "Number of copies (the length of the leading axis).",
+        "n_inputs": _N_INPUTS_DOC,
+        "in_axes": ParamDoc("One entry per input: 0 for inputs sliced along their leading axis, None for "
+                            "inputs shared by all copies. None (default) slices every input.", type="list"),
+    },
+    inputs=[PortDoc("in_{i}", "Input i of the submodel, stacked along a leading axis of length n.")],
+    outputs=[PortDoc("out_{i}", "Output i of every copy, stacked along a leading axis of length n.")],
+    example="ForEach(lambda u: 2.0 * u, n=3)",
+    example_args={"submodel": _example_double, "n": 3},
+    mcp=False,
+)
+class ForEach(ContainerBase):
+    def __init__(self, submodel: Any, n: int, n_inputs: int = 1, in_axes: Sequence[int | None] | None = None,
+                 **kwargs):
+        super().__init__(**kwargs)
+        label = f"{type(self).__name__} '{self.name}'"
+        self._label = label
+        if int(n) != n or n < 1:
+            raise ParameterError(f"{label}: n={n!r} must be a positive integer (the number of copies)")
+        n = int(n)
+        sub = Submodel(label, submodel, n_inputs)
+        m = sub.n_inputs
+        if in_axes is None:
+            axes = (0,) * m
+        else:
+            axes = tuple(None if a is None else int(a) for a in in_axes)
+            if len(axes) != m or any(a not in (None, 0) for a in axes):
+                raise ParameterError(f"{label}: in_axes={in_axes!r} must have {m} entries, each 0 or None")
+        self._sub, self._n, self._axes = sub, n, axes
+        self.declare_static_parameters(n=n, n_inputs=m)
+        for name, value in sub.param_defaults.items():
+            self.declare_dynamic_parameter(name, value)
+        for _ in range(m):
+            self.declare_input_port()
+        stack = lambda a: jnp.broadcast_to(jnp.asarray(a), (n,) + jnp.shape(a))  # noqa: E731
+        if sub.x0 is not None:
+            self.declare_continuous_state(default_value=stack(sub.x0), ode=self._ode)
+        self.declare_discrete_state(default_value={"sub": jax.tree_util.tree_map(stack, sub.rest0),
+                                                   "tick": jnp.asarray(0, jnp.int64)})
+        if sub.has_periodic:
+            self.declare_periodic_update(self._update, period=sub.base_period, offset=0.0)
+        for j in range(sub.n_outputs):
+            self.declare_output_port(self._output_callback(j), requires_inputs=sub.output_feedthrough[j])
+        for k, z in enumerate(sub.zero_crossings):
+            for copy in range(n):
+                self.declare_zero_crossing(self._guard(k, copy), self._reset(k, copy), direction=z.event.direction,
+                                           terminal=z.event.terminal, name=f"sub_{z.label}_{copy}")
+
+    def _check(self, inputs):
+        for value, axis in zip(inputs, self._axes):
+            if value is not None and axis == 0 and (jnp.ndim(value) == 0 or jnp.shape(value)[0] != self._n):
+                raise ShapeError(f"{self._label}: an input sliced by in_axes has shape {jnp.shape(value)}; it "
+                                 f"needs a leading axis of length n={self._n}")
+
+    def _vmap(self, fn, state, inputs):
+        """vmap `fn(xc, rest, ext, *extra)` over the copies."""
+        inputs = tuple(inputs[: len(self._axes)])
+        self._check(inputs)
+        xc = state.continuous_state
+        in_axes = (None if xc is None else 0, 0, tuple(None if v is None else a for v, a in zip(inputs,
+                                                                                                 self._axes)))
+        return jax.vmap(fn, in_axes=in_axes)(xc, state.discrete_state["sub"], inputs)
+
+    def _ode(self, time, state, *inputs, **params):
+        return self._vmap(lambda xc, rest, ext: self._sub.derivative(time, xc, rest, params, ext), state, inputs)
+
+    def _update(self, time, state, *inputs, **params):
+        d = state.discrete_state
+        due = self._sub.due(d["tick"])
+        rest = self._vmap(lambda xc, rest, ext: self._sub.update(time, xc, rest, params, ext, due), state, inputs)
+        return {"sub": rest, "tick": d["tick"] + 1}
+
+    def _output_callback(self, j: int):
+        def output(time, state, *inputs, **params):
+            return self._vmap(lambda xc, rest, ext: self._sub.outputs(time, xc, rest, params, ext, which=[j])[0],
+                              state, inputs)
+
+        return output
+
+    def _guard(self, k: int, copy: int):
+        def guard(time, state, *inputs, **params):
+            g = self._vmap(lambda xc, rest, ext: self._sub.guard(k, time, xc, rest, params, ext), state, inputs)
+            return g[copy]
+
+        return guard
+
+    def _reset(self, k: int, copy: int):
+        def reset(time, state, *inputs, **params):
+            gate = jnp.arange(self._n) == copy
+            new_xc, new_rest = self._vmap_reset(k, time, state, inputs, params, gate)
+            state = state.with_discrete_state({**state.discrete_state, "sub": new_rest})
+            if new_xc is not None:
+                state = state.with_continuous_state(new_xc)
+            return state
+
+        return reset
+
+    def _vmap_reset(self, k, time, state, inputs, params, gate):
+        inputs = tuple(inputs[: len(self._axes)])
+        self._check(inputs)
+        xc = state.continuous_state
+        ext_axes = tuple(None if v is None else a for v, a in zip(inputs, self._axes))
+        in_axes = (None if xc is None else 0, 0, ext_axes, 0)
+        fn = lambda xc, rest, ext, g: self._sub.reset(k, time, xc, rest, params, ext, gate=g)  # noqa: E731
+        return jax.vmap(fn, in_axes=in_axes)(xc, state.discrete_state["sub"], inputs, gate)
+
+
+ReplicatedFunction = ForEach
