@@ -1,18 +1,18 @@
 """Sources: blocks with no data inputs that produce a signal of time.
 
 Every discontinuity a source introduces is an event the solver stops at. Edges
-at known times (a Step, Pulse edges, Sawtooth resets) are periodic updates of
-a small discrete state, so the output takes its left value up to the edge and
-its right value from the edge on, and no solver step straddles it.
-
-Periodic events are scheduled from the start of the simulation (`t0 + offset
-+ k * period`), so the edge times below are exact for runs that start at
-t0 = 0 (the usual case).
+at known times (a Step, Pulse edges, Sawtooth resets, DiscreteClock samples)
+are periodic updates on the absolute clock (`absolute_time=True`) of a small
+discrete state, so the output takes its left value up to the edge and its right
+value from the edge on, and no solver step straddles an edge. Until the first
+update after t0 the output follows the same closed form, evaluated just left
+of t, so a run may start at any t0.
 """
 
 from __future__ import annotations
 
 import math
+from typing import Any, NamedTuple
 
 import jax.numpy as jnp
 import numpy as np
@@ -42,6 +42,19 @@ def _positive(block: LeafSystem, name: str, value) -> float:
     if not (x > 0 and math.isfinite(x)):
         _fail(block, f"{name}={value!r} must be positive and finite")
     return x
+
+
+class _Held(NamedTuple):
+    """State of an edge source: whether an update has run yet, and the value it left."""
+
+    ticked: Any
+    value: Any
+
+
+def _just_before(time):
+    # Closed forms are evaluated just left of t so that at an edge they give the left value;
+    # the update at the edge then switches to the right value.
+    return time - 1e-9 * jnp.maximum(1.0, jnp.abs(time))
 
 
 def _dtype(block: LeafSystem, dtype):
@@ -102,7 +115,8 @@ class Step(LeafSystem):
         self._late = self.step_time + 1e-9 * max(1.0, abs(self.step_time))
         self.declare_discrete_state(default_value=False)
         if math.isfinite(self.step_time):
-            self.declare_periodic_update(self._flip, period=float("inf"), offset=self.step_time)
+            self.declare_periodic_update(self._flip, period=float("inf"), offset=self.step_time,
+                                         absolute_time=True)
         self.declare_output_port(self._output, requires_inputs=False, units=units)
 
     @staticmethod
@@ -111,7 +125,7 @@ class Step(LeafSystem):
 
     def _output(self, time, state, **params):
         # The flag gives the exact edge at the event; the time test covers runs started after step_time
-        # (periodic events are scheduled from t0), with a margin so a tick time 1 ulp late stays left.
+        # (a one-shot update in the past never fires).
         after = state.discrete_state | (time > self._late)
         return jnp.where(after, params["end_value"], params["start_value"])
 
@@ -143,7 +157,8 @@ class Ramp(LeafSystem):
         self.declare_static_parameter("start_time", self.start_time)
         self.declare_discrete_state(default_value=False)
         if math.isfinite(self.start_time):
-            self.declare_periodic_update(lambda time, state, **p: True, period=float("inf"), offset=self.start_time)
+            self.declare_periodic_update(lambda time, state, **p: True, period=float("inf"), offset=self.start_time,
+                                         absolute_time=True)
         self.declare_output_port(self._output, requires_inputs=False, units=units)
 
     def _output(self, time, state, **params):
@@ -250,35 +265,33 @@ class Pulse(LeafSystem):
         if not math.isfinite(delay):
             _fail(self, f"phase_delay={phase_delay!r} must be finite")
         self.declare_static_parameters(pulse_width=width, period=period, phase_delay=delay)
-        high = width * period
-        if width == 0.0:
-            initial = False
-        elif width == 1.0:
-            initial = delay <= 0.0
-            if delay > 0.0:
-                self.declare_periodic_update(self._rise, period=float("inf"), offset=delay)
-        else:
-            if delay >= 0.0:
-                rise, fall, initial = delay, delay + high, False
-            else:
-                rise, fall = delay % period, (delay + high) % period
-                initial = ((-delay) % period) < high
-            self.declare_periodic_update(self._rise, period=period, offset=rise)
-            self.declare_periodic_update(self._fall, period=period, offset=fall)
-        self.declare_discrete_state(default_value=bool(initial))
+        self._period, self._delay, self._high = period, delay, width * period
+        if width == 1.0 and delay > 0.0:
+            self.declare_periodic_update(self._rise, period=float("inf"), offset=delay, absolute_time=True)
+        elif 0.0 < width < 1.0:
+            self.declare_periodic_update(self._rise, period=period, offset=delay % period, absolute_time=True)
+            self.declare_periodic_update(self._fall, period=period, offset=(delay + self._high) % period,
+                                         absolute_time=True)
+        self.declare_discrete_state(default_value=_Held(False, False))
         self.declare_output_port(self._output, requires_inputs=False)
 
     @staticmethod
     def _rise(time, state, **params):
-        return True
+        return _Held(True, True)
 
     @staticmethod
     def _fall(time, state, **params):
-        return False
+        return _Held(True, False)
 
-    @staticmethod
-    def _output(time, state, **params):
-        return jnp.where(state.discrete_state, params["amplitude"], jnp.zeros_like(params["amplitude"]))
+    def _is_high(self, time):
+        t = _just_before(time)
+        phase = jnp.mod(t - self._delay, self._period)
+        return (t >= self._delay) & (phase < self._high)
+
+    def _output(self, time, state, **params):
+        ticked, high = state.discrete_state
+        high = jnp.where(ticked, high, self._is_high(time))
+        return jnp.where(high, params["amplitude"], jnp.zeros_like(params["amplitude"]))
 
 
 @block_info(
@@ -307,15 +320,17 @@ class Sawtooth(LeafSystem):
         if not math.isfinite(delay):
             _fail(self, f"phase_delay={phase_delay!r} must be finite")
         self.declare_static_parameters(frequency=frequency, phase_delay=delay)
-        self.period = 1.0 / frequency
-        offset = delay % self.period
-        # The discrete state is the time of the latest reset; before the first tick it is one period back.
-        self.declare_discrete_state(default_value=offset - self.period)
-        self.declare_periodic_update(lambda time, state, **p: time, period=self.period, offset=offset)
+        self.period, self._delay = 1.0 / frequency, delay
+        # The discrete state holds the time of the latest reset.
+        self.declare_discrete_state(default_value=_Held(False, 0.0))
+        self.declare_periodic_update(lambda time, state, **p: _Held(True, time), period=self.period,
+                                     offset=delay % self.period, absolute_time=True)
         self.declare_output_port(self._output, requires_inputs=False)
 
     def _output(self, time, state, **params):
-        return params["amplitude"] * (time - state.discrete_state) / self.period
+        ticked, last = state.discrete_state
+        first = self._delay + self.period * jnp.floor((_just_before(time) - self._delay) / self.period)
+        return params["amplitude"] * (time - jnp.where(ticked, last, first)) / self.period
 
 
 @block_info(
@@ -340,8 +355,8 @@ class Clock(LeafSystem):
     category="sources",
     summary="Outputs the time of the latest sample, held between samples.",
     description=(
-        "Samples the time at start_time + k * dt and holds it until the next sample; before start_time the "
-        "output is start_time. A sample-and-hold output (no inputs)."
+        "Samples the time at start_time + k * dt (k = 0, 1, ... on the absolute clock) and holds it until the "
+        "next sample; before start_time the output is start_time."
     ),
     parameters={
         "dt": ParamDoc("Sample period.", unit="s"),
@@ -361,8 +376,16 @@ class DiscreteClock(LeafSystem):
             _fail(self, f"start_time={start_time!r} must be finite")
         self._dtype = _dtype(self, dtype) or jnp.dtype(jnp.float64)
         self.declare_static_parameters(dt=dt, start_time=start)
-        self.declare_output_port(lambda time, state, **p: jnp.asarray(time, dtype=self._dtype), period=dt,
-                                 offset=start, default_value=jnp.asarray(start, dtype=self._dtype))
+        self._dt, self._start = dt, start
+        self.declare_discrete_state(default_value=_Held(False, start))
+        self.declare_periodic_update(lambda time, state, **p: _Held(True, time), period=dt, offset=start,
+                                     absolute_time=True)
+        self.declare_output_port(self._output, requires_inputs=False)
+
+    def _output(self, time, state, **params):
+        ticked, sample = state.discrete_state
+        k = jnp.maximum(jnp.floor((_just_before(time) - self._start) / self._dt), 0.0)
+        return jnp.asarray(jnp.where(ticked, sample, self._start + k * self._dt), dtype=self._dtype)
 
 
 @block_info(

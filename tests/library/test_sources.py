@@ -6,6 +6,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+import scipy.integrate
 import scipy.signal
 
 import jaxonomy as jx
@@ -56,13 +57,19 @@ def _build():
     return diagram, rec
 
 
-@pytest.fixture(scope="module")
-def run():
-    diagram, rec = _build()
-    ctx = diagram.create_context()
-    res = jx.simulate(diagram, ctx, (0.0, T_END), recorded_signals=rec,
-                      options=jx.SimulatorOptions(rtol=1e-10, atol=1e-12))
-    return diagram, rec, res
+_DIAGRAM = {}
+OPTS = jx.SimulatorOptions(rtol=1e-10, atol=1e-12)
+
+
+@pytest.fixture(scope="module", params=[0.0, 0.45], ids=["t0=0", "t0=0.45"])
+def run(request):
+    """One diagram, simulated from two start times (the second reuses the compiled program)."""
+    if not _DIAGRAM:
+        _DIAGRAM["d"] = _build()
+    diagram, rec = _DIAGRAM["d"]
+    t0 = request.param
+    res = jx.simulate(diagram, diagram.create_context(), (t0, T_END), recorded_signals=rec, options=OPTS)
+    return diagram, rec, res, t0
 
 
 def _left_right(t, y):
@@ -72,66 +79,77 @@ def _left_right(t, y):
     return times, y[first], y[last]
 
 
+def _at(times, edge):
+    hits = np.flatnonzero(np.isclose(times, edge, rtol=0, atol=1e-15))
+    assert hits.size == 1, f"no recorded time at the edge {edge}: the solver did not stop there"
+    return int(hits[0])
+
+
+def _integral(f, t0, edges):
+    """A SciPy reference integral of f over [t0, T_END], split at the edges."""
+    pts = [t0] + sorted(e for e in edges if t0 < e < T_END) + [T_END]
+    return sum(scipy.integrate.quad(f, a, b, epsabs=1e-13, epsrel=1e-13)[0] for a, b in zip(pts[:-1], pts[1:]))
+
+
 def test_step_edge_exactly_at_step_time(run):
-    _, _, res = run
-    t, y = res.time, res.outputs["step"]
-    times, left, right = _left_right(t, y)
-    k = int(np.flatnonzero(np.isclose(times, 1.3, rtol=0, atol=1e-15))[0])  # the solver stopped at the edge
+    _, _, res, t0 = run
+    times, left, right = _left_right(res.time, res.outputs["step"])
+    k = _at(times, 1.3)
     assert left[k] == 1.0 and right[k] == 3.0
     np.testing.assert_array_equal(right[:k], 1.0)
     np.testing.assert_array_equal(left[k + 1:], 3.0)
     # The integral is exact only if no solver step straddles the edge.
-    expected = 1.0 * T_END + (3.0 - 1.0) * (T_END - 1.3)
+    expected = _integral(lambda t: 1.0 if t < 1.3 else 3.0, t0, [1.3])
     assert abs(res.outputs["int_step"][-1] - expected) < 1e-10
 
 
 def test_ramp_matches_closed_form_and_stops_at_kink(run):
-    _, _, res = run
+    _, _, res, t0 = run
     t = res.time
-    np.testing.assert_allclose(res.outputs["ramp"], 0.5 + 2.0 * np.maximum(t - 0.7, 0.0), atol=1e-14)
-    assert np.any(np.isclose(t, 0.7, rtol=0, atol=1e-15))
-    expected = 0.5 * T_END + (T_END - 0.7) ** 2
-    assert abs(res.outputs["int_ramp"][-1] - expected) < 1e-10
+    ramp = lambda t: 0.5 + 2.0 * np.maximum(t - 0.7, 0.0)  # noqa: E731
+    np.testing.assert_allclose(res.outputs["ramp"], ramp(t), atol=1e-14)
+    _at(np.unique(t), 0.7)
+    assert abs(res.outputs["int_ramp"][-1] - _integral(ramp, t0, [0.7])) < 1e-10
 
 
 def test_pulse_edges_are_events(run):
-    _, _, res = run
+    _, _, res, t0 = run
     times, left, right = _left_right(res.time, res.outputs["pulse"])
     rises = 0.25 + np.arange(5)
     falls = rises + 0.3
-    for edge in rises:
-        k = int(np.flatnonzero(np.isclose(times, edge, rtol=0, atol=1e-12))[0])
+    for edge in rises[rises > t0]:
+        k = _at(times, edge)
         assert left[k] == 0.0 and right[k] == 2.0
-    for edge in falls[falls < T_END]:
-        k = int(np.flatnonzero(np.isclose(times, edge, rtol=0, atol=1e-12))[0])
+    for edge in falls[(falls > t0) & (falls < T_END)]:
+        k = _at(times, edge)
         assert left[k] == 2.0 and right[k] == 0.0
+    pulse = lambda t: 2.0 if (t >= 0.25 and (t - 0.25) % 1.0 < 0.3) else 0.0  # noqa: E731
     phase = (times - 0.25) % 1.0
     inside = (times > 0.25) & (np.abs(phase) > 1e-9) & (np.abs(phase - 0.3) > 1e-9)
-    np.testing.assert_array_equal(right[inside], np.where(phase[inside] < 0.3, 2.0, 0.0))
-    assert abs(res.outputs["int_pulse"][-1] - 2.0 * 0.3 * 5) < 1e-10
+    np.testing.assert_array_equal(right[inside], [pulse(t) for t in times[inside]])
+    np.testing.assert_array_equal(left[inside], [pulse(t) for t in times[inside]])
+    expected = _integral(pulse, t0, list(rises) + list(falls))
+    assert abs(res.outputs["int_pulse"][-1] - expected) < 1e-10
 
 
 def test_sawtooth_resets_are_events(run):
-    _, _, res = run
+    _, _, res, t0 = run
     times, left, right = _left_right(res.time, res.outputs["saw"])
     period = 1.25
     resets = 0.4 + period * np.arange(4)
-    for r in resets:
-        k = int(np.flatnonzero(np.isclose(times, r, rtol=0, atol=1e-12))[0])
+    for r in resets[resets > t0]:
+        k = _at(times, r)
         assert abs(left[k] - 1.5) < 1e-12 and abs(right[k]) < 1e-12
-    ref = 1.5 * (((times - 0.4) / period) % 1.0)
+    saw = lambda t: 1.5 * (((t - 0.4) / period) % 1.0)  # noqa: E731
     between = np.abs(((times - 0.4) / period) % 1.0) > 1e-9
-    np.testing.assert_allclose(right[between], ref[between], atol=1e-12)
-    # Integral: 0.75 per full period, plus the partial pieces at both ends.
-    u = lambda s: 1.5 * s / period  # noqa: E731
-    expected = (0.4 * u(period - 0.4) + 0.5 * 0.4 * (u(period) - u(period - 0.4))) + 3 * 0.75 * period
-    tail = T_END - resets[-1]
-    expected += 0.5 * tail * u(tail)
+    np.testing.assert_allclose(right[between], saw(times[between]), atol=1e-12)
+    np.testing.assert_allclose(left[between], saw(times[between]), atol=1e-12)
+    expected = _integral(saw, t0, list(resets))
     assert abs(res.outputs["int_saw"][-1] - expected) < 1e-10
 
 
 def test_periodic_signals_match_numpy_and_scipy(run):
-    _, _, res = run
+    _, _, res, _ = run
     t = res.time
     np.testing.assert_allclose(res.outputs["sine"], 2.0 * np.sin(3.0 * t + 0.4) + 0.1, atol=1e-13)
     ref = scipy.signal.chirp(t, f0=0.5, t1=4.0, f1=3.0, method="linear", phi=30.0)
@@ -142,15 +160,20 @@ def test_periodic_signals_match_numpy_and_scipy(run):
 
 
 def test_discrete_clock_and_counters(run):
-    _, _, res = run
-    # No tick fires at the end time itself, so compare on [0, T_END).
+    _, _, res, t0 = run
+    # No tick fires at the end time itself, so compare on [t0, T_END).
     keep = res.time < T_END
     t = res.time[keep]
-    times, _, right = _left_right(t, res.outputs["dclock"][keep])
+    times, left, right = _left_right(t, res.outputs["dclock"][keep])
     ref = np.where(times < 0.5, 0.5, 0.5 + 0.25 * np.floor((times - 0.5) / 0.25 + 1e-9))
     np.testing.assert_allclose(right, ref, atol=1e-12)
+    samples = 0.5 + 0.25 * np.arange(18)
+    for s_k in samples[(samples > t0) & (samples < T_END)][1:]:
+        k = _at(times, s_k)
+        assert abs(left[k] - (s_k - 0.25)) < 1e-12 and abs(right[k] - s_k) < 1e-12
+    # The counter is a discrete block: it samples at t0 + k * dt.
     times, _, right = _left_right(t, res.outputs["counter"][keep])
-    ticks = np.floor(times / 0.5 + 1e-9) + 1  # samples taken so far, t = 0 included
+    ticks = np.floor((times - t0) / 0.5 + 1e-9) + 1  # samples taken so far, t0 included
     assert res.outputs["counter"].dtype == np.int32
     np.testing.assert_array_equal(right, ticks % 4)
     _, _, right = _left_right(t, res.outputs["sat_counter"][keep])
@@ -158,15 +181,15 @@ def test_discrete_clock_and_counters(run):
 
 
 def test_new_parameter_values_reuse_the_program(run):
-    diagram, rec, res = run
+    diagram, rec, res, t0 = run
     ctx = diagram.create_context()
     step_ctx = ctx[diagram["step"].system_id]
     step_ctx.parameters["end_value"] = -1.0
     cache_before = dict(diagram._plan_cache)
-    res2 = jx.simulate(diagram, ctx, (0.0, T_END), recorded_signals=rec,
-                       options=jx.SimulatorOptions(rtol=1e-10, atol=1e-12))
+    res2 = jx.simulate(diagram, ctx, (t0, T_END), recorded_signals=rec, options=OPTS)
     assert set(diagram._plan_cache) == set(cache_before)  # same compiled program
-    assert abs(res2.outputs["int_step"][-1] - (T_END + (-1.0 - 1.0) * (T_END - 1.3))) < 1e-10
+    expected = (1.3 - t0) * 1.0 + (T_END - 1.3) * -1.0
+    assert abs(res2.outputs["int_step"][-1] - expected) < 1e-10
 
 
 def _output_fn(block):
