@@ -1,3 +1,790 @@
-"""state_estimators blocks (being written)."""
+"""State estimators: Kalman filters (linear, steady-state, extended, unscented),
+recursive least squares and the Luenberger observer.
 
-__all__: list[str] = []
+Timing of the discrete filters (period `dt`, first update at t0). Inputs are
+(0) u and (1) y; the output is x_hat.
+- At t[n] the filter reads y[n] = y(t[n]) and u(t[n]). Every block updating
+  at t[n] reads the values from before the update, so u(t[n]) is the input
+  that was applied over [t[n-1], t[n]): the output of a controller fed by this
+  filter, or of any sample-and-hold. It is used to predict from t[n-1] to
+  t[n], and in the feedthrough term D u of y[n].
+- The update is predict (skipped at the first sample, where x_hat_0 and
+  P_hat_0 are the prior of x(t0)), then correct with y[n]. The corrected
+  estimate x_hat[n|n] is the output over [t[n], t[n+1]); it does not depend on
+  the inputs directly, so filters never close algebraic loops.
+
+Each measurement is used exactly once. The discrete state is a dict
+(`x_hat`, `P_hat`, `x_pred`, `k`); `x_pred` is x_hat[n|n-1].
+
+Noise models: the process noise enters as x[n+1] = F(x[n], u[n]) + G w[n] with
+Cov(w) = Q; measurements are y = h(x, u) + v with Cov(v) = R. For the
+`for_continuous_plant` constructors, `discretized_noise=False` takes G and Q
+as the discrete model above, and `discretized_noise=True` takes Q as the
+intensity of continuous white noise in x' = f(x, u) + G w and discretises it
+(Van Loan for 'zoh', G Q G' dt for 'euler').
+"""
+
+from __future__ import annotations
+
+import inspect
+from typing import Any, Callable
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import scipy.linalg
+
+from ..analysis.discretize import discretize_matrices
+from ..framework.errors import ParameterError
+from ..framework.leaf_system import LeafSystem
+from ..framework.metadata import ParamDoc, PortDoc, block_info
+from ..optimization.plant import linearize_plant, plant_functions, rk4_step
+
+__all__ = [
+    "KalmanFilterBase",
+    "KalmanFilter",
+    "InfiniteHorizonKalmanFilter",
+    "ContinuousTimeInfiniteHorizonKalmanFilter",
+    "ExtendedKalmanFilter",
+    "UnscentedKalmanFilter",
+    "AugmentedStateEKF",
+    "RecursiveLeastSquares",
+    "Luenberger",
+]
+
+_DISCRETE_METHODS = ("euler", "zoh")
+_NONLINEAR_METHODS = ("euler", "rk4")
+
+
+def _label(block) -> str:
+    return f"{type(block).__name__} '{block.name}'"
+
+
+def _matrix(label, name, value, rows=None, cols=None, default=None):
+    if value is None:
+        if default is None:
+            raise ParameterError(f"{label}: {name} is required")
+        value = default
+    M = np.asarray(value, dtype=float)
+    if M.ndim == 0:
+        M = M * np.eye(rows) if rows is not None and rows == cols else M.reshape(1, 1)
+    elif M.ndim == 1:
+        M = np.diag(M) if rows is not None and rows == cols and M.size == rows else M.reshape(rows or 1, -1)
+    if (rows is not None and M.shape[0] != rows) or (cols is not None and M.shape[1] != cols):
+        raise ParameterError(f"{label}: {name} has shape {M.shape}; expected ({rows}, {cols})")
+    return M
+
+
+def _vector(label, name, value, size, default=0.0):
+    v = np.full(size, default, dtype=float) if value is None else np.asarray(value, dtype=float).reshape(-1)
+    if v.size != size:
+        raise ParameterError(f"{label}: {name} has {v.size} values; expected {size}")
+    return v
+
+
+def _symmetric(P):
+    return 0.5 * (P + P.T)
+
+
+def _joseph(P, K, H, R):
+    """Covariance after a correction with gain K, in Joseph form (stays symmetric positive definite)."""
+    I_KH = jnp.eye(P.shape[0]) - K @ H
+    return _symmetric(I_KH @ P @ I_KH.T + K @ R @ K.T)
+
+
+def _gain(P, H, R):
+    S = _symmetric(H @ P @ H.T + R)
+    return jnp.linalg.solve(S, H @ P.T).T
+
+
+def _noise_discretisation(A, G, Q, dt, method, discretized_noise):
+    """(G_d, Q_d) of the discrete process noise (see the module docstring)."""
+    if not discretized_noise:
+        return G, Q
+    n = A.shape[0]
+    W = G @ Q @ G.T
+    if method == "euler":
+        return np.eye(n), W * dt
+    # Van Loan: expm([[-A, W], [0, A']] dt) = [[., M12], [0, M22]]; Q_d = M22' M12.
+    M = scipy.linalg.expm(np.block([[-A, W], [np.zeros((n, n)), A.T]]) * dt)
+    Qd = M[n:, n:].T @ M[:n, n:]
+    return np.eye(n), _symmetric(Qd)
+
+
+def _arity(fn: Callable) -> int:
+    try:
+        params = inspect.signature(fn).parameters.values()
+    except (TypeError, ValueError):  # pragma: no cover - builtins
+        return 1
+    return sum(p.kind in (p.POSITIONAL_ONLY, p.POSITIONAL_OR_KEYWORD) and p.default is p.empty for p in params)
+
+
+def _time_function(fn, value_name: str):
+    """A noise matrix given as a constant, `fn(t)` or `fn(t, x, u)`, as `g(t, x, u)`."""
+    if fn is None:
+        raise ParameterError(f"{value_name} is required")
+    if not callable(fn):
+        M = jnp.asarray(fn, jnp.float64)
+        return lambda t, x, u: M
+    if _arity(fn) >= 3:
+        return lambda t, x, u: jnp.asarray(fn(t, x, u), jnp.float64)
+    return lambda t, x, u: jnp.asarray(fn(t), jnp.float64)
+
+
+# -- the discrete filter skeleton -------------------------------------------------------
+class KalmanFilterBase(LeafSystem):
+    """Discrete estimator: inputs (u, y), output x_hat, one predict-correct update every dt.
+
+    Subclasses implement `_predict(t, x, P, u, params) -> (x, P)` and
+    `_correct(t, x, P, u, y, params) -> (x, P)`.
+    """
+
+    def __init__(self, dt, x_hat_0, P_hat_0, is_feedthrough: bool = True, n: int | None = None, **kwargs):
+        super().__init__(**kwargs)
+        if not float(dt) > 0:
+            raise ParameterError(f"{_label(self)}: dt={dt!r} must be a positive sample period")
+        if x_hat_0 is None and n is None:
+            raise ParameterError(f"{_label(self)}: x_hat_0 is required")
+        n = int(np.size(x_hat_0)) if n is None else int(n)
+        x0 = jnp.asarray(_vector(_label(self), "x_hat_0", x_hat_0, n))
+        P0 = jnp.asarray(_matrix(_label(self), "P_hat_0", P_hat_0, n, n, default=np.eye(n)))
+        self.nx = n
+        self.declare_static_parameters(dt=float(dt), is_feedthrough=bool(is_feedthrough))
+        self.declare_input_port(name="u")
+        self.declare_input_port(name="y")
+        self.declare_discrete_state(default_value={"x_hat": x0, "P_hat": P0, "x_pred": x0,
+                                                   "k": jnp.asarray(0, jnp.int64)})
+        self.declare_periodic_update(self._tick, period=float(dt), offset=0.0)
+        key = "x_hat" if is_feedthrough else "x_pred"
+        self.declare_output_port(lambda time, state, *inputs, **params: state.discrete_state[key],
+                                 name="x_hat", requires_inputs=False)
+
+    def _tick(self, time, state, u, y, **params):
+        ds = state.discrete_state
+        u = jnp.reshape(jnp.asarray(u, jnp.float64), (-1,))
+        y = jnp.reshape(jnp.asarray(y, jnp.float64), (-1,))
+        x_pred, P_pred = self._predict(time, ds["x_hat"], ds["P_hat"], u, params)
+        first = ds["k"] == 0
+        x_pred = jnp.where(first, ds["x_hat"], x_pred)
+        P_pred = jnp.where(first, ds["P_hat"], P_pred)
+        x_hat, P_hat = self._correct(time, x_pred, P_pred, u, y, params)
+        return {"x_hat": x_hat, "P_hat": P_hat, "x_pred": x_pred, "k": ds["k"] + 1}
+
+    def _predict(self, t, x, P, u, params):  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def _correct(self, t, x, P, u, y, params):  # pragma: no cover - abstract
+        raise NotImplementedError
+
+
+class _LinearModel:
+    """x[n+1] = x_eq + A (x - x_eq) + B (u - u_eq) + c,  y = y_eq + C (x - x_eq) + D (u - u_eq)."""
+
+    def _declare_model(self, label, A, B, C, D, G, Q, R, x_eq=None, u_eq=None, y_eq=None, c=None):
+        A = _matrix(label, "A", A)
+        n = A.shape[0]
+        if A.shape != (n, n):
+            raise ParameterError(f"{label}: A has shape {A.shape}; it must be square")
+        B = _matrix(label, "B", B, n, None, default=np.zeros((n, 0)))
+        m = B.shape[1]
+        C = _matrix(label, "C", C, None, n, default=np.eye(n))
+        p = C.shape[0]
+        D = _matrix(label, "D", D, p, m, default=np.zeros((p, m)))
+        G = _matrix(label, "G", G, n, None, default=np.eye(n))
+        Q = _matrix(label, "Q", Q, G.shape[1], G.shape[1], default=np.eye(G.shape[1]))
+        R = _matrix(label, "R", R, p, p, default=np.eye(p))
+        self.n, self.m, self.p = n, m, p
+        for name, value in zip("ABCDGQR", (A, B, C, D, G, Q, R)):
+            self.declare_dynamic_parameter(name, value)
+        self._offsets = any(v is not None for v in (x_eq, u_eq, y_eq, c))
+        if self._offsets:
+            self.declare_dynamic_parameter("x_eq", _vector(label, "x_eq", x_eq, n))
+            self.declare_dynamic_parameter("u_eq", _vector(label, "u_eq", u_eq, m))
+            self.declare_dynamic_parameter("y_eq", _vector(label, "y_eq", y_eq, p))
+            self.declare_dynamic_parameter("c", _vector(label, "c", c, n))
+        return A, B, C, D, G, Q, R
+
+    def _deviations(self, x, u, params):
+        u = u[: self.m] if self.m else jnp.zeros((0,))
+        if not self._offsets:
+            return x, u
+        return x - params["x_eq"], u - params["u_eq"]
+
+    def _propagate(self, x, u, params):
+        dx, du = self._deviations(x, u, params)
+        out = params["A"] @ dx + params["B"] @ du
+        return out + params["x_eq"] + params["c"] if self._offsets else out
+
+    def _innovation(self, x, u, y, params):
+        dx, du = self._deviations(x, u, params)
+        y_hat = params["C"] @ dx + params["D"] @ du
+        return y - (y_hat + params["y_eq"] if self._offsets else y_hat)
+
+
+def _continuous_model(label, plant, x_eq, u_eq, dt, G, Q, method, discretized_noise):
+    """Discretised linearisation of `plant` at (x_eq, u_eq): (Ad, Bd, C, D, Gd, Qd, y_eq, c).
+
+    c is the drift f(x_eq, u_eq) held over one sample (zero at an equilibrium).
+    """
+    if method not in _DISCRETE_METHODS:
+        raise ParameterError(f"{label}: discretization_method={method!r} is not one of {_DISCRETE_METHODS}")
+    A, B, C, D, f0, y0 = linearize_plant(plant, x_eq, u_eq)
+    n, m = B.shape
+    G = np.eye(n) if G is None else _matrix(label, "G", G, n, None)
+    Q = np.eye(G.shape[1]) if Q is None else _matrix(label, "Q", Q, G.shape[1], G.shape[1])
+    cols = np.hstack([B, f0.reshape(n, 1)])
+    Ad, Bc, _, _ = discretize_matrices(A, cols, np.zeros((1, n)), np.zeros((1, m + 1)), dt, method)
+    Ad, Bc = np.asarray(Ad), np.asarray(Bc)
+    Gd, Qd = _noise_discretisation(A, G, Q, dt, method, discretized_noise)
+    return Ad, Bc[:, :m], C, D, Gd, Qd, y0, Bc[:, m]
+
+
+def _operating_point(plant_model, x_eq, u_eq, x_hat_0):
+    """Keyword arguments that put a linear filter in absolute coordinates, and its x_hat_0."""
+    Ad, Bd, C, D, Gd, Qd, y0, c = plant_model
+    n, m = Bd.shape
+    x_eq = np.asarray(x_eq, dtype=float).reshape(n)
+    u_eq = np.atleast_1d(np.asarray(0.0 if u_eq is None else u_eq, dtype=float)).reshape(m)
+    return {"x_eq": x_eq, "u_eq": u_eq, "y_eq": y0, "c": c}, (x_eq if x_hat_0 is None else x_hat_0)
+
+
+_LINEAR_DOCS = {
+    "dt": ParamDoc("Sample period.", unit="s"),
+    "A": ParamDoc("Discrete state matrix, (n, n).", type="array"),
+    "B": ParamDoc("Input matrix, (n, m); None for no input (the u port is then ignored).", type="array"),
+    "C": ParamDoc("Output matrix, (p, n); identity when None.", type="array"),
+    "D": ParamDoc("Feedthrough matrix, (p, m); zeros when None.", type="array"),
+    "G": ParamDoc("Process-noise input matrix, (n, q); identity when None.", type="array"),
+    "Q": ParamDoc("Process-noise covariance Cov(w), (q, q); identity when None.", type="array"),
+    "R": ParamDoc("Measurement-noise covariance Cov(v), (p, p); identity when None.", type="array"),
+    "x_hat_0": ParamDoc("Prior mean of x(t0), (n,); zeros when None.", type="array"),
+}
+_OFFSET_DOCS = {
+    "x_eq": ParamDoc("Operating-point state (absolute coordinates); set by global_filter_for_continuous_plant.",
+                     type="array"),
+    "u_eq": ParamDoc("Operating-point input.", type="array"),
+    "y_eq": ParamDoc("Operating-point output.", type="array"),
+    "c": ParamDoc("Constant drift of the discrete model per sample (zero at an equilibrium).", type="array"),
+}
+_PORTS_IN = [PortDoc("u", "Input u, (m,): the input applied over the previous sample."),
+             PortDoc("y", "Measurement y[n], (p,).")]
+_PORT_OUT = [PortDoc("x_hat", "Estimate x_hat[n|n], held over [t[n], t[n+1]).", shape="(n,)")]
+
+
+@block_info(
+    category="estimation",
+    summary="Discrete Kalman filter for x[n+1] = A x + B u + G w, y = C x + D u + v.",
+    description=(
+        "The time-varying (finite-horizon) Kalman filter. Every dt it predicts with the input applied over the "
+        "last sample, then corrects with the measurement y[n] (Joseph-form covariance update), and outputs "
+        "x_hat[n|n] until the next sample. x_hat_0 and P_hat_0 are the prior of x(t0); the first sample is "
+        "corrected only. The matrices are dynamic parameters. KalmanFilter.for_continuous_plant linearises "
+        "and discretises a continuous plant (deviation coordinates); global_filter_for_continuous_plant does "
+        "the same in absolute coordinates."
+    ),
+    parameters={**_LINEAR_DOCS, **_OFFSET_DOCS,
+                "P_hat_0": ParamDoc("Prior covariance of x(t0), (n, n); identity when None.", type="array")},
+    inputs=_PORTS_IN,
+    outputs=_PORT_OUT,
+    example="KalmanFilter(dt=0.1, A=[[1.0, 0.1], [0.0, 1.0]], B=[[0.0], [0.1]], C=[[1.0, 0.0]], Q=[[0.01]], "
+            "G=[[0.0], [1.0]], R=[[0.1]])",
+    example_args={"dt": 0.1, "A": [[1.0]], "B": [[0.1]]},
+)
+class KalmanFilter(KalmanFilterBase, _LinearModel):
+    def __init__(self, dt, A, B, C=None, D=None, G=None, Q=None, R=None, x_hat_0=None, P_hat_0=None, *,
+                 x_eq=None, u_eq=None, y_eq=None, c=None, **kwargs):
+        n = np.atleast_2d(np.asarray(A, dtype=float)).shape[0]
+        super().__init__(dt, x_hat_0, P_hat_0, n=n, **kwargs)
+        self._declare_model(_label(self), A, B, C, D, G, Q, R, x_eq, u_eq, y_eq, c)
+
+    def _predict(self, t, x, P, u, params):
+        A, G = params["A"], params["G"]
+        return self._propagate(x, u, params), _symmetric(A @ P @ A.T + G @ params["Q"] @ G.T)
+
+    def _correct(self, t, x, P, u, y, params):
+        C, R = params["C"], params["R"]
+        K = _gain(P, C, R)
+        return x + K @ self._innovation(x, u, y, params), _joseph(P, K, C, R)
+
+    @classmethod
+    def for_continuous_plant(cls, plant, x_eq, u_eq, dt, Q=None, R=None, G=None, x_hat_bar_0=None,
+                             P_hat_bar_0=None, discretization_method="euler", discretized_noise=False, **kwargs):
+        """A filter for `plant` linearised at (x_eq, u_eq), in deviation coordinates.
+
+        Its inputs are u - u_eq and y - y_eq and it estimates x - x_eq
+        (`x_hat_bar_0` is the prior mean of that deviation). `Q`, `G` follow
+        the noise model of the module docstring; `R` is the discrete
+        measurement covariance. The plant must have one input port (u, as a
+        vector); its output port 0 is the measurement.
+        """
+        Ad, Bd, C, D, Gd, Qd, _, _ = _continuous_model(cls.__name__, plant, x_eq, u_eq, dt, G, Q,
+                                                       discretization_method, discretized_noise)
+        return cls(dt, Ad, Bd, C, D, Gd, Qd, R, x_hat_bar_0, P_hat_bar_0, **kwargs)
+
+    @classmethod
+    def global_filter_for_continuous_plant(cls, plant, x_eq, u_eq, dt, Q=None, R=None, G=None, x_hat_0=None,
+                                           P_hat_0=None, discretization_method="euler", discretized_noise=False,
+                                           **kwargs):
+        """As `for_continuous_plant`, in absolute coordinates: inputs u and y, output x_hat.
+
+        The model is the linearisation about (x_eq, u_eq) with its offsets,
+        x[n+1] = x_eq + Ad (x - x_eq) + Bd (u - u_eq) + c (c is the drift
+        f(x_eq, u_eq) held over a sample, zero at an equilibrium), and
+        y = y_eq + C (x - x_eq) + D (u - u_eq). `x_hat_0` defaults to x_eq.
+        """
+        model = _continuous_model(cls.__name__, plant, x_eq, u_eq, dt, G, Q, discretization_method,
+                                  discretized_noise)
+        offsets, x_hat_0 = _operating_point(model, x_eq, u_eq, x_hat_0)
+        Ad, Bd, C, D, Gd, Qd, _, _ = model
+        return cls(dt, Ad, Bd, C, D, Gd, Qd, R, x_hat_0, P_hat_0, **offsets, **kwargs)
+
+
+def steady_state_kalman_gain(A, C, G, Q, R) -> tuple[np.ndarray, np.ndarray]:
+    """(K, P) of the steady-state filter: P = lim P[n|n-1] from the DARE, K = P C'(C P C' + R)^-1.
+
+    K is the gain of the correction x_hat[n|n] = x_hat[n|n-1] + K (y - C x_hat[n|n-1]);
+    python-control's `dlqe` returns the predictor gain A K.
+    """
+    A, C, G, Q, R = (np.asarray(M, dtype=float) for M in (A, C, G, Q, R))
+    P = scipy.linalg.solve_discrete_are(A.T, C.T, G @ Q @ G.T, R)
+    K = np.linalg.solve(C @ P @ C.T + R, C @ P).T
+    return K, _symmetric(P)
+
+
+@block_info(
+    category="estimation",
+    summary="Steady-state discrete Kalman filter (gain from the DARE).",
+    description=(
+        "The standard infinite-horizon Kalman filter: the gain K = P C'(C P C' + R)^-1 with P the stabilising "
+        "solution of the discrete algebraic Riccati equation P = A P A' - A P C'(C P C' + R)^-1 C P A' + G Q G'. "
+        "Every dt: x_pred = A x_hat + B u, x_hat = x_pred + K (y[n] - C x_pred - D u); each measurement is used "
+        "once. K is computed at construction and stored as the dynamic parameter 'K'."
+    ),
+    parameters={**_LINEAR_DOCS, **_OFFSET_DOCS},
+    inputs=_PORTS_IN,
+    outputs=_PORT_OUT,
+    example="InfiniteHorizonKalmanFilter(dt=0.1, A=[[1.0, 0.1], [0.0, 1.0]], B=[[0.0], [0.1]], C=[[1.0, 0.0]], "
+            "D=[[0.0]], G=[[0.0], [1.0]], Q=[[0.01]], R=[[0.1]])",
+    example_args={"dt": 0.1, "A": [[0.9]], "B": [[0.1]]},
+)
+class InfiniteHorizonKalmanFilter(KalmanFilterBase, _LinearModel):
+    def __init__(self, dt, A, B, C=None, D=None, G=None, Q=None, R=None, x_hat_0=None, *, x_eq=None, u_eq=None,
+                 y_eq=None, c=None, **kwargs):
+        n = np.atleast_2d(np.asarray(A, dtype=float)).shape[0]
+        super().__init__(dt, x_hat_0, np.zeros((n, n)), n=n, **kwargs)
+        A, B, C, D, G, Q, R = self._declare_model(_label(self), A, B, C, D, G, Q, R, x_eq, u_eq, y_eq, c)
+        try:
+            K, P = steady_state_kalman_gain(A, C, G, Q, R)
+        except (np.linalg.LinAlgError, ValueError) as exc:
+            raise ParameterError(f"{_label(self)}: the DARE has no stabilising solution ({exc}); check that "
+                                 "(A, C) is detectable and (A, G Q^1/2) stabilisable") from None
+        self.K, self.P = K, P
+        self.declare_dynamic_parameter("K", K)
+
+    def _predict(self, t, x, P, u, params):
+        return self._propagate(x, u, params), P
+
+    def _correct(self, t, x, P, u, y, params):
+        return x + params["K"] @ self._innovation(x, u, y, params), P
+
+    @classmethod
+    def for_continuous_plant(cls, plant, x_eq, u_eq, dt, Q=None, R=None, G=None, x_hat_bar_0=None,
+                             discretization_method="zoh", discretized_noise=False, **kwargs):
+        """The steady-state filter of `KalmanFilter.for_continuous_plant` (deviation coordinates)."""
+        Ad, Bd, C, D, Gd, Qd, _, _ = _continuous_model(cls.__name__, plant, x_eq, u_eq, dt, G, Q,
+                                                       discretization_method, discretized_noise)
+        return cls(dt, Ad, Bd, C, D, Gd, Qd, R, x_hat_bar_0, **kwargs)
+
+    @classmethod
+    def global_filter_for_continuous_plant(cls, plant, x_eq, u_eq, dt, Q=None, R=None, G=None, x_hat_0=None,
+                                           discretization_method="zoh", discretized_noise=False, **kwargs):
+        """The steady-state filter of `KalmanFilter.global_filter_for_continuous_plant` (absolute coordinates)."""
+        model = _continuous_model(cls.__name__, plant, x_eq, u_eq, dt, G, Q, discretization_method,
+                                  discretized_noise)
+        offsets, x_hat_0 = _operating_point(model, x_eq, u_eq, x_hat_0)
+        Ad, Bd, C, D, Gd, Qd, _, _ = model
+        return cls(dt, Ad, Bd, C, D, Gd, Qd, R, x_hat_0, **offsets, **kwargs)
+
+
+@block_info(
+    category="estimation",
+    summary="Continuous-time steady-state Kalman-Bucy filter.",
+    description=(
+        "x_hat' = A x_hat + B u + L (y - C x_hat - D u) with L = P C' R^-1 and P the stabilising solution of the "
+        "continuous algebraic Riccati equation A P + P A' - P C' R^-1 C P + G Q G' = 0. Q and R are the "
+        "intensities of the continuous process and measurement noise. The state is continuous; the output "
+        "x_hat does not depend on the inputs directly."
+    ),
+    parameters={k: v for k, v in _LINEAR_DOCS.items() if k != "dt"} | {
+        "A": ParamDoc("Continuous state matrix, (n, n).", type="array"),
+        "Q": ParamDoc("Process-noise intensity, (q, q); identity when None.", type="array"),
+        "R": ParamDoc("Measurement-noise intensity, (p, p); identity when None.", type="array")},
+    inputs=[PortDoc("u", "Input u, (m,)."), PortDoc("y", "Measurement y, (p,).")],
+    outputs=[PortDoc("x_hat", "Estimate x_hat(t).", shape="(n,)")],
+    example="ContinuousTimeInfiniteHorizonKalmanFilter(A=[[0.0, 1.0], [0.0, 0.0]], B=[[0.0], [1.0]], "
+            "C=[[1.0, 0.0]], D=[[0.0]], G=[[0.0], [1.0]], Q=[[1.0]], R=[[0.1]])",
+    example_args={"A": [[-1.0]], "B": [[1.0]]},
+)
+class ContinuousTimeInfiniteHorizonKalmanFilter(LeafSystem, _LinearModel):
+    def __init__(self, A, B, C=None, D=None, G=None, Q=None, R=None, x_hat_0=None, **kwargs):
+        super().__init__(**kwargs)
+        A, B, C, D, G, Q, R = self._declare_model(_label(self), A, B, C, D, G, Q, R)
+        try:
+            P = scipy.linalg.solve_continuous_are(A.T, C.T, G @ Q @ G.T, R)
+        except (np.linalg.LinAlgError, ValueError) as exc:
+            raise ParameterError(f"{_label(self)}: the CARE has no stabilising solution ({exc}); check that "
+                                 "(A, C) is detectable and (A, G Q^1/2) stabilisable") from None
+        self.P = _symmetric(P)
+        self.L = np.linalg.solve(R, C @ self.P).T
+        self.declare_dynamic_parameter("L", self.L)
+        self.declare_input_port(name="u")
+        self.declare_input_port(name="y")
+        x0 = _vector(_label(self), "x_hat_0", x_hat_0, self.n)
+        self.declare_continuous_state(default_value=x0, ode=self._ode)
+        self.declare_continuous_state_output(name="x_hat")
+
+    def _ode(self, time, state, u, y, **params):
+        x = state.continuous_state
+        u = jnp.reshape(jnp.asarray(u, jnp.float64), (-1,))
+        y = jnp.reshape(jnp.asarray(y, jnp.float64), (-1,))
+        return self._propagate(x, u, params) + params["L"] @ self._innovation(x, u, y, params)
+
+
+# -- nonlinear filters -------------------------------------------------------------------
+_NONLINEAR_DOCS = {
+    "dt": ParamDoc("Sample period.", unit="s"),
+    "forward": ParamDoc("forward(x, u) -> x[n+1], the discrete dynamics (JAX-traceable).", type="callable"),
+    "observation": ParamDoc("observation(x, u) -> y, the measurement model (JAX-traceable).", type="callable"),
+    "G_func": ParamDoc("G_func(t) (or (t, x, u)) -> G, the process-noise input matrix; a constant matrix "
+                       "is accepted.", type="callable"),
+    "Q_func": ParamDoc("Q_func(t) (or (t, x, u)) -> Q = Cov(w).", type="callable"),
+    "R_func": ParamDoc("R_func(t) (or (t, x, u)) -> R = Cov(v).", type="callable"),
+    "x_hat_0": ParamDoc("Prior mean of x(t0), (n,).", type="array"),
+    "P_hat_0": ParamDoc("Prior covariance of x(t0), (n, n).", type="array"),
+    "is_feedthrough": ParamDoc("True: output x_hat[n|n] (uses y[n]). False: output the prediction "
+                               "x_hat[n|n-1]."),
+}
+
+
+class _NonlinearModel:
+    def _declare_nonlinear(self, forward, observation, G_func, Q_func, R_func):
+        for name, fn in (("forward", forward), ("observation", observation)):
+            if not callable(fn):
+                raise ParameterError(f"{_label(self)}: {name} must be a function (x, u) -> array, got {fn!r}")
+        self._forward, self._observation = forward, observation
+        self._G = _time_function(G_func, f"{_label(self)}: G_func")
+        self._Q = _time_function(Q_func, f"{_label(self)}: Q_func")
+        self._R = _time_function(R_func, f"{_label(self)}: R_func")
+
+    def _f(self, x, u):
+        return jnp.reshape(jnp.asarray(self._forward(x, u), jnp.float64), (-1,))
+
+    def _h(self, x, u):
+        return jnp.reshape(jnp.asarray(self._observation(x, u), jnp.float64), (-1,))
+
+    def _process_noise(self, t, x, u):
+        G = self._G(t, x, u)
+        G = jnp.reshape(G, (x.size, -1)) if G.ndim < 2 else G
+        return G @ jnp.atleast_2d(self._Q(t, x, u)) @ G.T
+
+    @staticmethod
+    def _continuous_forward(plant, dt, G_func, Q_func, method, discretized_noise, label):
+        """(forward, observation, G_func, Q_func) of a continuous plant discretised over dt."""
+        if method not in _NONLINEAR_METHODS:
+            raise ParameterError(f"{label}: discretization_method={method!r} is not one of {_NONLINEAR_METHODS}")
+        fns = plant_functions(plant)
+        if method == "euler":
+            def forward(x, u):
+                return x + dt * fns.f(x, u)
+        else:
+            def forward(x, u):
+                return rk4_step(fns.f, x, u, dt)
+        observation = fns.h
+        if discretized_noise:
+            G, Q = _time_function(G_func, f"{label}: G_func"), _time_function(Q_func, f"{label}: Q_func")
+
+            def Qd(t, x, u):
+                Gt = jnp.atleast_2d(G(t, x, u))
+                return Gt @ jnp.atleast_2d(Q(t, x, u)) @ Gt.T * dt
+
+            return forward, observation, (lambda t, x, u: jnp.eye(x.size)), Qd
+        return forward, observation, G_func, Q_func
+
+
+@block_info(
+    category="estimation",
+    summary="Extended Kalman filter for x[n+1] = forward(x, u) + G w, y = observation(x, u) + v.",
+    description=(
+        "Linearises forward and observation with jax.jacfwd at the current estimate every sample, then runs the "
+        "Kalman predict and correct steps (Joseph form). Timing as the other discrete filters: predict with the "
+        "input applied over the last sample, correct with y[n], output x_hat[n|n]. "
+        "ExtendedKalmanFilter.for_continuous_plant builds forward and observation from a continuous plant block "
+        "(Euler or RK4 over dt); from_operators takes constant noise matrices and optional Jacobians."
+    ),
+    parameters=_NONLINEAR_DOCS,
+    inputs=_PORTS_IN,
+    outputs=_PORT_OUT,
+    mcp=False,
+    example="ExtendedKalmanFilter(0.01, lambda x, u: x + 0.01 * jnp.array([x[1], -jnp.sin(x[0])]), "
+            "lambda x, u: x[:1], lambda t: jnp.eye(2), lambda t: 1e-4 * jnp.eye(2), lambda t: jnp.eye(1), "
+            "jnp.zeros(2), jnp.eye(2))",
+    example_args={"dt": 0.1, "forward": lambda x, u: x, "observation": lambda x, u: x, "G_func": np.eye(1),
+                  "Q_func": np.eye(1), "R_func": np.eye(1), "x_hat_0": np.zeros(1), "P_hat_0": np.eye(1)},
+)
+class ExtendedKalmanFilter(KalmanFilterBase, _NonlinearModel):
+    def __init__(self, dt, forward, observation, G_func, Q_func, R_func, x_hat_0, P_hat_0, is_feedthrough=True,
+                 **kwargs):
+        super().__init__(dt, x_hat_0, P_hat_0, is_feedthrough=is_feedthrough, **kwargs)
+        self._declare_nonlinear(forward, observation, G_func, Q_func, R_func)
+
+    def _predict(self, t, x, P, u, params):
+        F = jax.jacfwd(self._f)(x, u)
+        return self._f(x, u), _symmetric(F @ P @ F.T + self._process_noise(t, x, u))
+
+    def _correct(self, t, x, P, u, y, params):
+        H = jax.jacfwd(self._h)(x, u)
+        R = jnp.atleast_2d(self._R(t, x, u))
+        K = _gain(P, H, R)
+        return x + K @ (y - self._h(x, u)), _joseph(P, K, H, R)
+
+    @classmethod
+    def for_continuous_plant(cls, plant, dt, G_func, Q_func, R_func, x_hat_0, P_hat_0,
+                             discretization_method="euler", discretized_noise=False, **kwargs):
+        """A filter whose model is `plant` (continuous, one input port u, output port 0 measured).
+
+        `discretization_method` is 'euler' (x + dt f) or 'rk4' (one RK4 step
+        over dt with u held). With `discretized_noise=True`, `Q_func` is the
+        continuous noise intensity and the filter uses G Q G' dt.
+        """
+        forward, observation, G, Q = cls._continuous_forward(plant, dt, G_func, Q_func, discretization_method,
+                                                            discretized_noise, cls.__name__)
+        return cls(dt, forward, observation, G, Q, R_func, x_hat_0, P_hat_0, **kwargs)
+
+    @classmethod
+    def from_operators(cls, dt, forward, observation, Q, R, x_hat_0, P_hat_0, G=None, **kwargs):
+        """A filter from `forward(x, u)`, `observation(x, u)` and constant Q, R (and G, identity by default)."""
+        n = int(np.asarray(x_hat_0).size)
+        G = np.eye(n) if G is None else G
+        return cls(dt, forward, observation, G, Q, R, x_hat_0, P_hat_0, **kwargs)
+
+
+@block_info(
+    category="estimation",
+    summary="Unscented Kalman filter (scaled sigma points) for nonlinear discrete models.",
+    description=(
+        "Propagates 2n+1 sigma points through forward and observation instead of linearising. The scaling "
+        "lambda = alpha^2 (n + kappa) - n sets their spread; beta = 2 is optimal for Gaussian priors. Same "
+        "signature, timing and classmethods as ExtendedKalmanFilter, plus alpha, beta and kappa."
+    ),
+    parameters={**_NONLINEAR_DOCS, "alpha": "Sigma-point spread (0 < alpha <= 1).",
+                "beta": "Prior-distribution parameter (2 for Gaussian).", "kappa": "Secondary scaling."},
+    inputs=_PORTS_IN,
+    outputs=_PORT_OUT,
+    mcp=False,
+    example="UnscentedKalmanFilter(0.01, forward, observation, lambda t: jnp.eye(2), lambda t: 1e-4 * jnp.eye(2), "
+            "lambda t: jnp.eye(1), jnp.zeros(2), jnp.eye(2), alpha=1.0, beta=2.0)",
+    example_args={"dt": 0.1, "forward": lambda x, u: x, "observation": lambda x, u: x, "G_func": np.eye(1),
+                  "Q_func": np.eye(1), "R_func": np.eye(1), "x_hat_0": np.zeros(1), "P_hat_0": np.eye(1)},
+)
+class UnscentedKalmanFilter(KalmanFilterBase, _NonlinearModel):
+    def __init__(self, dt, forward, observation, G_func, Q_func, R_func, x_hat_0, P_hat_0, is_feedthrough=True,
+                 alpha=1.0, beta=0.0, kappa=0.0, **kwargs):
+        super().__init__(dt, x_hat_0, P_hat_0, is_feedthrough=is_feedthrough, **kwargs)
+        self._declare_nonlinear(forward, observation, G_func, Q_func, R_func)
+        n = self.nx
+        lam = alpha**2 * (n + kappa) - n
+        if not n + lam > 0:
+            raise ParameterError(f"{_label(self)}: alpha={alpha}, kappa={kappa} give n + lambda = {n + lam} <= 0; "
+                                 "raise alpha or kappa")
+        self.declare_static_parameters(alpha=float(alpha), beta=float(beta), kappa=float(kappa))
+        wm = np.full(2 * n + 1, 0.5 / (n + lam))
+        wc = wm.copy()
+        wm[0] = lam / (n + lam)
+        wc[0] = wm[0] + 1.0 - alpha**2 + beta
+        self._scale, self._wm, self._wc = n + lam, jnp.asarray(wm), jnp.asarray(wc)
+
+    def _sigma_points(self, x, P):
+        S = jnp.linalg.cholesky(_symmetric(P) * self._scale + 1e-12 * jnp.eye(x.size))
+        return jnp.concatenate([x[None], x[None] + S.T, x[None] - S.T])
+
+    def _moments(self, Y):
+        mean = self._wm @ Y
+        dY = Y - mean
+        return mean, dY, (dY.T * self._wc) @ dY
+
+    def _predict(self, t, x, P, u, params):
+        X = jax.vmap(lambda s: self._f(s, u))(self._sigma_points(x, P))
+        mean, _, cov = self._moments(X)
+        return mean, _symmetric(cov + self._process_noise(t, x, u))
+
+    def _correct(self, t, x, P, u, y, params):
+        X = self._sigma_points(x, P)
+        Y = jax.vmap(lambda s: self._h(s, u))(X)
+        y_hat, dY, Pyy = self._moments(Y)
+        Pyy = _symmetric(Pyy + jnp.atleast_2d(self._R(t, x, u)))
+        Pxy = ((X - x).T * self._wc) @ dY
+        K = jnp.linalg.solve(Pyy, Pxy.T).T
+        return x + K @ (y - y_hat), _symmetric(P - K @ Pyy @ K.T)
+
+    for_continuous_plant = ExtendedKalmanFilter.__dict__["for_continuous_plant"]
+    from_operators = ExtendedKalmanFilter.__dict__["from_operators"]
+
+
+@block_info(
+    category="estimation",
+    summary="EKF on the state augmented with unknown constant parameters (joint state and parameter estimation).",
+    description=(
+        "Estimates x and theta of x[n+1] = forward(x, u, theta) + G_x w, y = observation(x, u, theta) + v, "
+        "with theta modelled as a random walk of covariance Q_theta per sample. Runs an extended Kalman filter "
+        "on z = [x, theta]; outputs x_hat and theta_hat."
+    ),
+    parameters={
+        "dt": ParamDoc("Sample period.", unit="s"),
+        "nx": ParamDoc("Number of states.", type="int"),
+        "n_params": ParamDoc("Number of parameters theta.", type="int"),
+        "forward": ParamDoc("forward(x, u, theta) -> x[n+1].", type="callable"),
+        "observation": ParamDoc("observation(x, u, theta) -> y.", type="callable"),
+        "G_x_func": ParamDoc("G_x_func(t) -> G_x, the state-noise input matrix (or a constant).", type="callable"),
+        "Q_x_func": ParamDoc("Q_x_func(t) -> Cov of the state noise (or a constant).", type="callable"),
+        "Q_theta": ParamDoc("Random-walk covariance of theta per sample, (n_params, n_params).", type="array"),
+        "R_func": ParamDoc("R_func(t) -> measurement covariance (or a constant).", type="callable"),
+        "x_hat_0": ParamDoc("Prior mean of x(t0).", type="array"),
+        "P_hat_0_x": ParamDoc("Prior covariance of x(t0).", type="array"),
+        "theta_hat_0": ParamDoc("Prior mean of theta.", type="array"),
+        "P_hat_0_theta": ParamDoc("Prior covariance of theta.", type="array"),
+    },
+    inputs=_PORTS_IN,
+    outputs=[PortDoc("x_hat", "State estimate.", shape="(nx,)"),
+             PortDoc("theta_hat", "Parameter estimate.", shape="(n_params,)")],
+    mcp=False,
+    example="AugmentedStateEKF(0.1, 1, 1, lambda x, u, th: th[0] * x + u, lambda x, u, th: x, ...)",
+    example_args={"dt": 0.1, "nx": 1, "n_params": 1, "forward": lambda x, u, th: th * x,
+                  "observation": lambda x, u, th: x, "G_x_func": np.eye(1), "Q_x_func": np.eye(1),
+                  "Q_theta": np.eye(1), "R_func": np.eye(1), "x_hat_0": np.zeros(1), "P_hat_0_x": np.eye(1),
+                  "theta_hat_0": np.ones(1), "P_hat_0_theta": np.eye(1)},
+)
+class AugmentedStateEKF(ExtendedKalmanFilter):
+    def __init__(self, dt, nx, n_params, forward, observation, G_x_func, Q_x_func, Q_theta, R_func, x_hat_0,
+                 P_hat_0_x, theta_hat_0, P_hat_0_theta, **kwargs):
+        nx, nt = int(nx), int(n_params)
+        Gx = _time_function(G_x_func, "AugmentedStateEKF: G_x_func")
+        Qx = _time_function(Q_x_func, "AugmentedStateEKF: Q_x_func")
+        Qt = jnp.asarray(_matrix("AugmentedStateEKF", "Q_theta", Q_theta, nt, nt))
+
+        def f(z, u):
+            x_next = jnp.reshape(jnp.asarray(forward(z[:nx], u, z[nx:])), (nx,))
+            return jnp.concatenate([x_next, z[nx:]])
+
+        def h(z, u):
+            return observation(z[:nx], u, z[nx:])
+
+        def G(t, z, u):
+            g = jnp.atleast_2d(Gx(t, z[:nx], u)).reshape(nx, -1)
+            return jax.scipy.linalg.block_diag(g, jnp.eye(nt))
+
+        def Q(t, z, u):
+            return jax.scipy.linalg.block_diag(jnp.atleast_2d(Qx(t, z[:nx], u)), Qt)
+
+        z0 = np.concatenate([np.reshape(x_hat_0, nx), np.reshape(theta_hat_0, nt)])
+        P0 = scipy.linalg.block_diag(np.reshape(P_hat_0_x, (nx, nx)), np.reshape(P_hat_0_theta, (nt, nt)))
+        super().__init__(dt, f, h, G, Q, R_func, z0, P0, **kwargs)
+        self.declare_static_parameters(nx=nx, n_params=nt)
+        self.configure_output_port(0, lambda time, state, *inputs, **params: state.discrete_state["x_hat"][:nx],
+                                   requires_inputs=False)
+        self.declare_output_port(lambda time, state, *inputs, **params: state.discrete_state["x_hat"][nx:],
+                                 name="theta_hat", requires_inputs=False)
+
+
+@block_info(
+    category="estimation",
+    summary="Recursive least squares: estimates theta in y = phi' theta + e, with forgetting.",
+    description=(
+        "Every dt, with regressor phi (n_params,) (or (p, n_params) for a vector y) and measurement y: "
+        "e = y - phi' theta, K = P phi (lambda I + phi' P phi)^-1, theta += K e, P = (P - K phi' P) / lambda. "
+        "A forgetting factor lambda < 1 tracks slowly varying parameters. Outputs theta_hat, P and the a priori "
+        "prediction error e, all held between samples."
+    ),
+    parameters={
+        "dt": ParamDoc("Sample period.", unit="s"),
+        "n_params": ParamDoc("Number of parameters.", type="int"),
+        "theta_0": ParamDoc("Initial estimate, zeros when None.", type="array"),
+        "P_0": ParamDoc("Initial covariance, 1e3 I when None.", type="array"),
+        "forgetting_factor": ParamDoc("lambda in (0, 1]; 1 weights all samples equally."),
+    },
+    inputs=[PortDoc("phi", "Regressor, (n_params,) or (p, n_params)."), PortDoc("y", "Measurement, scalar or (p,).")],
+    outputs=[PortDoc("theta_hat", "Parameter estimate.", shape="(n_params,)"),
+             PortDoc("P", "Estimate covariance (up to the noise variance).", shape="(n_params, n_params)"),
+             PortDoc("prediction_error", "A priori error y - phi' theta.", shape="(p,)")],
+    example="RecursiveLeastSquares(dt=0.1, n_params=2, forgetting_factor=0.99)",
+    example_args={"dt": 0.1, "n_params": 2},
+)
+class RecursiveLeastSquares(LeafSystem):
+    def __init__(self, dt, n_params, theta_0=None, P_0=None, forgetting_factor=1.0, **kwargs):
+        super().__init__(**kwargs)
+        n = int(n_params)
+        if not 0.0 < float(forgetting_factor) <= 1.0:
+            raise ParameterError(f"{_label(self)}: forgetting_factor={forgetting_factor} must be in (0, 1]")
+        if not float(dt) > 0:
+            raise ParameterError(f"{_label(self)}: dt={dt!r} must be a positive sample period")
+        theta0 = _vector(_label(self), "theta_0", theta_0, n)
+        P0 = _matrix(_label(self), "P_0", P_0, n, n, default=1e3 * np.eye(n))
+        self.declare_static_parameters(dt=float(dt), n_params=n)
+        self.declare_dynamic_parameter("forgetting_factor", float(forgetting_factor))
+        self.declare_input_port(name="phi")
+        self.declare_input_port(name="y")
+        self.declare_discrete_state(
+            default_value=lambda phi, y: {"theta": jnp.asarray(theta0), "P": jnp.asarray(P0),
+                                          "error": jnp.zeros(jnp.size(y))})
+        self.declare_periodic_update(self._tick, period=float(dt), offset=0.0)
+        for key, name in (("theta", "theta_hat"), ("P", "P"), ("error", "prediction_error")):
+            self.declare_output_port(lambda time, state, *inputs, _k=key, **params: state.discrete_state[_k],
+                                     name=name, requires_inputs=False)
+
+    def _tick(self, time, state, phi, y, **params):
+        ds = state.discrete_state
+        theta, P, lam = ds["theta"], ds["P"], params["forgetting_factor"]
+        Phi = jnp.reshape(jnp.asarray(phi, jnp.float64), (-1, theta.size))  # (p, n)
+        y = jnp.reshape(jnp.asarray(y, jnp.float64), (-1,))
+        e = y - Phi @ theta
+        S = lam * jnp.eye(y.size) + Phi @ P @ Phi.T
+        K = jnp.linalg.solve(S, Phi @ P).T
+        P_new = _symmetric((P - K @ Phi @ P) / lam)
+        return {"theta": theta + K @ e, "P": P_new, "error": e}
+
+
+@block_info(
+    category="estimation",
+    summary="Discrete Luenberger observer with a fixed gain L.",
+    description=(
+        "Every dt: x_pred = A x_hat + B u (the input applied over the last sample), x_hat = x_pred + "
+        "L (y[n] - C x_pred - D u); x_hat[n|n] is held until the next sample. The estimation error obeys "
+        "e[n] = (I - L C) A e[n-1], so choose L to make (I - L C) A stable; the steady-state Kalman gain of "
+        "InfiniteHorizonKalmanFilter is one such L (the two blocks then coincide). A predictor gain L_p "
+        "designed for A - L_p C corresponds to L = A^-1 L_p."
+    ),
+    parameters={
+        "dt": ParamDoc("Sample period.", unit="s"),
+        "A": ParamDoc("Discrete state matrix, (n, n).", type="array"),
+        "B": ParamDoc("Input matrix, (n, m).", type="array"),
+        "C": ParamDoc("Output matrix, (p, n).", type="array"),
+        "L": ParamDoc("Observer gain, (n, p).", type="array"),
+        "D": ParamDoc("Feedthrough matrix, (p, m); zeros when None.", type="array"),
+        "x_hat_0": ParamDoc("Initial estimate of x(t0); zeros when None.", type="array"),
+    },
+    inputs=_PORTS_IN,
+    outputs=_PORT_OUT,
+    example="Luenberger(dt=0.1, A=[[1.0, 0.1], [0.0, 1.0]], B=[[0.0], [0.1]], C=[[1.0, 0.0]], L=[[0.5], [1.0]])",
+    example_args={"dt": 0.1, "A": [[0.9]], "B": [[0.1]], "C": [[1.0]], "L": [[0.5]]},
+)
+class Luenberger(KalmanFilterBase, _LinearModel):
+    def __init__(self, dt, A, B, C, L, D=None, x_hat_0=None, **kwargs):
+        n = np.atleast_2d(np.asarray(A, dtype=float)).shape[0]
+        super().__init__(dt, x_hat_0, np.zeros((n, n)), n=n, **kwargs)
+        A, B, C, D, *_ = self._declare_model(_label(self), A, B, C, D, None, None, None)
+        self.declare_dynamic_parameter("L", _matrix(_label(self), "L", L, n, C.shape[0]))
+
+    def _predict(self, t, x, P, u, params):
+        return self._propagate(x, u, params), P
+
+    def _correct(self, t, x, P, u, y, params):
+        return x + params["L"] @ self._innovation(x, u, y, params), P
