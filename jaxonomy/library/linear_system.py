@@ -308,8 +308,8 @@ class PID(LTISystemBase):
             y = y + params["ki"] * state.discrete_state
         return y[0]
 
-    def _capture_initial_state(self, time, state, e, initial_state, **params):
-        return jnp.reshape(jnp.asarray(initial_state, dtype=jnp.float64), ())
+    def _capture_initial_state(self, time, state, e, ic, **params):
+        return jnp.reshape(jnp.asarray(ic, dtype=jnp.float64), ())
 
 
 PIDContinuous = PID
