@@ -34,16 +34,16 @@ from ..framework.leaf_system import LeafSystem
 from ..framework.plan import context_arrays, get_plan
 from ..framework.system_base import SystemBase
 
-__all__ = ["Submodel", "FunctionBlock", "ContainerBase"]
+__all__ = ["Submodel", "FunctionBlock", "DeferredDefaultsLeaf"]
 
 
-class ContainerBase(LeafSystem):
-    """Base of container blocks.
+class DeferredDefaultsLeaf(LeafSystem):
+    """Base of blocks with states sized from their inputs (containers, CustomJaxBlock).
 
     `Diagram.create_context` first builds each leaf's context on its own, where
-    a block whose state is sized from its inputs cannot be resolved yet; the
-    diagram resolves those afterwards. Until the framework skips that step
-    (requested in .requests/), a container returns its unresolved context then.
+    such a state cannot be resolved yet; the diagram resolves it afterwards.
+    Until the framework skips that step (requested in .requests/), these blocks
+    return their unresolved context then.
     """
 
     def create_context(self, time: float = 0.0, check_types: bool = True):

@@ -26,7 +26,7 @@ import jax.numpy as jnp
 
 from ..framework.errors import ParameterError, ShapeError
 from ..framework.metadata import ParamDoc, PortDoc, block_info
-from ._submodel import ContainerBase, Submodel, broadcast_like, per_output
+from ._submodel import DeferredDefaultsLeaf, Submodel, broadcast_like, per_output
 
 __all__ = [
     "EnabledMode",
@@ -81,7 +81,7 @@ def _is_on(value, label: str, port: str):
     return jnp.reshape(value, ()) > 0
 
 
-class _GatedSubsystem(ContainerBase):
+class _GatedSubsystem(DeferredDefaultsLeaf):
     """Shared machinery of EnabledSubsystem and Conditional."""
 
     _control_name = "enable"
@@ -343,7 +343,7 @@ class Conditional(_GatedSubsystem):
     example_args={"submodel": _example_double},
     mcp=False,
 )
-class TriggeredSubsystem(ContainerBase):
+class TriggeredSubsystem(DeferredDefaultsLeaf):
     def __init__(self, submodel: Any, n_inputs: int = 1, edge: TriggerEdge | str = TriggerEdge.RISING,
                  sample_period: float = 0.0, initial_value: Any = 0.0, **kwargs):
         super().__init__(**kwargs)
@@ -461,7 +461,7 @@ class TriggeredSubsystem(ContainerBase):
     example_args={"submodel": _example_double, "n": 3},
     mcp=False,
 )
-class ForEach(ContainerBase):
+class ForEach(DeferredDefaultsLeaf):
     def __init__(self, submodel: Any, n: int, n_inputs: int = 1, in_axes: Sequence[int | None] | None = None,
                  **kwargs):
         super().__init__(**kwargs)
