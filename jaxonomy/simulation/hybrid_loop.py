@@ -59,6 +59,9 @@ class Carry(NamedTuple):
     buf_t: jax.Array
     buf_y: tuple
     idx: jax.Array
+    pend_t: jax.Array  # rows produced by this iteration, flushed into the buffers at its end
+    pend_y: tuple
+    pend_n: jax.Array
 
 
 _DIRECTION_CODES = {"crosses_zero": 0, "positive_then_non_positive": 1, "negative_then_non_negative": 2,
@@ -200,21 +203,27 @@ class HybridLoop:
             n_rejected=jnp.asarray(0), n_major=jnp.asarray(0),
             event_counts=jnp.zeros((len(self.codes),), jnp.int64), zeno_count=jnp.asarray(0),
             t_last_event=jnp.asarray(-jnp.inf), buf_t=jnp.zeros((self.B + 2,)), buf_y=buf_y,
-            idx=jnp.asarray(0),
+            idx=jnp.asarray(0), pend_t=jnp.zeros((2,)),
+            pend_y=tuple(jnp.zeros((2,) + s.shape, s.dtype) for s in shapes), pend_n=jnp.asarray(0),
         )
         row = self.record_values(t0, xc, rest, params, ext)
-        return self._write(carry, (t0, row), (t0, row), 1)
+        return self._flush(self._write(carry, (t0, row), (t0, row), 1))
 
     def _write(self, c: Carry, first, second, n_new) -> Carry:
+        """Stage up to two rows; `_flush` copies them into the buffers once per iteration."""
         if not self.recording:
             return c
         t_rows = jnp.stack([jnp.asarray(first[0], jnp.float64), jnp.asarray(second[0], jnp.float64)])
-        buf_t = jax.lax.dynamic_update_slice(c.buf_t, t_rows, (c.idx,))
-        buf_y = tuple(
-            jax.lax.dynamic_update_slice(b, jnp.stack([a1, a2]).astype(b.dtype), (c.idx,) + (0,) * (b.ndim - 1))
-            for b, a1, a2 in zip(c.buf_y, first[1], second[1])
-        )
-        return c._replace(buf_t=buf_t, buf_y=buf_y, idx=c.idx + n_new)
+        y_rows = tuple(jnp.stack([a1, a2]).astype(p.dtype) for p, a1, a2 in zip(c.pend_y, first[1], second[1]))
+        return c._replace(pend_t=t_rows, pend_y=y_rows, pend_n=jnp.asarray(n_new))
+
+    def _flush(self, c: Carry) -> Carry:
+        if not self.recording:
+            return c
+        buf_t = jax.lax.dynamic_update_slice(c.buf_t, c.pend_t, (c.idx,))
+        buf_y = tuple(jax.lax.dynamic_update_slice(b, p, (c.idx,) + (0,) * (b.ndim - 1))
+                      for b, p in zip(c.buf_y, c.pend_y))
+        return c._replace(buf_t=buf_t, buf_y=buf_y, idx=c.idx + c.pend_n, pend_n=jnp.asarray(0))
 
     # -- loop -----------------------------------------------------------------------
     def cond(self, c: Carry, tf) -> jax.Array:
@@ -223,6 +232,10 @@ class HybridLoop:
         return (c.status == Status.RUNNING) & (c.idx + 2 <= self.B)
 
     def body(self, c: Carry, t0, tf, params, ext) -> Carry:
+        # The buffers stay out of the branches: under vmap a branch becomes a select,
+        # which would copy every buffer on every iteration.
+        buffers = (c.buf_t, c.buf_y)
+        c = c._replace(buf_t=None, buf_y=None)
         if self.schedule.num_groups:
             t_tick = jnp.min(self.group_times(t0, c.ticks, c.den))
             at_tick = (c.t >= t_tick) & (c.t < tf)
@@ -230,6 +243,7 @@ class HybridLoop:
                              lambda c: self._step(c, t_tick, tf, params, ext), c)
         else:
             c = self._step(c, jnp.asarray(jnp.inf), tf, params, ext)
+        c = self._flush(c._replace(buf_t=buffers[0], buf_y=buffers[1]))
         c = c._replace(n_iter=c.n_iter + 1)
         c = c._replace(status=jnp.where(c.status != Status.RUNNING, c.status,
                                         jnp.where(c.t >= tf, Status.DONE,
@@ -308,7 +322,9 @@ class HybridLoop:
                 return plain(c)
             return jax.lax.cond(trig_any, event, plain, c)
 
-        c = jax.lax.cond(accepted & ~res.failed, take, rejected, c)
+        # Both outcomes are cheap to form; a select beats a conditional on CPU.
+        ok = accepted & ~res.failed
+        c = jax.tree_util.tree_map(lambda a, b: jnp.where(ok, a, b), take(c), rejected(c))
         return c._replace(status=jnp.where(c.status == Status.RUNNING, status, c.status))
 
     def _locate_and_apply(self, c: Carry, h, dense, params, ext, lo, hi, w0) -> Carry:

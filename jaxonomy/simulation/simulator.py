@@ -81,17 +81,23 @@ class Program:
         self.loop = HybridLoop(plan, states, solver, options, record_ports, rows,
                                differentiable_events=(mode != "host"))
         self.trace_count = 0
-        self._init = jax.jit(self._init_impl)
+        self._first = jax.jit(self._first_impl)
         self._advance = jax.jit(self._advance_impl)
 
-    def _init_impl(self, t0, tf, states, params, ext):
+    def _loop(self, carry, t0, tf, params, ext):
+        loop = self.loop
+        return jax.lax.while_loop(lambda c: loop.cond(c, tf), lambda c: loop.body(c, t0, tf, params, ext), carry)
+
+    def _first_impl(self, t0, tf, states, params, ext):
+        """Init and the first chunk in one call (one dispatch for most runs)."""
         self.trace_count += 1
-        return self.loop.init(t0, tf, states, params, ext)
+        carry = self._loop(self.loop.init(t0, tf, states, params, ext), t0, tf, params, ext)
+        return carry, self.loop.join(carry.xc, carry.rest)
 
     def _advance_impl(self, carry, t0, tf, params, ext):
         self.trace_count += 1
-        loop = self.loop
-        return jax.lax.while_loop(lambda c: loop.cond(c, tf), lambda c: loop.body(c, t0, tf, params, ext), carry)
+        carry = self._loop(carry._replace(idx=jnp.zeros_like(carry.idx)), t0, tf, params, ext)
+        return carry, self.loop.join(carry.xc, carry.rest)
 
     def run_traced(self, t0, tf, states, params, ext):
         loop = self.loop
@@ -143,21 +149,25 @@ def _resolve_recorded(plan, recorded_signals) -> tuple[list[str], list[tuple[int
     return names, ports
 
 
-def _normalise(tree, like=None):
-    """Concrete leaves as strongly typed arrays (so a Python float never retraces)."""
-
-    def conv(a, ref=None):
-        if isinstance(a, jax.core.Tracer):
+def _conv(a, dtype=None):
+    """A concrete leaf as a strongly typed array of `dtype` (a Python float never
+    retraces); tracers pass through. NumPy arrays are handed to jit as they are."""
+    if isinstance(a, jax.Array):
+        if isinstance(a, jax.core.Tracer) or ((dtype is None or a.dtype == dtype) and not a.weak_type):
             return a
-        dtype = jnp.result_type(ref) if ref is not None else None
-        arr = np.asarray(a, dtype=dtype)
-        if dtype is None and arr.dtype == np.float32 and jax.config.jax_enable_x64:
-            arr = arr.astype(np.float64)
-        return jnp.asarray(arr)
+        return np.asarray(a, dtype=dtype or a.dtype)
+    arr = np.asarray(a, dtype=dtype)
+    if dtype is None and arr.dtype == np.float32:
+        arr = arr.astype(np.float64)
+    return arr
 
-    if like is None:
-        return jax.tree_util.tree_map(conv, tree)
-    return jax.tree_util.tree_map(conv, tree, like)
+
+def _param_dtypes(plan) -> tuple:
+    cached = getattr(plan, "_param_dtypes", None)
+    if cached is None:
+        cached = tuple({k: np.asarray(v).dtype for k, v in leaf.default_parameters().items()} for leaf in plan.leaves)
+        plan._param_dtypes = cached
+    return cached
 
 
 def prepare_inputs(system, context, t_span):
@@ -174,17 +184,11 @@ def prepare_inputs(system, context, t_span):
         raise BuildError("simulate needs t_span=(t0, tf)")
     plan = get_plan(system)
     _, states, params = context_arrays(plan, context)
-    defaults = tuple(leaf.default_parameters() for leaf in plan.leaves)
-    params = tuple(
-        {k: _normalise(v, defaults[i].get(k)) if k in defaults[i] else _normalise(v) for k, v in p.items()}
-        for i, p in enumerate(params)
-    )
-    states = _normalise(states)
-    t0 = _normalise(jnp.asarray(t_span[0], jnp.float64) if isinstance(t_span[0], jax.core.Tracer)
-                    else np.float64(t_span[0]))
-    tf = _normalise(jnp.asarray(t_span[1], jnp.float64) if isinstance(t_span[1], jax.core.Tracer)
-                    else np.float64(t_span[1]))
-    ext = tuple(None if v is None else _normalise(v) for v in plan.fixed_external_inputs())
+    dtypes = _param_dtypes(plan)
+    params = tuple({k: _conv(v, dtypes[i].get(k)) for k, v in p.items()} for i, p in enumerate(params))
+    states = jax.tree_util.tree_map(_conv, states)
+    t0, tf = (_conv(t, np.float64) for t in t_span)
+    ext = tuple(None if v is None else _conv(v) for v in plan.fixed_external_inputs())
     return plan, t0, tf, states, params, ext
 
 
@@ -227,35 +231,62 @@ def simulate(
 
 
 def _run_host(program: Program, plan, context, names, t0, tf, states, params, ext) -> SimulationResults:
-    carry = program._init(t0, tf, states, params, ext)
+    carry, final_states = program._first(t0, tf, states, params, ext)
+    recording = program.loop.recording
     times, rows = [], []
     while True:
-        carry = program._advance(carry, t0, tf, params, ext)
-        status = int(carry.status)
-        if program.loop.recording:
-            idx = int(carry.idx)
-            times.append(np.asarray(carry.buf_t)[:idx])
-            rows.append([np.asarray(b)[:idx] for b in carry.buf_y])
-            carry = carry._replace(idx=jnp.asarray(0))
+        # One transfer per chunk: status, counters and the filled part of the buffers.
+        status, idx, buf_t, buf_y = jax.device_get((carry.status, carry.idx, carry.buf_t, carry.buf_y)) \
+            if recording else (jax.device_get(carry.status), 0, None, ())
+        status = int(status)
+        if recording:
+            times.append(buf_t[:idx])
+            rows.append([b[:idx] for b in buf_y])
         if status != Status.RUNNING:
             break
-    final_states = program.loop.join(carry.xc, carry.rest)
-    _raise_for_status(program, plan, status, carry, float(tf), final_states, params, ext)
+        carry, final_states = program._advance(carry, t0, tf, params, ext)
+    if status not in (Status.DONE, Status.TERMINAL):
+        _raise_for_status(program, plan, status, carry, float(tf), final_states, params, ext)
     time = outputs = None
-    if program.loop.recording:
-        time = np.concatenate(times)
-        outputs = {name: np.concatenate([r[j] for r in rows]) for j, name in enumerate(names)}
-    counts = np.asarray(carry.event_counts)
-    stats = SimulationStats(
-        accepted_steps=int(carry.n_accepted), rejected_steps=int(carry.n_rejected),
-        major_steps=int(carry.n_major), events=int(counts.sum()),
-        event_counts={f"{plan.paths[z.leaf]}.{z.label}": int(counts[k]) for k, z in enumerate(plan.zero_crossings)},
-    )
+    if recording:
+        time = times[0] if len(times) == 1 else np.concatenate(times)
+        outputs = {name: rows[0][j] if len(rows) == 1 else np.concatenate([r[j] for r in rows])
+                   for j, name in enumerate(names)}
     final = None
     if program.options.return_context:
         final = context_from_arrays(plan, context, carry.t, final_states, params)
-    return SimulationResults(context=final, time=time, outputs=outputs, parameters=None, stats=stats,
-                             num_samples=None if time is None else len(time))
+    return SimulationResults(context=final, time=time, outputs=outputs, parameters=None,
+                             stats=_LazyStats(plan, carry), num_samples=None if time is None else len(time))
+
+
+class _LazyStats:
+    """`SimulationStats`, read from the device only when asked for."""
+
+    def __init__(self, plan, carry):
+        self._plan, self._carry, self._value = plan, carry, None
+
+    def _get(self) -> SimulationStats:
+        if self._value is None:
+            c, plan = self._carry, self._plan
+            acc, rej, major, counts = jax.device_get((c.n_accepted, c.n_rejected, c.n_major, c.event_counts))
+            self._value = SimulationStats(
+                accepted_steps=int(acc), rejected_steps=int(rej), major_steps=int(major),
+                events=int(np.sum(counts)),
+                event_counts={f"{plan.paths[z.leaf]}.{z.label}": int(counts[k])
+                              for k, z in enumerate(plan.zero_crossings)},
+            )
+        return self._value
+
+    def __getattr__(self, name):
+        if name.startswith("_"):
+            raise AttributeError(name)
+        return getattr(self._get(), name)
+
+    def __eq__(self, other):
+        return self._get() == other
+
+    def __repr__(self) -> str:
+        return repr(self._get())
 
 
 def _finish_traced(program: Program, plan, context, names, t0, tf, states, params, ext,

@@ -29,7 +29,7 @@ def test_new_values_do_not_recompile():
     base = diagram.create_context()
     jx.simulate(diagram, base, (0.0, 1.0), recorded_signals=rec)
     first = compile_count(diagram)
-    assert first == 2  # init and advance
+    assert first == 1  # one program: init and the first chunk
     runs = [
         (base.with_parameters({"d.k": 2.0}), (0.0, 1.0)),  # Python float
         (base.with_parameters({"d.k": jnp.asarray(3.0)}), (0.0, 1.0)),  # JAX array
@@ -57,6 +57,6 @@ def test_new_structure_or_options_compile_once_each():
     n0 = compile_count(diagram)
     jx.simulate(diagram, ctx, (0.0, 1.0), options=jx.SimulatorOptions(rtol=1e-9))
     n1 = compile_count(diagram)
-    assert n1 == n0 + 2
+    assert n1 == n0 + 1
     jx.simulate(diagram, ctx, (0.0, 1.0), options=jx.SimulatorOptions(rtol=1e-9))
     assert compile_count(diagram) == n1
