@@ -1,0 +1,49 @@
+"""`jaxonomy-mcp` / `python -m mcp_server`: run the server over stdio or streamable HTTP.
+
+stdout carries only the protocol: logging goes to stderr, and while serving
+stdio the SDK points fd 1 at stderr so stray prints (from any library) miss
+the wire.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import logging
+import sys
+
+__all__ = ["main"]
+
+
+def _parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="jaxonomy-mcp", description="Jaxonomy MCP server (stdio by default).")
+    parser.add_argument("--transport", choices=["stdio", "streamable-http"], default="stdio",
+                        help="stdio (for Claude Desktop, Claude Code, Cursor) or streamable-http")
+    parser.add_argument("--host", default="127.0.0.1", help="host for streamable-http (default 127.0.0.1)")
+    parser.add_argument("--port", type=int, default=8000, help="port for streamable-http (default 8000)")
+    parser.add_argument("--log-level", default="WARNING", choices=["DEBUG", "INFO", "WARNING", "ERROR"],
+                        help="logging level (logs go to stderr)")
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+    logging.basicConfig(stream=sys.stderr, level=args.log_level,
+                        format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    # Anything printed while importing goes to stderr, never to the protocol stream.
+    with contextlib.redirect_stdout(sys.stderr):
+        import os
+
+        os.environ.setdefault("MPLBACKEND", "Agg")
+        from .server import build_server
+
+        server = build_server()
+    if args.transport == "stdio":
+        server.run("stdio")
+    else:
+        server.run("streamable-http", host=args.host, port=args.port)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

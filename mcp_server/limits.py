@@ -1,0 +1,45 @@
+"""Server limits: what one session, model or call may use.
+
+Every limit has a clear error naming it and what to do. Values can be
+changed with environment variables `JAXONOMY_MCP_<NAME>` (for example
+`JAXONOMY_MCP_MAX_WALL_TIME_S=120`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+
+__all__ = ["Limits"]
+
+
+@dataclasses.dataclass(frozen=True)
+class Limits:
+    max_sessions: int = 32
+    max_models_per_session: int = 32
+    max_blocks_per_model: int = 200
+    max_runs_per_session: int = 16
+    max_memory_mb_per_session: float = 256.0
+    max_compiled_per_session: int = 16
+    idle_expiry_s: float = 3600.0
+    max_stop_time: float = 1e6
+    max_steps: int = 200_000
+    max_signals: int = 24
+    max_points: int = 2_000
+    max_data_points: int = 5_000
+    max_sweep_values: int = 64
+    max_fit_iterations: int = 500
+    max_fit_parameters: int = 16
+    max_spec_bytes: int = 1_000_000
+    max_wall_time_s: float = 120.0
+    worker_threads: int = 2
+
+    @classmethod
+    def from_env(cls, environ: dict[str, str] | None = None) -> "Limits":
+        environ = os.environ if environ is None else environ
+        values = {}
+        for field in dataclasses.fields(cls):
+            raw = environ.get(f"JAXONOMY_MCP_{field.name.upper()}")
+            if raw is not None:
+                values[field.name] = type(field.default)(float(raw))
+        return cls(**values)

@@ -1,0 +1,57 @@
+"""The Jaxonomy MCP server: `build_server()` returns an `MCPServer` with every tool registered.
+
+```python
+from mcp import Client
+async with Client(build_server()) as client:
+    await client.call_tool("list_blocks", {"category": "sources"})
+```
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+from typing import AsyncIterator
+
+from mcp.server import MCPServer
+
+from .limits import Limits
+from .runner import Workers
+from .sessions import SessionRegistry
+from .tools import catalog, fit, linearize, models, simulate, sweep
+from .tools._common import AppState
+
+__all__ = ["build_server", "INSTRUCTIONS"]
+
+log = logging.getLogger("jaxonomy.mcp")
+
+INSTRUCTIONS = """\
+Jaxonomy simulates hybrid dynamical systems (block diagrams: continuous ODEs, periodic discrete updates,
+zero-crossing events) on JAX, with exact gradients.
+Typical session: list_blocks / describe_block -> create_model -> add_block (answers with port names) ->
+connect('block.port', 'block.port') -> validate_model -> simulate (summaries + small plot; get_signal for
+samples). Then fit_parameters (exact gradients), linearize (A, B, C, D, poles), sweep (one batched run).
+Custom equations: ExpressionODE / Expression blocks with formula strings (no Python code).
+Errors say what to change in their first line; a failed call leaves the model as it was.
+"""
+
+
+def build_server(limits: Limits | None = None) -> MCPServer:
+    """A new server. One worker pool (`limits.worker_threads`) is shared by all its sessions."""
+    limits = limits or Limits.from_env()
+    workers = Workers(limits)
+
+    @contextlib.asynccontextmanager
+    async def lifespan(_server: MCPServer) -> AsyncIterator[AppState]:
+        from jaxonomy.library.catalog import catalog as load_catalog
+
+        load_catalog()  # import every block once, before the first request
+        yield AppState(SessionRegistry(limits), workers, limits)
+
+    from jaxonomy import __version__
+
+    server = MCPServer("jaxonomy", title="Jaxonomy", instructions=INSTRUCTIONS, version=__version__,
+                       lifespan=lifespan, log_level="WARNING")
+    for module in (catalog, models, simulate, fit, linearize, sweep):
+        module.register(server)
+    return server

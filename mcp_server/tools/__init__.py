@@ -1,0 +1,1 @@
+"""The server's tools, one family per module; each module has `register(server)`."""

@@ -1,0 +1,72 @@
+"""What every tool module shares: the app state, sessions, answers, annotations."""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any, Callable
+
+import anyio
+from mcp.server.mcpserver import Context, Image
+from mcp.types import CallToolResult, TextContent, ToolAnnotations
+from pydantic import BaseModel
+
+from ..errors import ToolError, translate_errors
+from ..limits import Limits
+from ..runner import Workers
+from ..sessions import Session, SessionRegistry
+
+__all__ = ["AppState", "session_of", "app_of", "answer", "light", "heavy", "READ_ONLY", "ADDITIVE",
+           "ADDITIVE_IDEMPOTENT", "DESTRUCTIVE_IDEMPOTENT", "DESTRUCTIVE", "ToolError"]
+
+
+@dataclasses.dataclass
+class AppState:
+    registry: SessionRegistry
+    workers: Workers
+    limits: Limits
+
+
+def app_of(ctx: Context) -> AppState:
+    return ctx.request_context.lifespan_context
+
+
+def session_of(ctx: Context) -> Session:
+    """This client's session: its streamable-HTTP session id, else the connection's one session."""
+    headers = None
+    try:
+        headers = ctx.headers
+    except Exception:  # noqa: BLE001 - no request object (in-memory transports)
+        headers = None
+    key = (headers or {}).get("mcp-session-id") or "default"
+    return app_of(ctx).registry.get(key)
+
+
+def answer(result: BaseModel, *images: bytes) -> CallToolResult:
+    """A structured answer (compact JSON text plus `structured_content`) and optional PNG images."""
+    data = result.model_dump(mode="json", exclude_none=True)
+    content: list[Any] = [TextContent(type="text", text=result.model_dump_json(exclude_none=True))]
+    content += [Image(data=png, format="png").to_image_content() for png in images if png]
+    return CallToolResult(content=content, structured_content=data)
+
+
+async def light(fn: Callable[..., Any], *args: Any) -> Any:
+    """Quick Python work (building blocks) in a thread, so the event loop never waits on it."""
+    with translate_errors():
+        return await anyio.to_thread.run_sync(fn, *args)
+
+
+async def heavy(ctx: Context, fn: Callable[..., Any], *args: Any, what: str = "simulation") -> Any:
+    """Compile/simulate/fit work in the bounded worker pool, under the wall-time limit."""
+    with translate_errors():
+        return await app_of(ctx).workers.run(fn, *args, what=what)
+
+
+READ_ONLY = ToolAnnotations(read_only_hint=True, open_world_hint=False)
+ADDITIVE = ToolAnnotations(read_only_hint=False, destructive_hint=False, idempotent_hint=False,
+                           open_world_hint=False)
+ADDITIVE_IDEMPOTENT = ToolAnnotations(read_only_hint=False, destructive_hint=False, idempotent_hint=True,
+                                      open_world_hint=False)
+DESTRUCTIVE_IDEMPOTENT = ToolAnnotations(read_only_hint=False, destructive_hint=True, idempotent_hint=True,
+                                         open_world_hint=False)
+DESTRUCTIVE = ToolAnnotations(read_only_hint=False, destructive_hint=True, idempotent_hint=False,
+                              open_world_hint=False)

@@ -1,0 +1,5 @@
+"""(being written)"""
+
+
+def register(server) -> None:
+    pass
