@@ -59,6 +59,26 @@ def _batch_size(param_batches: dict, initial_states: dict) -> int:
     return next(iter(sizes.values()))
 
 
+def _blend_indices(times: np.ndarray, counts: np.ndarray, grid: np.ndarray):
+    """Bracketing rows and weights to resample every member (rows of `times`,
+    each valid up to its count) onto `grid`, in one vectorised search: members
+    are shifted apart in time so all their samples form one sorted array."""
+    n, b = times.shape
+    rows = np.arange(b)
+    last = times[np.arange(n), np.maximum(counts - 1, 0)]
+    padded = np.where(rows[None, :] < counts[:, None], times, last[:, None])
+    shift = (np.max(padded) - np.min(padded) + max(1.0, np.max(np.abs(grid)))) * np.arange(n)
+    flat = (padded + shift[:, None]).ravel()
+    pos = np.searchsorted(flat, grid[None, :] + shift[:, None], side="right") - (np.arange(n) * b)[:, None]
+    hi = np.clip(pos, 1, np.maximum(counts - 1, 1)[:, None])
+    lo = hi - 1
+    t_lo = np.take_along_axis(padded, lo, axis=1)
+    t_hi = np.take_along_axis(padded, hi, axis=1)
+    span = t_hi - t_lo
+    w = np.where(span > 0, (grid[None, :] - t_lo) / np.where(span > 0, span, 1.0), 0.0).clip(0.0, 1.0)
+    return lo, hi, w
+
+
 def simulate_batch(
     diagram,
     t_span,
@@ -139,42 +159,73 @@ def simulate_batch(
     counts = np.asarray(out["idx"])
     buf_t = np.asarray(out["time"])
     grid = np.asarray(time_grid, dtype=float) if time_grid is not None else buf_t[0, : counts[0]]
+    signals = jax.device_get(out["signals"])
+    lo, hi, w = _blend_indices(buf_t, counts, grid)
     outputs = {}
     for j, name in enumerate(names):
-        buf = np.asarray(out["signals"][j])
-        res = np.empty((n, grid.size) + buf.shape[2:], dtype=np.result_type(buf.dtype, np.float64))
-        for k in range(n):
-            tk, yk = buf_t[k, : counts[k]], buf[k, : counts[k]]
-            flat = yk.reshape(counts[k], -1)
-            cols = [np.interp(grid, tk, flat[:, c]) for c in range(flat.shape[1])]
-            res[k] = np.stack(cols, axis=-1).reshape((grid.size,) + buf.shape[2:])
-        outputs[name] = res
+        y = signals[j]
+        ylo = np.take_along_axis(y, lo.reshape(lo.shape + (1,) * (y.ndim - 2)), axis=1)
+        yhi = np.take_along_axis(y, hi.reshape(hi.shape + (1,) * (y.ndim - 2)), axis=1)
+        wk = w.reshape(w.shape + (1,) * (y.ndim - 2))
+        outputs[name] = (1 - wk) * ylo + wk * yhi
     return BatchSimulationResults(time=grid, outputs=outputs, final_time=np.asarray(out["t"]),
                                   final_states=out["states"], num_samples=counts)
 
 
 def _runner(program, param_slots: tuple, state_slots: tuple):
+    """The compiled batch program for one set of batched parameter/state slots.
+
+    Not `vmap` of the whole loop: a batched while loop selects between old and new
+    carry for every member on every iteration, which copies the recording buffers
+    each time. Here the loop runs while any member runs; each iteration applies the
+    vmapped body and keeps finished members' small state with a select, while the
+    buffers take the new value directly (a finished member's stray write lands past
+    its own end and is never read).
+    """
     key = ("batch_runner", param_slots, state_slots)
     fn = program.__dict__.get(key)
     if fn is not None:
         return fn
     loop = program.loop
 
-    def one(t0, tf, states, params, ext, pvals, svals):
+    def member_inputs(states, params, pvals, svals):
         params = list(dict(p) for p in params)
         for (i, name), value in zip(param_slots, pvals):
             params[i][name] = value
         states = list(states)
         for i, value in zip(state_slots, svals):
             states[i] = states[i].with_continuous_state(value)
-        carry = program.run_traced(t0, tf, tuple(states), tuple(params), ext)
-        return {"time": carry.buf_t[: loop.B], "signals": tuple(b[: loop.B] for b in carry.buf_y),
-                "idx": carry.idx, "status": carry.status, "t": carry.t,
-                "states": loop.join(carry.xc, carry.rest)}
+        return tuple(states), tuple(params)
 
     def batched(t0, tf, states, params, ext, pvals, svals):
         program.trace_count += 1
-        return jax.vmap(one, in_axes=(None, None, None, None, None, 0, 0))(t0, tf, states, params, ext, pvals, svals)
+        per_member = jax.vmap(member_inputs, in_axes=(None, None, 0, 0))
+        b_states, b_params = per_member(states, params, pvals, svals)
+        carry = jax.vmap(lambda s, p: loop.init(t0, tf, s, p, ext))(b_states, b_params)
+        running_of = jax.vmap(lambda c: loop.cond(c, tf))
+
+        def body(c):
+            running = running_of(c)
+            new = jax.vmap(lambda ci, p: loop.body(ci, t0, tf, p, ext))(c, b_params)
+
+            def keep(a, b):
+                mask = running.reshape(running.shape + (1,) * (a.ndim - 1))
+                return jnp.where(mask, a, b)
+
+            small_new = new._replace(buf_t=None, buf_y=None)
+            small_old = c._replace(buf_t=None, buf_y=None)
+            merged = jax.tree_util.tree_map(keep, small_new, small_old)
+            return merged._replace(buf_t=new.buf_t, buf_y=new.buf_y)
+
+        carry = jax.lax.while_loop(lambda c: jnp.any(running_of(c)), body, carry)
+        full = loop.recording & (carry.idx + 2 > loop.B)
+        status = jnp.where(carry.status == Status.RUNNING, jnp.where(full, Status.BUFFER_FULL, Status.MAX_STEPS),
+                           carry.status)
+        buf_t = carry.buf_t[:, : loop.B]
+        signals = tuple(b[:, : loop.B] for b in carry.buf_y)
+        return {"time": buf_t, "signals": signals, 
+                "idx": carry.idx, "status": status, "t": carry.t,
+                "states": jax.vmap(loop.join)(carry.xc, carry.rest)}
 
     fn = jax.jit(batched)
     program.__dict__[key] = fn
