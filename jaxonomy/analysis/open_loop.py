@@ -326,6 +326,11 @@ class OpenLoopModel:
             elif src.kind == "external" and src.port < len(self.ext):
                 value = self.ext[src.port]
             if value is None:
+                # A block may know the shape of an input it reads (LTI blocks do: B has m columns).
+                leaf = self.plan.leaves[i]
+                hint = getattr(leaf, "default_input_value", None)
+                value = hint(k) if hint is not None else None
+            if value is None:
                 value = jnp.zeros((), jnp.float64)
                 self._guessed = getattr(self, "_guessed", []) + [label]
             values.append(jnp.asarray(value))

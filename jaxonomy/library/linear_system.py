@@ -99,6 +99,12 @@ class _LTIShapes:
             )
         return jnp.reshape(u, (self.m,))
 
+    def default_input_value(self, k: int):
+        """Zeros shaped like input k (used where an unconnected input needs a value, as in linearize)."""
+        if k == 0 and self.m > 1:
+            return jnp.zeros((self.m,))
+        return jnp.zeros(())
+
     def _shape_output(self, y):
         return y[0] if self._scalar_output else y
 

@@ -3,7 +3,9 @@
 The infinite-horizon gains come from SciPy's algebraic Riccati solvers
 (`solve_continuous_are`, `solve_discrete_are`) and agree with python-control's
 `lqr`/`dlqr`/`lqe`; the finite-horizon regulator integrates the Riccati
-differential equation backwards in time with diffrax (Tsit5).
+differential equation backwards in time with RK4 in JAX (a fixed grid compiles
+in a fraction of the time an adaptive diffrax solve takes here, and is accurate
+to about 1e-9 with the default 2000 steps on well-scaled problems).
 """
 
 from __future__ import annotations
@@ -262,8 +264,8 @@ def _as_time_function(value: Any, name: str, block: str) -> Callable:
         "Linearises the plant along the nominal trajectory (x_0(t), u_0(t)) with exact Jacobians, and "
         "minimises (x(tf) - x_d(tf))' Qf (x(tf) - x_d(tf)) + integral of (x - x_d)'Q(x - x_d) + (u - u_d)'R(u - u_d) "
         "+ 2 (x - x_d)'N(u - u_d) over [t0, tf]. The Riccati equation -S' = Q + SA + A'S - (SB + N) R^-1 (B'S + N'), "
-        "S(tf) = Qf, and its affine companion for tracking are integrated backwards with diffrax (Tsit5, "
-        "rtol=atol=1e-10) at construction. The block outputs u = u_0 - K(t)(x - x_0) + k(t), "
+        "S(tf) = Qf, and its affine companion for tracking are integrated backwards at construction with "
+        "classical RK4 in JAX (n_steps steps, cubic Hermite interpolation between them). The block outputs u = u_0 - K(t)(x - x_0) + k(t), "
         "K = R^-1 (B'S + N'). Outside [t0, tf] the gains at the nearest end are used."
     ),
     parameters={
@@ -279,11 +281,12 @@ def _as_time_function(value: Any, name: str, block: str) -> Callable:
                            type="callable"),
         "func_x_0": ParamDoc("Nominal state trajectory x_0(t) (JAX-traceable); None for the origin.",
                              type="callable"),
-        "func_u_0": ParamDoc("Nominal input u_0(t); None for zero.", type="callable"),
+        "func_u_0": ParamDoc("Nominal input u_0(t); None for zero. Its shape tells the plant's input shape "
+                             "(needed when input 0 is not scalar, except for LTI blocks).", type="callable"),
         "func_x_d": ParamDoc("Desired state x_d(t); None means x_0.", type="callable"),
         "func_u_d": ParamDoc("Desired input u_d(t); None means u_0.", type="callable"),
-        "n_save": ParamDoc("Not used for accuracy (the solution is dense); max solver steps is 64 * n_save.",
-                           type="int"),
+        "n_steps": ParamDoc("RK4 steps over [t0, tf] for the Riccati equation (error ~ (horizon/n_steps)^4); "
+                            "raise it for fast dynamics.", type="int"),
     },
     inputs=[PortDoc("in_0", "Plant state x.", shape="(n,)")],
     outputs=[PortDoc("out_0", "Control u(t).", shape="(m,)")],
@@ -292,7 +295,7 @@ def _as_time_function(value: Any, name: str, block: str) -> Callable:
 )
 class FiniteHorizonLinearQuadraticRegulator(LeafSystem):
     def __init__(self, t0, tf, plant, Qf, func_Q, func_R, func_N=None, func_x_0=None, func_u_0=None,
-                 func_x_d=None, func_u_d=None, n_save: int = 256, **kwargs):
+                 func_x_d=None, func_u_d=None, n_steps: int = 2000, **kwargs):
         super().__init__(**kwargs)
         from ..analysis.open_loop import open_loop
 
@@ -300,24 +303,31 @@ class FiniteHorizonLinearQuadraticRegulator(LeafSystem):
         if not tf > t0:
             raise ParameterError(f"{_label(self)}: tf={tf} must be after t0={t0}")
         self.t0, self.tf = t0, tf
+        label = _label(self)
+        u_nominal = _as_time_function(func_u_0, "func_u_0", label)
         ctx = plant.create_context()
-        model = open_loop(plant, ctx, [plant.input_ports[0]], [])
+        # The plant's input shape: from the nominal input if given (else the block's own hint, or a scalar).
+        u_template = None if u_nominal is None else u_nominal(jnp.asarray(t0))
+        model = open_loop(plant, ctx, [plant.input_ports[0]], [], u0=u_template)
         n, m = int(model.x0.size), int(model.u0.size)
         self.n, self.m = n, m
         self._model = model
-        label = _label(self)
         self._Q = _as_time_function(func_Q, "func_Q", label)
         self._R = _as_time_function(func_R, "func_R", label)
         self._N = _as_time_function(func_N, "func_N", label) or (lambda t: jnp.zeros((n, m)))
         self._x0 = _as_time_function(func_x_0, "func_x_0", label) or (lambda t: jnp.zeros(n))
-        self._u0 = _as_time_function(func_u_0, "func_u_0", label) or (lambda t: jnp.zeros(m))
+        self._u0 = u_nominal or (lambda t: jnp.zeros(m))
         self._xd = _as_time_function(func_x_d, "func_x_d", label)
         self._ud = _as_time_function(func_u_d, "func_u_d", label)
         Qf = np.atleast_2d(np.asarray(Qf, dtype=float))
         if Qf.shape != (n, n):
             raise ParameterError(f"{label}: Qf has shape {Qf.shape}; the plant has {n} states, so it must be "
                                  f"({n}, {n})")
-        self._solution = self._solve_riccati(jnp.asarray(Qf), n_save)
+        if int(n_steps) < 1:
+            raise ParameterError(f"{label}: n_steps={n_steps!r} must be a positive number of integration steps")
+        self._solution = self._solve_riccati(jnp.asarray(Qf), int(n_steps))
+        self._riccati_jit = jax.jit(self._riccati)
+        self._gain_jit = jax.jit(self._gain)
         self.declare_input_port()
         self.declare_output_port(self._control, requires_inputs=True)
 
@@ -350,36 +360,70 @@ class FiniteHorizonLinearQuadraticRegulator(LeafSystem):
         ds = -((A - B @ K).T @ s + M @ jnp.linalg.solve(R, N.T @ dx) - Q @ dx + S @ (B @ du + c))
         return dS, ds
 
-    def _solve_riccati(self, Qf, n_save: int):
-        import diffrax
-
+    def _solve_riccati(self, Qf, n_steps: int):
+        """Classical RK4 backwards from tf on a uniform grid; values and slopes are kept for Hermite interpolation."""
         dx_f, _ = self._deviations(jnp.asarray(self.tf))
         y_f = (Qf, -Qf @ dx_f)
-        term = diffrax.ODETerm(self._rhs)
-        span = self.tf - self.t0
-        sol = diffrax.diffeqsolve(
-            term, diffrax.Tsit5(), t0=self.tf, t1=self.t0, dt0=-span / 100.0, y0=y_f,
-            saveat=diffrax.SaveAt(dense=True),
-            stepsize_controller=diffrax.PIDController(rtol=1e-10, atol=1e-10),
-            max_steps=64 * int(n_save),
-        )
-        return sol
+        h = (self.t0 - self.tf) / n_steps  # negative: backwards in time
+
+        def add(y, k, a):
+            return jax.tree_util.tree_map(lambda u, v: u + a * v, y, k)
+
+        def rk4(y, t):
+            k1 = self._rhs(t, y, None)
+            k2 = self._rhs(t + h / 2, add(y, k1, h / 2), None)
+            k3 = self._rhs(t + h / 2, add(y, k2, h / 2), None)
+            k4 = self._rhs(t + h, add(y, k3, h), None)
+            y_next = jax.tree_util.tree_map(lambda y0, a, b, c, d: y0 + h / 6 * (a + 2 * b + 2 * c + d),
+                                            y, k1, k2, k3, k4)
+            return y_next, y_next
+
+        @jax.jit
+        def solve():
+            times = self.tf + h * jnp.arange(n_steps)
+            _, ys = jax.lax.scan(rk4, y_f, times)
+            ys = jax.tree_util.tree_map(lambda a, b: jnp.concatenate([a[None], b]), y_f, ys)
+            grid = self.tf + h * jnp.arange(n_steps + 1)
+            slopes = jax.vmap(lambda t, y: self._rhs(t, y, None))(grid, ys)
+            flip = lambda tree: jax.tree_util.tree_map(lambda a: a[::-1], tree)  # increasing time
+            return grid[::-1], flip(ys), flip(slopes)
+
+        grid, ys, slopes = solve()
+        if not all(bool(jnp.all(jnp.isfinite(a))) for a in jax.tree_util.tree_leaves(ys)):
+            raise ParameterError(
+                f"{_label(self)}: the Riccati equation diverged with n_steps={n_steps} RK4 steps over "
+                f"[{self.t0}, {self.tf}]; the problem is stiff for this step size, raise n_steps"
+            )
+        return grid, ys, slopes
 
     def riccati(self, t) -> tuple[jax.Array, jax.Array]:
-        """(S(t), s(t)): the quadratic and linear parts of the cost-to-go at time t."""
+        """(S(t), s(t)): the quadratic and linear parts of the cost-to-go at time t (cubic Hermite between nodes)."""
+        return self._riccati_jit(jnp.asarray(t, jnp.float64))
+
+    def _riccati(self, t):
+        grid, ys, slopes = self._solution
         t = jnp.clip(jnp.asarray(t, jnp.float64), self.t0, self.tf)
-        return self._solution.evaluate(t)
+        k = jnp.clip(jnp.searchsorted(grid, t, side="right") - 1, 0, grid.size - 2)
+        h = grid[k + 1] - grid[k]
+        th = (t - grid[k]) / h
+        h00, h10 = 2 * th**3 - 3 * th**2 + 1, th**3 - 2 * th**2 + th
+        h01, h11 = -2 * th**3 + 3 * th**2, th**3 - th**2
+        return jax.tree_util.tree_map(
+            lambda y, f: h00 * y[k] + h10 * h * f[k] + h01 * y[k + 1] + h11 * h * f[k + 1], ys, slopes)
 
     def gain(self, t) -> jax.Array:
         """K(t) = R^-1 (B'S + N')."""
-        t = jnp.clip(jnp.asarray(t, jnp.float64), self.t0, self.tf)
-        S, _ = self.riccati(t)
+        return self._gain_jit(jnp.asarray(t, jnp.float64))
+
+    def _gain(self, t):
+        t = jnp.clip(t, self.t0, self.tf)
+        S, _ = self._riccati(t)
         _, B, _ = self._linear(t)
         return jnp.linalg.solve(self._R(t), B.T @ S + self._N(t).T)
 
     def _control(self, time, state, x, **params):
         t = jnp.clip(jnp.asarray(time, jnp.float64), self.t0, self.tf)
-        S, s = self.riccati(t)
+        S, s = self._riccati(t)
         _, B, _ = self._linear(t)
         R, N = self._R(t), self._N(t)
         dx, du = self._deviations(t)
