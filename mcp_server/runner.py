@@ -14,7 +14,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import logging
-import threading
 import time
 from typing import Any, Callable
 
@@ -125,8 +124,7 @@ def structure_key(spec: ModelSpec, diagram: Diagram) -> str:
 class _Cached:
     diagram: Diagram
     context: Any
-    lock: threading.Lock = dataclasses.field(default_factory=threading.Lock)
-    uses: int = 0
+    functions: dict = dataclasses.field(default_factory=dict)  # jitted helpers (fit losses) for this structure
 
 
 @dataclasses.dataclass
@@ -135,6 +133,7 @@ class Prepared:
     context: Any
     signals: dict[str, OutputPort]
     reused: bool
+    functions: dict
 
 
 def _context_with_values(cached: _Cached, fresh: Diagram) -> Any:
@@ -158,7 +157,7 @@ def _context_with_values(cached: _Cached, fresh: Diagram) -> Any:
     return DiagramContext(cached.diagram, base.time, subs)
 
 
-def prepare(session, spec: ModelSpec, signals: list[str] | None) -> Prepared:
+def prepare(session, spec: ModelSpec, signals: list[str] | None, check_inputs: bool = True) -> Prepared:
     """Diagram, context and recorded ports for `spec`, reusing a compiled diagram of the same structure."""
     fresh = build_diagram(spec)
     key = structure_key(spec, fresh)
@@ -167,10 +166,9 @@ def prepare(session, spec: ModelSpec, signals: list[str] | None) -> Prepared:
     if cached is None:
         cached = _Cached(fresh, fresh.create_context())
         session.compiled_put(key, cached)
-        context = cached.context
-    else:
-        context = _context_with_values(cached, fresh)
-    if not reused:
+    # Always rebuilt the same way, so the context's dtypes (and jit caches keyed on them) never change.
+    context = _context_with_values(cached, fresh)
+    if not reused and check_inputs:
         check_inputs_connected(fresh)
     refs = expand_signals(cached.diagram, signals) if signals else default_signals(cached.diagram,
                                                                                    session.limits.max_signals)
@@ -178,7 +176,7 @@ def prepare(session, spec: ModelSpec, signals: list[str] | None) -> Prepared:
         raise ToolError(f"{len(refs)} signals requested; the limit is {session.limits.max_signals}. Pick the "
                         "signals you need")
     ports = {ref: find_output_port(cached.diagram, ref) for ref in refs}
-    return Prepared(cached.diagram, context, ports, reused)
+    return Prepared(cached.diagram, context, ports, reused, cached.functions)
 
 
 def check_inputs_connected(diagram: Diagram) -> None:

@@ -1,5 +1,80 @@
-"""(being written)"""
+"""fit_parameters: fit dynamic parameters to measured data with exact gradients through the simulation."""
+
+from __future__ import annotations
+
+from typing import Annotated, Any
+
+import numpy as np
+from mcp.server.mcpserver import Context, MCPServer
+from mcp.types import CallToolResult
+from pydantic import Field
+
+from jaxonomy.models import edit
+
+from ..fitting import fit_parameters as run_fit
+from ..fitting import parse_data
+from ..plots import line_plot
+from ..schemas import FitAnswer
+from ..summaries import rnd, rnd_list
+from ._common import DESTRUCTIVE, ToolError, answer, heavy, light, session_of
+from .models import ModelId
+
+__all__ = ["register"]
 
 
-def register(server) -> None:
-    pass
+def _apply(spec, values: dict[str, Any]):
+    for path, value in values.items():
+        block, _, name = path.rpartition(".")
+        spec, _ = edit.set_parameters(spec, block, {name: value})
+    return spec
+
+
+def register(server: MCPServer) -> None:
+    @server.tool(annotations=DESTRUCTIVE)
+    async def fit_parameters(
+        model_id: ModelId,
+        parameters: Annotated[list[str], Field(
+            description="Dynamic parameters to fit, as 'block.param', e.g. ['plant.K', 'plant.tau'] (for "
+                        "ExpressionODE, the names in its 'parameters' mapping).")],
+        data: Annotated[dict[str, Any] | str, Field(
+            description="Measurements: {'time': [...], 'block.port': [...], ...} (one list per signal, same "
+                        "length as time; 'block.port[i]' for a component), or CSV text with a 'time' column "
+                        "and one column per signal. The simulation runs from 0 to the last time.")],
+        ctx: Context,
+        bounds: Annotated[dict[str, list[float | None]] | None, Field(
+            description="Optional [lower, upper] per parameter path (null for no bound), e.g. "
+                        "{'plant.tau': [0.01, null]}.")] = None,
+        max_iterations: Annotated[int, Field(description="L-BFGS-B iterations at most.", ge=1)] = 200,
+        apply: Annotated[bool, Field(description="Write the fitted values into the model.")] = False,
+    ) -> Annotated[CallToolResult, FitAnswer]:
+        """Fit parameters so the simulated signals match measured data (mean squared error). Gradients are
+        exact (JAX reverse mode through the simulation, never finite differences); the optimiser is
+        L-BFGS-B. Answers with fitted values, loss_initial, loss_final, iterations, the number of
+        simulations, and a before/after plot. apply=True writes the values into the model."""
+        session = session_of(ctx)
+        entry = session.model(model_id)
+        spec = entry.spec
+        parsed = parse_data(data, session.limits)
+        outcome = await heavy(ctx, run_fit, session, spec, list(parameters), parsed, bounds, max_iterations,
+                              what="fit")
+        applied = False
+        if apply:
+            async with entry.lock:
+                if entry.spec is not spec:
+                    raise ToolError("the model changed while fitting; fit again, or set the values with "
+                                    "set_parameters")
+                entry.replace(await light(_apply, spec, outcome.values))
+            applied = True
+        markers = [(f"{n} (data)", parsed.time, v) for n, v in parsed.signals.items()]
+        before = [(f"{n} before", parsed.time, v) for n, v in outcome.predictions_initial.items()]
+        after = [(f"{n} fitted", parsed.time, v) for n, v in outcome.predictions_final.items()]
+        png = await heavy(ctx, line_plot, after, f"fit: loss {outcome.loss_initial:.3g} -> "
+                          f"{outcome.loss_final:.3g}", before, markers, what="plot")
+        result = FitAnswer(
+            model_id=model_id, parameters={k: rnd_list(v) for k, v in outcome.values.items()},
+            initial={k: rnd_list(v) for k, v in outcome.initial.items()},
+            loss_initial=rnd(outcome.loss_initial), loss_final=rnd(outcome.loss_final),
+            iterations=outcome.iterations, simulations=outcome.simulations, converged=outcome.converged,
+            applied=applied, method=outcome.method, wall_time_s=rnd(outcome.wall_time_s, 3),
+        )
+        return answer(result, png)

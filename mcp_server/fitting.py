@@ -1,0 +1,268 @@
+"""Parameter fitting with exact gradients through the simulation.
+
+The loss is the mean squared error between the simulated signals
+(interpolated at the data times) and the data, averaged over signals. Its
+gradient comes from `jax.value_and_grad` through `simulate` in reverse mode
+(never finite differences); SciPy's L-BFGS-B takes the steps and handles
+bounds. Parameters are optimised in units of their starting value, so gains
+of 100 and time constants of 0.01 are equally easy.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import io
+import math
+import re
+import time
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxonomy.framework.errors import JaxonomyError, StaticParameterError
+from jaxonomy.models.spec import ModelSpec
+
+from .errors import ToolError
+from .limits import Limits
+from .runner import prepare, simulator_options
+
+__all__ = ["FitData", "FitOutcome", "parse_data", "fit_parameters"]
+
+
+@dataclasses.dataclass
+class FitData:
+    time: np.ndarray
+    signals: dict[str, np.ndarray]  # "block.port" or "block.port[i]" -> values (N,)
+
+
+@dataclasses.dataclass
+class FitOutcome:
+    values: dict[str, Any]  # path -> fitted value (float or nested list)
+    initial: dict[str, Any]
+    loss_initial: float
+    loss_final: float
+    iterations: int
+    simulations: int
+    converged: bool
+    wall_time_s: float
+    predictions_initial: dict[str, np.ndarray]
+    predictions_final: dict[str, np.ndarray]
+    method: str = ""
+
+
+def _csv_data(text: str) -> dict[str, list[float]]:
+    rows = list(csv.reader(io.StringIO(text.strip())))
+    if len(rows) < 3:
+        raise ToolError("the CSV data needs a header row and at least two data rows, e.g. 'time,plant.out_0'")
+    header = [h.strip() for h in rows[0]]
+    try:
+        columns = list(zip(*[[float(x) for x in row] for row in rows[1:] if row]))
+    except ValueError as exc:
+        raise ToolError(f"the CSV data has a value that is not a number ({exc}); give numbers only below the "
+                        "header") from None
+    if len(columns) != len(header):
+        raise ToolError(f"the CSV header has {len(header)} columns but the rows have {len(columns)}")
+    data = {h: list(c) for h, c in zip(header, columns)}
+    if "time" not in data and "t" in data:
+        data["time"] = data.pop("t")
+    return data
+
+
+def parse_data(data: dict | str, limits: Limits) -> FitData:
+    """`{"time": [...], "block.port": [...], ...}` (or `{"time", "signals": {...}}`, or CSV text)."""
+    raw = _csv_data(data) if isinstance(data, str) else dict(data)
+    if "signals" in raw and isinstance(raw["signals"], dict):
+        raw = {"time": raw.get("time"), **raw["signals"]}
+    if "time" not in raw or raw["time"] is None:
+        raise ToolError("data needs a 'time' list (seconds) and one list per measured signal, e.g. "
+                        "{'time': [0, 0.1, ...], 'plant.out_0': [0, 0.09, ...]}")
+    t = np.asarray(raw.pop("time"), dtype=float)
+    if t.ndim != 1 or len(t) < 2:
+        raise ToolError("data 'time' must be a list of at least two numbers")
+    if len(t) > limits.max_data_points:
+        raise ToolError(f"data has {len(t)} samples; the limit is {limits.max_data_points}. Subsample it")
+    if not np.all(np.isfinite(t)) or np.any(np.diff(t) < 0) or t[0] < 0:
+        raise ToolError("data 'time' must be finite, non-negative and non-decreasing")
+    if not raw:
+        raise ToolError("data has no measured signal; add a list per signal named 'block.port', e.g. 'plant.out_0'")
+    signals = {}
+    for name, values in raw.items():
+        y = np.asarray(values, dtype=float)
+        if y.shape != t.shape:
+            raise ToolError(f"data signal '{name}' has {y.size} values but 'time' has {t.size}; give one value per "
+                            "time (index vector signals as 'block.port[i]')")
+        if not np.all(np.isfinite(y)):
+            raise ToolError(f"data signal '{name}' has non-finite values; remove those samples")
+        signals[name] = y
+    return FitData(t, signals)
+
+
+def _split_component(name: str) -> tuple[str, tuple[int, ...]]:
+    match = re.fullmatch(r"(.+)\[(\d+(?:,\d+)*)\]", name)
+    if not match:
+        return name, ()
+    return match.group(1), tuple(int(i) for i in match.group(2).split(","))
+
+
+def fit_parameters(session, spec: ModelSpec, paths: list[str], data: FitData,
+                   bounds: dict[str, list] | None, max_iterations: int) -> FitOutcome:
+    """Fit dynamic parameters `paths` of `spec` to `data` (runs in a worker thread)."""
+    import scipy.optimize
+
+    import jaxonomy as jx
+
+    limits = session.limits
+    start = time.perf_counter()
+    if not paths:
+        raise ToolError("give at least one parameter to fit, as 'block.param', e.g. ['plant.tau']")
+    if len(paths) > limits.max_fit_parameters:
+        raise ToolError(f"{len(paths)} parameters; the limit is {limits.max_fit_parameters}")
+    if not 1 <= max_iterations <= limits.max_fit_iterations:
+        raise ToolError(f"max_iterations must be between 1 and {limits.max_fit_iterations}")
+    stop = float(data.time[-1])
+    if not stop > 0:
+        raise ToolError("the data must span a positive time (its last time is 0)")
+    signal_names = {n: _split_component(n) for n in data.signals}
+    prepared = prepare(session, spec, sorted({base for base, _ in signal_names.values()}))
+    diagram, context = prepared.diagram, prepared.context
+
+    initial, shapes = {}, {}
+    for path in paths:
+        try:
+            diagram.resolve_parameter_path(path)
+        except StaticParameterError:
+            raise ToolError(f"'{path}' is a static parameter (it shapes the model) and cannot be fitted; fit the "
+                            "dynamic parameters (describe_block lists the block's parameters)") from None
+        except JaxonomyError as exc:
+            raise ToolError(f"cannot fit '{path}': {exc}") from None
+        value = np.asarray(context.parameters[path], dtype=float)
+        initial[path], shapes[path] = value, value.shape
+    theta0 = np.concatenate([initial[p].ravel() for p in paths])
+    scale = np.where(np.abs(theta0) > 1e-12, np.abs(theta0), 1.0)
+    box = _bounds(paths, shapes, bounds or {}, scale)
+
+    t_data = jnp.asarray(data.time)
+    measured = {n: jnp.asarray(v) for n, v in data.signals.items()}
+    sizes = [int(np.prod(shapes[p], dtype=int)) for p in paths]
+    # Forward mode compiles faster and costs one tangent per parameter: best for a few parameters.
+    mode = "forward" if sum(sizes) <= 8 else "reverse"
+    key = ("fit", tuple(paths), tuple(sorted(signal_names)), mode, len(t_data))
+    value_and_grad = prepared.functions.get(key)
+    if value_and_grad is None:
+        value_and_grad = _loss_function(diagram, prepared.signals, paths, shapes, signal_names, mode,
+                                        simulator_options(spec, limits, max_steps=min(limits.max_steps, 50_000),
+                                                          buffer_length=4096,
+                                                          **({"diff_mode": "forward"} if mode == "forward"
+                                                             else {"enable_autodiff": True})))
+        prepared.functions[key] = value_and_grad
+    method = f"L-BFGS-B with exact JAX gradients ({mode} mode)"
+
+    history: dict[str, Any] = {"n": 0, "best": math.inf, "best_z": None, "first": None, "first_preds": None,
+                               "best_preds": None}
+    deadline = start + limits.max_wall_time_s * 0.8
+
+    def fun(z):
+        if history["n"] and time.perf_counter() > deadline:
+            raise _OutOfTime
+        history["n"] += 1
+        try:
+            (value, preds), grad = value_and_grad(jnp.asarray(z), jnp.asarray(scale), context, jnp.asarray(stop),
+                                                  t_data, measured)
+            value, grad = float(value), np.asarray(grad, dtype=float)
+        except (JaxonomyError, RuntimeError, ValueError) as exc:
+            if history["first"] is None:
+                raise ToolError(f"the model does not simulate at the starting values: {str(exc).splitlines()[0]}"
+                                ) from None
+            value, grad, preds = math.inf, np.zeros_like(z), None
+        if not math.isfinite(value) or not np.all(np.isfinite(grad)):
+            return 1e30, np.zeros_like(z)
+        if history["first"] is None:
+            history["first"], history["first_preds"] = value, preds
+        if value < history["best"]:
+            history.update(best=value, best_z=np.array(z), best_preds=preds)
+        return value, grad
+
+    z0 = theta0 / scale
+    converged = False
+    try:
+        result = scipy.optimize.minimize(fun, z0, jac=True, method="L-BFGS-B", bounds=box,
+                                         options={"maxiter": max_iterations, "maxfun": 4 * max_iterations})
+        iterations, converged = int(result.nit), bool(result.success)
+    except _OutOfTime:
+        iterations = history["n"]
+    z_best = history["best_z"] if history["best_z"] is not None else z0
+    fitted = _unpack(np.asarray(z_best * scale), paths, shapes)
+    as_value = lambda a: float(a) if np.ndim(a) == 0 else np.asarray(a).tolist()  # noqa: E731
+    to_np = lambda d: {k: np.asarray(v) for k, v in (d or {}).items()}  # noqa: E731
+    return FitOutcome(
+        values={p: as_value(fitted[p]) for p in paths}, initial={p: as_value(initial[p]) for p in paths},
+        loss_initial=float(history["first"]), loss_final=float(history["best"]), iterations=iterations,
+        simulations=history["n"], converged=converged, wall_time_s=time.perf_counter() - start,
+        predictions_initial=to_np(history["first_preds"]), predictions_final=to_np(history["best_preds"]),
+        method=method,
+    )
+
+
+def _unpack(theta, paths, shapes) -> dict:
+    out, k = {}, 0
+    for p in paths:
+        n = int(np.prod(shapes[p], dtype=int))
+        out[p] = theta[k:k + n].reshape(shapes[p])
+        k += n
+    return out
+
+
+def _loss_function(diagram, ports, paths, shapes, signal_names, mode, options):
+    """jit of (loss, predictions), d loss / d z for z = theta / scale; every value enters as an argument."""
+    import jaxonomy as jx
+
+    def loss(z, scale, context, stop, t_data, measured):
+        ctx = context.with_parameters(_unpack(z * scale, paths, shapes))
+        res = jx.simulate(diagram, ctx, (0.0, stop), options, recorded_signals=ports)
+        preds, total = {}, 0.0
+        for name, (base, index) in signal_names.items():
+            y = res.outputs[base]
+            y = y[(slice(None), *index)] if index else y
+            if y.ndim != 1:
+                raise ToolError(f"signal '{base}' is a vector ({y.shape[1:]} per sample); name one component in "
+                                f"the data, e.g. '{base}[0]'")
+            preds[name] = jnp.interp(t_data, res.time, y)
+            total = total + jnp.mean((preds[name] - measured[name]) ** 2)
+        return total / len(signal_names), preds
+
+    if mode == "reverse":
+        return jax.jit(jax.value_and_grad(loss, has_aux=True))
+
+    def forward(z, *args):
+        def with_value(zz):
+            value, preds = loss(zz, *args)
+            return value, (value, preds)
+
+        jac, aux = jax.jacfwd(with_value, has_aux=True)(z)
+        return aux, jac
+
+    return jax.jit(forward)
+
+
+class _OutOfTime(Exception):
+    pass
+
+
+def _bounds(paths, shapes, bounds: dict, scale: np.ndarray) -> list[tuple[float | None, float | None]]:
+    unknown = set(bounds) - set(paths)
+    if unknown:
+        raise ToolError(f"bounds for {sorted(unknown)}, which are not among the fitted parameters {paths}")
+    box, k = [], 0
+    for p in paths:
+        n = int(np.prod(shapes[p], dtype=int))
+        lo, hi = (list(bounds[p]) + [None, None])[:2] if p in bounds else (None, None)
+        if lo is not None and hi is not None and lo > hi:
+            raise ToolError(f"bounds for '{p}': lower {lo} is above upper {hi}; swap them")
+        for j in range(n):
+            s = scale[k + j]
+            box.append((None if lo is None else lo / s, None if hi is None else hi / s))
+        k += n
+    return box
