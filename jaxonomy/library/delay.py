@@ -20,7 +20,7 @@ from ..framework.errors import ParameterError
 from ..framework.leaf_system import LeafSystem
 from ..framework.metadata import ParamDoc, PortDoc, block_info
 from ..framework.parameters import resolve
-from .discrete import check_period
+from .discrete import check_period, held
 
 __all__ = ["TransportDelay", "VariableTransportDelay", "ShiftRegister", "MaskedDelayBuffer"]
 
@@ -69,6 +69,8 @@ class _SampledDelay(LeafSystem):
     def _read(self, buf: DelayBuffer, target, initial_output, linear: bool = True):
         """u(target) from the buffer: interpolated between samples, the newest sample after it,
         `initial_output` before the oldest."""
+        if not isinstance(buf, DelayBuffer):  # placeholder while deferred defaults are resolved
+            return buf
         times, values, valid = self._chronological(buf)
         n = self._length
         j = jnp.clip(jnp.searchsorted(times, target, side="right") - 1, 0, n - 1)
@@ -235,7 +237,7 @@ class ShiftRegister(LeafSystem):
             return jnp.concatenate([jnp.reshape(jnp.asarray(u, x.dtype), (1,) + x.shape[1:]), x[:-1]], axis=0)
 
         self.declare_periodic_update(shift, period=dt, offset=0.0)
-        self.declare_output_port(shift, period=dt, offset=0.0, default_value=register)
+        self.declare_output_port(lambda t, s, *u: s.discrete_state, requires_inputs=False)
 
 
 class MaskedBuffer(NamedTuple):
@@ -281,7 +283,5 @@ class MaskedDelayBuffer(LeafSystem):
                                 jnp.concatenate([jnp.ones((1,), bool), mask[:-1]]))
 
         self.declare_periodic_update(shift, period=dt, offset=0.0)
-        self.declare_output_port(lambda t, s, u: shift(t, s, u).values, period=dt, offset=0.0,
-                                 default_value=empty.values)
-        self.declare_output_port(lambda t, s, u: shift(t, s, u).mask, period=dt, offset=0.0,
-                                 default_value=empty.mask)
+        self.declare_output_port(lambda t, s, *u: s.discrete_state.values, requires_inputs=False)
+        self.declare_output_port(lambda t, s, *u: s.discrete_state.mask, requires_inputs=False)

@@ -10,15 +10,15 @@ input is sampled at t_k exactly:
 - the filters: y[k] from u(t_k), u(t_{k-1}), ... as `scipy.signal.lfilter`
   computes it from the first sample.
 
-Output values are sample-and-hold caches, so a block's output never reads its
-input between ticks (no direct feedthrough) and the solver sees a piecewise
-constant signal.
+Each block keeps its held output in its discrete state, so the output never
+reads the input between ticks (no direct feedthrough) and the solver sees a
+piecewise-constant signal.
 """
 
 from __future__ import annotations
 
 import math
-from typing import Any
+from typing import Any, NamedTuple
 
 import jax.numpy as jnp
 import numpy as np
@@ -69,8 +69,22 @@ def _hold_default(initial_state):
     return value
 
 
+def held(state, field: str):
+    """`state.discrete_state.<field>`, or the bare placeholder the framework passes while it
+    resolves deferred defaults (before the state has its structure)."""
+    value = state.discrete_state
+    return getattr(value, field) if hasattr(value, field) else value
+
+
 def _cast(value, dtype):
     return value if dtype is None else jnp.asarray(value, dtype=dtype)
+
+
+class DelayState(NamedTuple):
+    """State of `UnitDelay`: the held output and the sample it shows next."""
+
+    output: Any
+    pending: Any
 
 
 @block_info(
@@ -97,11 +111,12 @@ class UnitDelay(LeafSystem):
         self.declare_static_parameter("dt", dt)
         x0 = _cast(jnp.asarray(resolve(initial_state)), dtype)
         self.declare_input_port()
-        self.declare_discrete_state(default_value=x0)
-        self.declare_periodic_update(lambda time, state, u, **p: _cast(u, dtype), period=dt, offset=0.0)
-        # The output is sampled from the state at the same tick that overwrites it.
-        self.declare_output_port(lambda time, state, *u, **p: state.discrete_state, period=dt, offset=0.0,
-                                 default_value=x0)
+        # (output over the current period, sample taken at the last tick)
+        self.declare_discrete_state(default_value=DelayState(x0, x0))
+        self.declare_periodic_update(lambda time, state, u, **p: DelayState(state.discrete_state.pending,
+                                                                            _cast(u, dtype)),
+                                     period=dt, offset=0.0)
+        self.declare_output_port(lambda time, state, *u, **p: held(state, "output"), requires_inputs=False)
 
 
 @block_info(
@@ -120,8 +135,9 @@ class ZeroOrderHold(LeafSystem):
         dt = check_period(self, "dt", dt)
         self.declare_static_parameter("dt", dt)
         self.declare_input_port()
-        self.declare_output_port(lambda time, state, u, **p: _cast(u, dtype), period=dt, offset=0.0,
-                                 default_value=lambda u: jnp.zeros_like(_cast(u, dtype)))
+        self.declare_discrete_state(default_value=lambda u: jnp.zeros_like(_cast(u, dtype)))
+        self.declare_periodic_update(lambda time, state, u, **p: _cast(u, dtype), period=dt, offset=0.0)
+        self.declare_output_port(lambda time, state, *u, **p: state.discrete_state, requires_inputs=False)
 
 
 # -- linear digital filters ------------------------------------------------------
@@ -139,11 +155,20 @@ def _lfilter_zi(b: jnp.ndarray, a: jnp.ndarray) -> jnp.ndarray:
     return jnp.linalg.solve(lhs, rhs)
 
 
+class FilterState(NamedTuple):
+    """State of a linear filter: transposed direct form II vector, held output, sampled yet."""
+
+    z: Any
+    output: Any
+    started: Any
+
+
 class _LinearFilter(LeafSystem):
     """y[k] from u[k], u[k-1], ..., y[k-1], ...: `b`, `a` from `_coefficients(**params)`.
 
-    The state is the transposed direct form II vector, shape (order,) + shape of
-    u, with a flag for "not sampled yet". At the first sample it is set to the
+    The state holds the transposed direct form II vector (shape (order,) + shape
+    of u), the held output and a flag for "sampled yet". At the first sample the
+    vector is set to the
     steady state of the input level `_initial_level(u, **params)` (zero for FIR
     filters that start at rest, as `lfilter` does).
     """
@@ -155,11 +180,11 @@ class _LinearFilter(LeafSystem):
         self._order = int(order)
         self._dtype = dtype
         self.declare_input_port()
-        self.declare_discrete_state(default_value=lambda u: (jnp.zeros((self._order,) + jnp.shape(u)),
-                                                             jnp.asarray(False)))
+        self.declare_discrete_state(default_value=lambda u: FilterState(
+            jnp.zeros((self._order,) + jnp.shape(u)), jnp.zeros_like(_cast(jnp.asarray(u, float), dtype)),
+            jnp.asarray(False)))
         self.declare_periodic_update(self._update, period=dt, offset=0.0)
-        self.declare_output_port(self._output, period=dt, offset=0.0,
-                                 default_value=lambda u: jnp.zeros_like(_cast(jnp.asarray(u, float), dtype)))
+        self.declare_output_port(lambda time, state, *u, **p: held(state, "output"), requires_inputs=False)
 
     def _coefficients(self, **params) -> tuple[jnp.ndarray, jnp.ndarray]:
         raise NotImplementedError
@@ -176,29 +201,20 @@ class _LinearFilter(LeafSystem):
         a = jnp.pad(a, (0, n - a.shape[0])) / a[0]
         return b, a
 
-    def _filter_state(self, state, u, b, a, **params):
-        z, started = state.discrete_state
+    def _update(self, time, state, u, **params):
+        b, a = self._normalised(**params)
+        z, _, started = state.discrete_state
         u = jnp.asarray(u, float)
         level = jnp.asarray(self._initial_level(u, **params), float)
         zi = _lfilter_zi(b, a).reshape((-1,) + (1,) * u.ndim) * level
-        return jnp.where(started, z, zi), u
-
-    def _output(self, time, state, u, **params):
-        b, a = self._normalised(**params)
-        z, u = self._filter_state(state, u, b, a, **params)
-        y = b[0] * u + (z[0] if self._order else 0.0)
-        return _cast(y, self._dtype)
-
-    def _update(self, time, state, u, **params):
-        b, a = self._normalised(**params)
-        z, u = self._filter_state(state, u, b, a, **params)
+        z = jnp.where(started, z, zi)
         if not self._order:
-            return z, jnp.asarray(True)
+            return FilterState(z, _cast(b[0] * u, self._dtype), jnp.asarray(True))
         y = b[0] * u + z[0]
         shape = (1,) * u.ndim
         z_next = jnp.concatenate([z[1:], jnp.zeros((1,) + u.shape)], axis=0)
         z_next = z_next + b[1:].reshape((-1,) + shape) * u - a[1:].reshape((-1,) + shape) * y
-        return z_next, jnp.asarray(True)
+        return FilterState(z_next, _cast(y, self._dtype), jnp.asarray(True))
 
 
 @block_info(
@@ -428,11 +444,12 @@ class DiscreteInitializer(LeafSystem):
         dt = check_period(self, "dt", dt)
         self.declare_static_parameter("dt", dt)
         first = bool(resolve(initial_state))
-        self.declare_discrete_state(default_value=jnp.asarray(True))  # "the first sample is still to come"
-        self.declare_periodic_update(lambda time, state, **p: jnp.asarray(False), period=dt, offset=0.0)
-        self.declare_output_port(
-            lambda time, state, **p: jnp.where(state.discrete_state, first, not first),
-            period=dt, offset=0.0, default_value=jnp.asarray(first))
+        # Number of ticks so far (capped); the output is initial_state until the second tick.
+        self.declare_discrete_state(default_value=jnp.zeros((), jnp.int64))
+        self.declare_periodic_update(lambda time, state, **p: jnp.minimum(state.discrete_state + 1, 2),
+                                     period=dt, offset=0.0)
+        self.declare_output_port(lambda time, state, **p: jnp.where(state.discrete_state <= 1, first, not first),
+                                 requires_inputs=False)
 
 
 @block_info(
@@ -471,24 +488,33 @@ class Decimator(LeafSystem):
         y0 = _hold_default(initial_state)
         self.declare_input_port()
         if mode == "pick_last":
-            self.declare_output_port(lambda time, state, u, **p: u, period=slow, offset=0.0, default_value=y0)
+            self.declare_discrete_state(default_value=y0)
+            self.declare_periodic_update(lambda time, state, u, **p: u, period=slow, offset=0.0)
+            self.declare_output_port(lambda time, state, *u, **p: state.discrete_state, requires_inputs=False)
             return
-        # State (sum of the samples since the last output tick, their count, phase within the output period).
-        self.declare_discrete_state(default_value=lambda u: (jnp.zeros_like(u * 1.0), jnp.zeros(()),
-                                                             jnp.zeros((), jnp.int64)))
+        zeros = (lambda u: jnp.zeros_like(jnp.asarray(u, float))) if callable(y0) else (lambda u: jnp.zeros_like(y0))
+        self.declare_discrete_state(default_value=lambda u: DecimatorState(
+            zeros(u), jnp.zeros(()), jnp.zeros((), jnp.int64), zeros(u) if callable(y0) else y0))
 
         def accumulate(time, state, u, **p):
-            total, count, phase = state.discrete_state
+            # One update at the fast rate; phase 0 is an output tick (the rates start together at t0).
+            total, count, phase, output = state.discrete_state
             at_output = phase == 0
-            return (jnp.where(at_output, jnp.zeros_like(total), total + u), jnp.where(at_output, 0.0, count + 1.0),
-                    (phase + 1) % m)
-
-        def mean(time, state, u, **p):
-            total, count, _ = state.discrete_state
-            return (total + u) / (count + 1.0)
+            return DecimatorState(jnp.where(at_output, jnp.zeros_like(total), total + u),
+                                  jnp.where(at_output, 0.0, count + 1.0), (phase + 1) % m,
+                                  jnp.where(at_output, (total + u) / (count + 1.0), output))
 
         self.declare_periodic_update(accumulate, period=fast, offset=0.0)
-        self.declare_output_port(mean, period=slow, offset=0.0, default_value=y0)
+        self.declare_output_port(lambda time, state, *u, **p: held(state, "output"), requires_inputs=False)
+
+
+class DecimatorState(NamedTuple):
+    """State of `Decimator` in mode 'mean'."""
+
+    total: Any  # sum of the samples since the last output tick
+    count: Any
+    phase: Any  # input ticks since the last output tick
+    output: Any
 
 
 def RateTransition(input_dt, output_dt, initial_state=0.0, *, name=None, dtype=None) -> LeafSystem:

@@ -60,10 +60,12 @@ class IntegratorState(NamedTuple):
 
 
 class DiscreteIntegratorState(NamedTuple):
-    """State of `IntegratorDiscrete`: x[k] for the next tick and the trigger seen at the last tick."""
+    """State of `IntegratorDiscrete`: x[k+1] for the next tick, the trigger seen at the last tick and
+    the held output x[k]."""
 
     x: Any
     last_trigger: Any
+    output: Any
 
 
 def _error(block: LeafSystem, message: str) -> ParameterError:
@@ -297,26 +299,21 @@ class IntegratorDiscrete(_IntegratorBase):
                              enable_external_reset)
         self._dtype = dtype
         x0 = self._dynamic_parameters["initial_state"]
-        self.declare_discrete_state(default_value=DiscreteIntegratorState(x0, jnp.asarray(False)))
+        y0 = x0 if dtype is None else jnp.asarray(x0, dtype)
+        self.declare_discrete_state(default_value=DiscreteIntegratorState(x0, jnp.asarray(False), y0))
         self.declare_periodic_update(self._update, period=dt, offset=0.0)
-        self.declare_output_port(self._output, period=dt, offset=0.0, default_value=x0)
+        self.declare_output_port(lambda time, state, *u, **p: state.discrete_state.output, requires_inputs=False)
 
-    def _current(self, state, inputs, params):
-        x, last_trigger = state.discrete_state
+    def _update(self, time, state, *inputs, **params):
+        x, last_trigger, _ = state.discrete_state
+        trigger = jnp.asarray(False)
         if "trigger" in self._port:
             trigger = _truthy(self._input(inputs, "trigger"))
             x = jnp.where(trigger & ~last_trigger, self._reset_target(inputs, params), x)
-        return self._clip(x, params)
-
-    def _output(self, time, state, *inputs, **params):
-        y = self._current(state, inputs, params)
-        return y if self._dtype is None else jnp.asarray(y, self._dtype)
-
-    def _update(self, time, state, *inputs, **params):
-        x = self._current(state, inputs, params)
+        x = self._clip(x, params)
         u = jnp.broadcast_to(jnp.asarray(inputs[self._port["u"]], float), self._shape)
         step = self._dt * u
         if "hold" in self._port:
             step = jnp.where(_truthy(self._input(inputs, "hold")), 0.0, step)
-        trigger = _truthy(self._input(inputs, "trigger")) if "trigger" in self._port else jnp.asarray(False)
-        return DiscreteIntegratorState(self._clip(x + step, params), trigger)
+        y = x if self._dtype is None else jnp.asarray(x, self._dtype)
+        return DiscreteIntegratorState(self._clip(x + step, params), trigger, y)

@@ -20,7 +20,7 @@ from ..framework.errors import ParameterError
 from ..framework.leaf_system import LeafSystem
 from ..framework.metadata import ParamDoc, PortDoc, block_info
 from ..framework.parameters import resolve
-from .discrete import check_period
+from .discrete import check_period, held
 
 __all__ = [
     "Saturate",
@@ -347,8 +347,7 @@ class RateLimiter(LeafSystem):
                                                                                      jnp.asarray(False)))
         self.declare_periodic_update(lambda t, s, *u, **p: _RateLimiterState(self._next(s, u, p), jnp.asarray(True)),
                                      period=dt, offset=0.0)
-        self.declare_output_port(lambda t, s, *u, **p: self._next(s, u, p), period=dt, offset=0.0,
-                                 default_value=lambda u, *rest: jnp.zeros_like(u * 1.0))
+        self.declare_output_port(lambda t, s, *u, **p: held(s, "last_output"), requires_inputs=False)
 
     def _next(self, state, inputs, params):
         u = jnp.asarray(inputs[self._port["u"]], float)
@@ -414,7 +413,7 @@ class Backlash(LeafSystem):
             return jnp.clip(state.discrete_state, u - 0.5 * width, u + 0.5 * width)
 
         self.declare_periodic_update(follow, period=dt, offset=0.0)
-        self.declare_output_port(follow, period=dt, offset=0.0, default_value=y0)
+        self.declare_output_port(lambda time, state, *u, **p: state.discrete_state, requires_inputs=False)
 
 
 @block_info(

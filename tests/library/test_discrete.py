@@ -1,0 +1,237 @@
+"""Discrete blocks against SciPy: holds, delays and filters sample for sample, rate changes."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+import scipy.signal as sig
+
+import jaxonomy as jx
+from jaxonomy.framework.errors import ParameterError
+from jaxonomy.library.base import SourceBlock
+from jaxonomy.library.discrete import (
+    Decimator,
+    DerivativeDiscrete,
+    DiscreteInitializer,
+    FilterDiscrete,
+    LeadLag,
+    LowPassDiscrete,
+    Notch,
+    RateTransition,
+    UnitDelay,
+    ZeroOrderHold,
+)
+
+DT = 0.1
+T_END = 2.0
+TICKS = np.arange(int(round(T_END / DT))) * DT
+
+
+def signal(t):
+    return jnp.sin(3.0 * t) + 0.5 * t
+
+
+class Accumulate(jx.LeafSystem):
+    """x' = u: gives the solver a continuous state, so it also steps between ticks."""
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self.declare_input_port()
+        self.declare_continuous_state(default_value=0.0, ode=lambda t, s, u: u)
+        self.declare_continuous_state_output()
+
+
+def held_values(time, values, ticks, dt):
+    """The value shown over [t_k, t_k + dt) for each tick, and a check that it is constant there."""
+    out = []
+    for tk in ticks:
+        inside = (time > tk + 1e-12) & (time < tk + dt - 1e-12)
+        after = np.searchsorted(time, tk + 0.5 * dt, side="right") - 1
+        if inside.any():
+            np.testing.assert_array_equal(values[inside], values[after])
+        out.append(values[after])
+    return np.asarray(out)
+
+
+def bilinear_prewarped_notch(f0, bw, depth, dt):
+    w = 2.0 / dt * np.tan(np.pi * f0 * dt)
+    zeta_p = bw / (2.0 * f0)
+    return sig.bilinear([1.0, 2.0 * (1.0 - depth) * zeta_p * w, w * w], [1.0, 2.0 * zeta_p * w, w * w], fs=1.0 / dt)
+
+
+@pytest.fixture(scope="module")
+def filter_bank():
+    builder = jx.DiagramBuilder()
+    src = builder.add(SourceBlock(signal, name="src"))
+    blocks = {
+        "ud": UnitDelay(DT, 2.0, name="ud"),
+        "zoh": ZeroOrderHold(DT, name="zoh"),
+        "fir": FilterDiscrete(DT, [0.5, 0.3, 0.2], name="fir"),
+        "lp": LowPassDiscrete(DT, cutoff_hz=1.0, initial_state=0.7, name="lp"),
+        "ll": LeadLag(DT, K=2.0, T_lead=0.5, T_lag=0.1, initial_state=1.0, name="ll"),
+        "notch": Notch(DT, frequency_hz=2.0, bandwidth_hz=0.5, depth=0.9, initial_state=0.3, name="notch"),
+        "der": DerivativeDiscrete(DT, name="der"),
+        "der_bil": DerivativeDiscrete(DT, filter_type="bilinear", filter_coefficient=20.0, name="der_bil"),
+        "der_fwd": DerivativeDiscrete(DT, filter_type="forward", filter_coefficient=5.0, name="der_fwd"),
+        "der_bwd": DerivativeDiscrete(DT, filter_type="backward", filter_coefficient=20.0, name="der_bwd"),
+        "init": DiscreteInitializer(DT, name="init"),
+    }
+    acc = builder.add(Accumulate(name="acc"))
+    for blk in blocks.values():
+        builder.add(blk)
+        if blk.input_ports:
+            builder.connect(src.output_ports[0], blk.input_ports[0])
+    builder.connect(blocks["zoh"].output_ports[0], acc.input_ports[0])
+    diagram = builder.build()
+    recorded = {k: b.output_ports[0] for k, b in blocks.items()}
+    recorded["acc"] = acc.output_ports[0]
+    return diagram, blocks, recorded
+
+
+def test_holds_delays_and_filters_match_lfilter(filter_bank):
+    diagram, blocks, recorded = filter_bank
+    res = jx.simulate(diagram, diagram.create_context(), (0.0, T_END), recorded_signals=recorded)
+    u = np.asarray(signal(TICKS))
+    got = {k: held_values(res.time, np.asarray(v), TICKS, DT) for k, v in res.outputs.items() if k != "acc"}
+
+    # (tick times may differ from k * DT by an ulp, hence the tolerance)
+    np.testing.assert_allclose(got["zoh"], u, atol=1e-14)
+    np.testing.assert_allclose(got["ud"], np.r_[2.0, u[:-1]], atol=1e-14)  # initial state over [0, dt), u(0), ...
+    np.testing.assert_allclose(got["fir"], sig.lfilter([0.5, 0.3, 0.2], [1.0], u), atol=1e-14)
+    alpha = 1.0 - np.exp(-2.0 * np.pi * 1.0 * DT)
+    b, a = [alpha], [1.0, alpha - 1.0]
+    np.testing.assert_allclose(got["lp"], sig.lfilter(b, a, u, zi=sig.lfilter_zi(b, a) * 0.7)[0], atol=1e-13)
+    b, a = sig.bilinear([2.0 * 0.5, 2.0], [0.1, 1.0], fs=1.0 / DT)
+    np.testing.assert_allclose(got["ll"], sig.lfilter(b, a, u, zi=sig.lfilter_zi(b, a) * 1.0 / 2.0)[0], atol=1e-12)
+    b, a = bilinear_prewarped_notch(2.0, 0.5, 0.9, DT)
+    np.testing.assert_allclose(got["notch"], sig.lfilter(b, a, u, zi=sig.lfilter_zi(b, a) * 0.3)[0], atol=1e-12)
+    assert abs(sig.freqz(b, a, worN=[2.0], fs=1.0 / DT)[1][0]) == pytest.approx(0.1, abs=1e-12)
+    np.testing.assert_allclose(got["der"], np.r_[0.0, np.diff(u) / DT], atol=1e-12)
+    for name, analog_b, analog_a in (("der_bil", [20.0, 0.0], [1.0, 20.0]),):
+        b, a = sig.bilinear(analog_b, analog_a, fs=1.0 / DT)
+        np.testing.assert_allclose(got[name], sig.lfilter(b, a, u, zi=sig.lfilter_zi(b, a) * u[0])[0], atol=1e-12)
+    # Euler rules written out: forward s -> (z-1)/dt, backward s -> (z-1)/(z dt), for N s / (s + N).
+    n = 5.0
+    y_fwd = [0.0]
+    for k in range(1, len(u)):
+        y_fwd.append((1.0 - n * DT) * y_fwd[-1] + n * (u[k] - u[k - 1]))
+    np.testing.assert_allclose(got["der_fwd"], y_fwd, atol=1e-12)
+    n = 20.0
+    y_bwd = [0.0]
+    for k in range(1, len(u)):
+        y_bwd.append((y_bwd[-1] + n * (u[k] - u[k - 1])) / (1.0 + n * DT))
+    np.testing.assert_allclose(got["der_bwd"], y_bwd, atol=1e-12)
+    np.testing.assert_array_equal(got["init"], np.r_[True, np.zeros(len(u) - 1, bool)])
+
+    # Sample-exact switching: at every tick one row before (old value) and one after (new value).
+    for k, tk in enumerate(TICKS[1:], start=1):
+        rows = np.flatnonzero(np.abs(res.time - tk) < 1e-12)
+        assert len(rows) == 2
+        assert res.outputs["zoh"][rows[0]] == pytest.approx(u[k - 1])
+        assert res.outputs["zoh"][rows[1]] == pytest.approx(u[k])
+    # The integral of the held input is the sum of the held samples.
+    assert float(res.outputs["acc"][-1]) == pytest.approx(DT * u.sum(), rel=1e-9)
+
+
+def test_new_parameter_values_reuse_the_program(filter_bank):
+    diagram, blocks, recorded = filter_bank
+    ctx = diagram.create_context().with_parameters({
+        "fir.b_coefficients": [1.0, -1.0, 0.25], "lp.cutoff_hz": 3.0, "ll.K": 0.5, "notch.depth": 0.5})
+    program_count = len(diagram._plan_cache)
+    res = jx.simulate(diagram, ctx, (0.0, T_END), recorded_signals=recorded)
+    assert len(diagram._plan_cache) == program_count
+    u = np.asarray(signal(TICKS))
+    got = {k: held_values(res.time, np.asarray(res.outputs[k]), TICKS, DT) for k in ("fir", "lp", "ll", "notch")}
+    np.testing.assert_allclose(got["fir"], sig.lfilter([1.0, -1.0, 0.25], [1.0], u), atol=1e-13)
+    alpha = 1.0 - np.exp(-2.0 * np.pi * 3.0 * DT)
+    b, a = [alpha], [1.0, alpha - 1.0]
+    np.testing.assert_allclose(got["lp"], sig.lfilter(b, a, u, zi=sig.lfilter_zi(b, a) * 0.7)[0], atol=1e-13)
+    b, a = sig.bilinear([0.5 * 0.5, 0.5], [0.1, 1.0], fs=1.0 / DT)
+    np.testing.assert_allclose(got["ll"], sig.lfilter(b, a, u, zi=sig.lfilter_zi(b, a) * 1.0 / 0.5)[0], atol=1e-12)
+    b, a = bilinear_prewarped_notch(2.0, 0.5, 0.5, DT)
+    np.testing.assert_allclose(got["notch"], sig.lfilter(b, a, u, zi=sig.lfilter_zi(b, a) * 0.3)[0], atol=1e-12)
+
+
+def test_gradient_of_a_filtered_signal_matches_finite_differences():
+    builder = jx.DiagramBuilder()
+    src = builder.add(SourceBlock(signal, name="src"))
+    lp = builder.add(LowPassDiscrete(DT, cutoff_hz=1.0, name="lp"))
+    ll = builder.add(LeadLag(DT, K=2.0, T_lead=0.5, T_lag=0.2, name="ll"))
+    builder.connect(src.output_ports[0], lp.input_ports[0])
+    builder.connect(lp.output_ports[0], ll.input_ports[0])
+    diagram = builder.build()
+    base = diagram.create_context()
+    options = jx.SimulatorOptions(enable_autodiff=True, max_major_steps=100)
+
+    def final_output(params):
+        ctx = base.with_parameters({"lp.cutoff_hz": params[0], "ll.T_lead": params[1]})
+        res = jx.simulate(diagram, ctx, (0.0, 1.05), options=options)
+        return res.context[ll.system_id].discrete_state.output
+
+    p = jnp.array([1.0, 0.5])
+    grad = jax.grad(final_output)(p)
+    eps = 1e-6
+    fd = [(final_output(p + eps * e) - final_output(p - eps * e)) / (2 * eps) for e in jnp.eye(2)]
+    np.testing.assert_allclose(grad, fd, rtol=1e-6)
+
+
+def test_decimator_and_rate_transition_between_two_rates():
+    fast, slow = 0.1, 0.3
+    builder = jx.DiagramBuilder()
+    src = builder.add(SourceBlock(lambda t: t * t, name="src"))
+    zoh_fast = builder.add(ZeroOrderHold(fast, name="zoh_fast"))
+    zoh_slow = builder.add(ZeroOrderHold(slow, name="zoh_slow"))
+    pick = builder.add(RateTransition(fast, slow, name="pick"))
+    mean = builder.add(Decimator(fast, slow, mode="mean", name="mean"))
+    up = builder.add(RateTransition(slow, fast, name="up"))
+    assert isinstance(pick, Decimator) and isinstance(up, ZeroOrderHold)
+    for blk in (zoh_fast, zoh_slow):
+        builder.connect(src.output_ports[0], blk.input_ports[0])
+    builder.connect(zoh_fast.output_ports[0], pick.input_ports[0])
+    builder.connect(zoh_fast.output_ports[0], mean.input_ports[0])
+    builder.connect(zoh_slow.output_ports[0], up.input_ports[0])
+    diagram = builder.build()
+    recorded = {"pick": pick.output_ports[0], "mean": mean.output_ports[0], "up": up.output_ports[0]}
+    res = jx.simulate(diagram, diagram.create_context(), (0.0, 1.8), recorded_signals=recorded)
+
+    # Updates due at one tick all read the inputs as they were just before it, so a block reads
+    # the previous sample of a discrete block that ticks at the same time.
+    z = np.arange(18) * fast
+    z = z * z  # fast ZOH samples z[j] = u(j fast)
+    s = (np.arange(6) * slow) ** 2  # slow ZOH samples
+    k_slow = np.arange(6)
+    before = lambda arr, j: np.where(j >= 0, arr[np.maximum(j, 0)], 0.0)  # noqa: E731  (0: the hold's default)
+    pick_ref = before(z, 3 * k_slow - 1)
+    mean_ref = np.array([0.0] + [z[3 * k - 3:3 * k].mean() for k in k_slow[1:]])
+    j = np.arange(18)
+    up_ref = before(s, (j - 1) // 3)
+    np.testing.assert_allclose(held_values(res.time, res.outputs["pick"], k_slow * slow, slow), pick_ref, atol=1e-12)
+    np.testing.assert_allclose(held_values(res.time, res.outputs["mean"], k_slow * slow, slow), mean_ref, atol=1e-12)
+    np.testing.assert_allclose(held_values(res.time, res.outputs["up"], j * fast, fast), up_ref, atol=1e-12)
+
+
+@pytest.mark.parametrize(
+    "build, words",
+    [
+        (lambda: UnitDelay(0.0, 1.0, name="d"), ["UnitDelay 'd'", "dt=0.0", "positive"]),
+        (lambda: ZeroOrderHold("fast", name="z"), ["ZeroOrderHold 'z'", "dt='fast'", "not a number"]),
+        (lambda: FilterDiscrete(0.1, [], name="f"), ["FilterDiscrete 'f'", "b_coefficients=[]"]),
+        (lambda: DerivativeDiscrete(0.1, filter_type="tustin", name="d"),
+         ["DerivativeDiscrete 'd'", "filter_type='tustin'", "bilinear"]),
+        (lambda: LowPassDiscrete(0.1, cutoff_hz=-1.0, name="lp"), ["LowPassDiscrete 'lp'", "cutoff_hz=-1.0"]),
+        (lambda: LeadLag(0.1, T_lag=0.0, name="ll"), ["LeadLag 'll'", "T_lag=0.0"]),
+        (lambda: LeadLag(0.1, T_lead=-1.0, name="ll"), ["LeadLag 'll'", "T_lead=-1.0"]),
+        (lambda: Notch(0.1, frequency_hz=6.0, name="n"), ["Notch 'n'", "frequency_hz=6.0", "Nyquist"]),
+        (lambda: Notch(0.1, bandwidth_hz=0.0, name="n"), ["Notch 'n'", "bandwidth_hz=0.0"]),
+        (lambda: Notch(0.1, depth=1.5, name="n"), ["Notch 'n'", "depth=1.5", "[0, 1]"]),
+        (lambda: Decimator(0.1, 0.25, name="dec"), ["Decimator 'dec'", "output_dt=0.25", "input_dt=0.1"]),
+        (lambda: Decimator(0.1, 0.3, mode="median", name="dec"), ["Decimator 'dec'", "mode='median'"]),
+    ],
+)
+def test_validation_errors_name_block_parameter_and_value(build, words):
+    with pytest.raises(ParameterError) as info:
+        build()
+    for word in words:
+        assert word in str(info.value)
