@@ -732,13 +732,20 @@ class RecursiveLeastSquares(LeafSystem):
         self.declare_dynamic_parameter("forgetting_factor", float(forgetting_factor))
         self.declare_input_port(name="phi")
         self.declare_input_port(name="y")
-        self.declare_discrete_state(
-            default_value=lambda phi, y: {"theta": jnp.asarray(theta0), "P": jnp.asarray(P0),
-                                          "error": jnp.zeros(jnp.size(y))})
-        self.declare_periodic_update(self._tick, period=float(dt), offset=0.0)
-        for key, name in (("theta", "theta_hat"), ("P", "P"), ("error", "prediction_error")):
+        self.declare_discrete_state(default_value={"theta": jnp.asarray(theta0), "P": jnp.asarray(P0)})
+        for key, name in (("theta", "theta_hat"), ("P", "P")):
             self.declare_output_port(lambda time, state, *inputs, _k=key, **params: state.discrete_state[_k],
                                      name=name, requires_inputs=False)
+        # Sample-and-hold of the a priori error (shaped like y, no size argument needed). Updates of one
+        # block due together run in declaration order, so declaring it before the estimate's update
+        # makes it see the pre-update estimate.
+        self.declare_output_port(self._error, period=float(dt), offset=0.0, name="prediction_error")
+        self.declare_periodic_update(self._tick, period=float(dt), offset=0.0)
+
+    def _error(self, time, state, phi, y, **params):
+        theta = state.discrete_state["theta"]
+        Phi = jnp.reshape(jnp.asarray(phi, jnp.float64), (-1, theta.size))
+        return jnp.reshape(jnp.asarray(y, jnp.float64), (-1,)) - Phi @ theta
 
     def _tick(self, time, state, phi, y, **params):
         ds = state.discrete_state
@@ -749,7 +756,7 @@ class RecursiveLeastSquares(LeafSystem):
         S = lam * jnp.eye(y.size) + Phi @ P @ Phi.T
         K = jnp.linalg.solve(S, Phi @ P).T
         P_new = _symmetric((P - K @ Phi @ P) / lam)
-        return {"theta": theta + K @ e, "P": P_new, "error": e}
+        return {"theta": theta + K @ e, "P": P_new}
 
 
 @block_info(
