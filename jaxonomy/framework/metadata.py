@@ -18,12 +18,18 @@ server, `docs/blocks.md` and the model-spec validator all read
 `cls.__block_info__`; there is no second list.
 
 Port names may contain `{i}` for a family of ports whose count depends on a
-parameter (`PortDoc("in_{i}", "Operand i.")`).
+parameter (`PortDoc("in_{i}", "Operand i.")`), or `{name}` for ports named by
+an argument.
+
+The decorator also records each instance's constructor arguments as
+`block._constructor_arguments` (by name, defaults filled in), so a diagram of
+library blocks can be written back as a model spec or a script.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import functools
 import inspect
 import re
 from typing import Any, Callable, Sequence
@@ -48,7 +54,7 @@ class PortDoc:
     shape: str = "any"
 
     def matches(self, port_name: str) -> bool:
-        pattern = "^" + re.escape(self.name).replace(r"\{i\}", r"\d+") + "$"
+        pattern = "^" + re.escape(self.name).replace(r"\{i\}", r"\d+").replace(r"\{name\}", r"[A-Za-z_]\w*") + "$"
         return re.match(pattern, port_name) is not None
 
 
@@ -183,6 +189,21 @@ def block_info(
         extra = set(docs) - {s.name for s in specs}
         if extra:
             raise TypeError(f"block_info({cls.__name__}): documented parameters {sorted(extra)} are not arguments")
+        original_init = cls.__init__
+
+        @functools.wraps(original_init)
+        def init(self, *args, **kwargs):
+            if "_constructor_arguments" not in self.__dict__:  # the outermost class records
+                bound = sig.bind(self, *args, **kwargs)
+                bound.apply_defaults()
+                self._constructor_arguments = {
+                    k: v for k, v in bound.arguments.items()
+                    if k not in _SKIP and sig.parameters[k].kind not in (inspect.Parameter.VAR_KEYWORD,
+                                                                         inspect.Parameter.VAR_POSITIONAL)
+                }
+            original_init(self, *args, **kwargs)
+
+        cls.__init__ = init
         cls.__block_info__ = BlockInfo(
             name=cls.__name__, cls=cls, category=category, summary=summary, description=description or summary,
             parameters=tuple(specs), inputs=tuple(inputs), outputs=tuple(outputs), differentiable=differentiable,

@@ -227,7 +227,9 @@ class EvaluationPlan:
         for e, entry in enumerate(self.periodic):
             i, up = entry.leaf, entry.update
             old = new_states[i]
-            value = up.callback(t, states[i], *ev.inputs(i), **params[i])
+            # Inputs are pre-update; a block with several updates due at once sees its
+            # own earlier results (declaration order), so none is lost.
+            value = up.callback(t, old, *ev.inputs(i), **params[i])
             if up.target == "discrete":
                 new = old.with_discrete_state(value)
             else:
@@ -394,12 +396,14 @@ def eval_port(port, context) -> Any:
                         [(plan.index[inner.system.system_id], inner.index)])[0]
 
 
-def resolve_deferred_defaults(root: SystemBase, context):
+def resolve_deferred_defaults(root: SystemBase, context, external_inputs: Sequence | None = None):
     """Fill state defaults that take the shape of a block's inputs.
 
     Discrete states declared with a callable default, and sample-and-hold caches
     without a default, are given zeros of the right shape by evaluating the
     diagram abstractly (`jax.eval_shape`), a few passes for chains of them.
+    `external_inputs` (values or shape-dtype structs) stand in for the root's
+    inputs; by default their fixed values.
     """
     plan = get_plan(root)
     t, states, params = context_arrays(plan, context)
@@ -411,14 +415,16 @@ def resolve_deferred_defaults(root: SystemBase, context):
         trial = _with_placeholders(plan, states, resolved)
 
         def shapes(trial_states, trial_params):
-            ev = plan.evaluator(t, trial_states, trial_params, plan.fixed_external_inputs())
+            ext = plan.fixed_external_inputs() if external_inputs is None else tuple(
+                None if v is None else jnp.zeros(jnp.shape(v), jnp.result_type(v)) for v in external_inputs)
+            ev = plan.evaluator(t, trial_states, trial_params, ext)
             out = {}
             for i, what in pending:
                 leaf = plan.leaves[i]
                 if what == "discrete":
                     out[(i, what)] = leaf._discrete_default(*ev.inputs(i))
                 else:
-                    spec = leaf._caches[what]
+                    spec = leaf._caches[int(what[5:])]
                     fn = spec.default if callable(spec.default) else spec.callback
                     out[(i, what)] = fn(*ev.inputs(i)) if callable(spec.default) else fn(
                         t, trial_states[i], *ev.inputs(i), **trial_params[i])
@@ -445,7 +451,7 @@ def _pending(plan: EvaluationPlan, states) -> list:
             out.append((i, "discrete"))
         for c, spec in enumerate(leaf._caches):
             if spec.default is None or callable(spec.default):
-                out.append((i, c))
+                out.append((i, f"cache{c}"))  # one key type: eval_shape sorts dict keys
     return out
 
 
@@ -458,7 +464,7 @@ def _with_placeholders(plan: EvaluationPlan, states, resolved) -> tuple:
         cache = list(s.cache)
         for c, spec in enumerate(leaf._caches):
             if spec.default is None or callable(spec.default):
-                cache[c] = resolved.get((i, c), jnp.zeros((), jnp.float64))
+                cache[c] = resolved.get((i, f"cache{c}"), jnp.zeros((), jnp.float64))
         new[i] = dataclasses.replace(s, cache=tuple(cache))
     return tuple(new)
 

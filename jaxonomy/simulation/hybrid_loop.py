@@ -62,6 +62,7 @@ class Carry(NamedTuple):
     pend_t: jax.Array  # rows produced by this iteration, flushed into the buffers at its end
     pend_y: tuple
     pend_n: jax.Array
+    iter_stop: jax.Array  # a host chunk ends here, so long runs return to the host now and then
 
 
 _DIRECTION_CODES = {"crosses_zero": 0, "positive_then_non_positive": 1, "negative_then_non_negative": 2,
@@ -69,6 +70,7 @@ _DIRECTION_CODES = {"crosses_zero": 0, "positive_then_non_positive": 1, "negativ
 
 
 _PROBES = (0.25, 0.5, 0.75)
+_STATELESS_STEPS = 1000
 
 
 def _triggered(codes: np.ndarray, w0, w1):
@@ -205,6 +207,7 @@ class HybridLoop:
             t_last_event=jnp.asarray(-jnp.inf), buf_t=jnp.zeros((self.B + 2,)), buf_y=buf_y,
             idx=jnp.asarray(0), pend_t=jnp.zeros((2,)),
             pend_y=tuple(jnp.zeros((2,) + s.shape, s.dtype) for s in shapes), pend_n=jnp.asarray(0),
+            iter_stop=jnp.asarray(np.iinfo(np.int64).max),
         )
         row = self.record_values(t0, xc, rest, params, ext)
         return self._flush(self._write(carry, (t0, row), (t0, row), 1))
@@ -227,9 +230,10 @@ class HybridLoop:
 
     # -- loop -----------------------------------------------------------------------
     def cond(self, c: Carry, tf) -> jax.Array:
+        running = (c.status == Status.RUNNING) & (c.n_iter < c.iter_stop)
         if not self.recording:
-            return c.status == Status.RUNNING
-        return (c.status == Status.RUNNING) & (c.idx + 2 <= self.B)
+            return running
+        return running & (c.idx + 2 <= self.B)
 
     def body(self, c: Carry, t0, tf, params, ext) -> Carry:
         # The buffers stay out of the branches: under vmap a branch becomes a select,
@@ -240,9 +244,9 @@ class HybridLoop:
             t_tick = jnp.min(self.group_times(t0, c.ticks, c.den))
             at_tick = (c.t >= t_tick) & (c.t < tf)
             c = jax.lax.cond(at_tick, lambda c: self._tick(c, t0, params, ext),
-                             lambda c: self._step(c, t_tick, tf, params, ext), c)
+                             lambda c: self._step(c, t_tick, tf, params, ext, t0), c)
         else:
-            c = self._step(c, jnp.asarray(jnp.inf), tf, params, ext)
+            c = self._step(c, jnp.asarray(jnp.inf), tf, params, ext, t0)
         c = self._flush(c._replace(buf_t=buffers[0], buf_y=buffers[1]))
         c = c._replace(n_iter=c.n_iter + 1)
         c = c._replace(status=jnp.where(c.status != Status.RUNNING, c.status,
@@ -272,10 +276,14 @@ class HybridLoop:
         aux = self.solver.init(self.rhs(params, ext, c.rest), c.t, c.xc)
         return c._replace(aux=aux)
 
-    def _step(self, c: Carry, t_tick, tf, params, ext) -> Carry:
+    def _step(self, c: Carry, t_tick, tf, params, ext, t0=None) -> Carry:
         t_end = jnp.minimum(tf, t_tick)
         span = t_end - c.t
         h = jnp.minimum(c.h, span)
+        if not self.cont_index and self.codes.size and t0 is not None:
+            # No state to control the step: guards of time alone (a sine into a
+            # comparator) are sampled on a fine grid so no crossing is skipped.
+            h = jnp.minimum(h, (tf - t0) / _STATELESS_STEPS)
         snap = h >= span * (1 - 1e-12)
         h = jnp.where(snap, span, h)
         f = self.rhs(params, ext, c.rest)

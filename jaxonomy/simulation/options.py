@@ -57,6 +57,8 @@ class SimulatorOptions:
       `max_minor_step_size`, `max_major_step_length`.
     - `zc_bisection_loop_count`: bisection iterations to locate an event.
     - `max_checkpoints`: checkpoints of the reverse-mode loop.
+    - `wall_time_limit`: seconds; a host run checks it between chunks and raises
+      `SimulationError` when exceeded (for servers that must stay responsive).
     """
 
     math_backend: str = "jax"
@@ -75,6 +77,7 @@ class SimulatorOptions:
     max_minor_step_size: float | None = None
     zc_bisection_loop_count: int = 40
     zeno_event_limit: int = 100
+    wall_time_limit: float | None = None
     return_context: bool = True
 
     def __init__(self, **kwargs: Any):
@@ -115,7 +118,7 @@ class SimulatorOptions:
             value = getattr(self, name)
             if value is not None and (int(value) != value or value < 1):
                 raise OptionsError(f"{name} must be a positive integer, got {value}")
-        for name in ("min_minor_step_size", "max_minor_step_size", "max_major_step_length"):
+        for name in ("min_minor_step_size", "max_minor_step_size", "max_major_step_length", "wall_time_limit"):
             value = getattr(self, name)
             if value is not None and not value > 0:
                 raise OptionsError(f"{name} must be positive, got {value}")

@@ -17,6 +17,7 @@ Two ways to run:
 
 from __future__ import annotations
 
+import time
 from typing import Any
 
 import jax
@@ -42,6 +43,7 @@ __all__ = ["simulate", "Program", "compile_count", "get_program", "prepare_input
 _DEFAULT_CHUNK_ROWS = 2048
 _DEFAULT_TRACED_ROWS = 2048
 _DEFAULT_REVERSE_STEPS = 4096
+_CHUNK_ITERATIONS = 50_000  # host runs return between chunks (progress, wall-time limit)
 
 
 def _is_traced(tree) -> bool:
@@ -91,12 +93,15 @@ class Program:
     def _first_impl(self, t0, tf, states, params, ext):
         """Init and the first chunk in one call (one dispatch for most runs)."""
         self.trace_count += 1
-        carry = self._loop(self.loop.init(t0, tf, states, params, ext), t0, tf, params, ext)
+        carry = self.loop.init(t0, tf, states, params, ext)
+        carry = carry._replace(iter_stop=jnp.asarray(_CHUNK_ITERATIONS))
+        carry = self._loop(carry, t0, tf, params, ext)
         return carry, self.loop.join(carry.xc, carry.rest)
 
     def _advance_impl(self, carry, t0, tf, params, ext):
         self.trace_count += 1
-        carry = self._loop(carry._replace(idx=jnp.zeros_like(carry.idx)), t0, tf, params, ext)
+        carry = carry._replace(idx=jnp.zeros_like(carry.idx), iter_stop=carry.n_iter + _CHUNK_ITERATIONS)
+        carry = self._loop(carry, t0, tf, params, ext)
         return carry, self.loop.join(carry.xc, carry.rest)
 
     def run_traced(self, t0, tf, states, params, ext):
@@ -231,6 +236,8 @@ def simulate(
 
 
 def _run_host(program: Program, plan, context, names, t0, tf, states, params, ext) -> SimulationResults:
+    limit = program.options.wall_time_limit
+    deadline = None if limit is None else time.monotonic() + limit
     carry, final_states = program._first(t0, tf, states, params, ext)
     recording = program.loop.recording
     times, rows = [], []
@@ -244,6 +251,11 @@ def _run_host(program: Program, plan, context, names, t0, tf, states, params, ex
             rows.append([b[:idx] for b in buf_y])
         if status != Status.RUNNING:
             break
+        if deadline is not None and time.monotonic() > deadline:
+            raise SimulationError(
+                f"simulation stopped at t={float(carry.t):.6g} of t_end={float(tf):.6g}: the wall-time limit of "
+                f"{limit:g} s was reached; shorten the run, loosen rtol/atol, or raise wall_time_limit"
+            )
         carry, final_states = program._advance(carry, t0, tf, params, ext)
     if status not in (Status.DONE, Status.TERMINAL):
         _raise_for_status(program, plan, status, carry, float(tf), final_states, params, ext)

@@ -165,3 +165,12 @@ def test_unknown_parameter_path():
     diagram = builder.build()
     with pytest.raises(errors.ParameterError, match="has no child named 'nope'"):
         diagram.create_context().with_parameters({"nope.k": 1.0})
+
+
+def test_wall_time_limit_stops_a_host_run():
+    blk = Integrator(name="i")
+    blk.input_ports[0].fix_value(1.0)
+    # 200k fixed steps: several chunks, the limit is hit after the first.
+    opts = jx.SimulatorOptions(ode_solver_method="rk4", max_minor_step_size=1e-5, wall_time_limit=1e-6)
+    with pytest.raises(errors.SimulationError, match="wall-time limit of 1e-06 s was reached"):
+        jx.simulate(blk, blk.create_context(), (0.0, 2.0), options=opts)
