@@ -17,7 +17,7 @@ Two ways to run:
 
 from __future__ import annotations
 
-import time
+from time import monotonic
 from typing import Any
 
 import jax
@@ -237,7 +237,7 @@ def simulate(
 
 def _run_host(program: Program, plan, context, names, t0, tf, states, params, ext) -> SimulationResults:
     limit = program.options.wall_time_limit
-    deadline = None if limit is None else time.monotonic() + limit
+    deadline = None if limit is None else monotonic() + limit
     carry, final_states = program._first(t0, tf, states, params, ext)
     recording = program.loop.recording
     times, rows = [], []
@@ -251,7 +251,7 @@ def _run_host(program: Program, plan, context, names, t0, tf, states, params, ex
             rows.append([b[:idx] for b in buf_y])
         if status != Status.RUNNING:
             break
-        if deadline is not None and time.monotonic() > deadline:
+        if deadline is not None and monotonic() > deadline:
             raise SimulationError(
                 f"simulation stopped at t={float(carry.t):.6g} of t_end={float(tf):.6g}: the wall-time limit of "
                 f"{limit:g} s was reached; shorten the run, loosen rtol/atol, or raise wall_time_limit"
