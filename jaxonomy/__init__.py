@@ -23,6 +23,7 @@ from .framework import (  # noqa: E402
     LeafSystem,
     Parameter,
     parameters,
+    submodel_function,
 )
 from .framework.errors import JaxonomyError  # noqa: E402
 from .simulation import SimulationResults, SimulatorOptions, simulate  # noqa: E402
@@ -40,6 +41,12 @@ __all__ = [
     "SimulatorOptions",
     "parameters",
     "simulate",
+    "simulate_batch",
+    "submodel_function",
+    "linearize",
+    "LinearizedSystem",
+    "BatchSimulationResults",
+    "library",
     "__version__",
 ]
 

@@ -6,6 +6,7 @@ from .context import DiagramContext, LeafContext
 from .diagram import Diagram, DiagramBuilder
 from .errors import *  # noqa: F401,F403
 from .errors import __all__ as _errors_all
+from .functions import submodel_function
 from .leaf_system import LeafSystem, PeriodicUpdate, ZeroCrossingEvent
 from .parameters import Parameter, parameters
 from .plan import EvaluationPlan, get_plan
@@ -28,5 +29,6 @@ __all__ = [
     "ZeroCrossingEvent",
     "get_plan",
     "parameters",
+    "submodel_function",
     *_errors_all,
 ]

@@ -143,3 +143,15 @@ def test_parameters_decorator_declares_arguments():
     assert blk.static_parameters == {"n": 3}
     assert float(blk.dynamic_parameters["gain"]) == 1.5
     np.testing.assert_allclose(blk.output_ports[0].eval(blk.create_context()), [1.5, 1.5, 1.5])
+
+
+def test_submodel_function_is_pure_and_differentiable():
+    inner = _inner()
+    ctx = inner.create_context()
+    ctx = ctx.with_subcontext(inner["i"].system_id, ctx[inner["i"].system_id].with_continuous_state(2.0))
+    f = jx.submodel_function(inner)
+    assert float(f(ctx, 1.0)) == 2.0  # y is the integrator state
+    g = jx.submodel_function(inner, output_ports=[inner["g"].output_ports[0]])
+    assert float(jax.jit(g)(ctx, 1.5)) == 4.5
+    assert float(jax.grad(lambda u: g(ctx, u))(1.0)) == 3.0
+    np.testing.assert_allclose(jax.vmap(lambda u: g(ctx, u))(jnp.arange(3.0)), [0.0, 3.0, 6.0])
