@@ -10,8 +10,9 @@ Methods (as `scipy.signal.cont2discrete` and python-control's `c2d`):
 | `"euler"` / `"forward_euler"` | x[k+1] = x[k] + dt (A x[k] + B u[k]) |
 | `"backward_euler"` / `"backward_diff"` | s = (z - 1)/(dt z) |
 
-The matrices are computed with `jax.numpy` (`expm` for the holds), so the
-result can be differentiated with respect to the continuous matrices.
+`discretize_matrices` is traceable (`jax.numpy` and `jax.scipy.linalg.expm`
+for JAX inputs), so it can be differentiated with respect to the continuous
+matrices; `discretize` itself works on NumPy values.
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ from typing import Any
 import jax.numpy as jnp
 import jax.scipy.linalg as jsl
 import numpy as np
+import scipy.linalg
 
 from ..framework.errors import ParameterError
 from .linearize import LinearizedSystem
@@ -33,20 +35,33 @@ DISCRETIZATION_METHODS = ("zoh", "foh", "tustin", "bilinear", "euler", "forward_
                           "backward_diff")
 
 
+def _backend(*values):
+    """numpy/scipy for concrete NumPy input (fast, no compilation), jax.numpy otherwise (traceable)."""
+    if all(isinstance(v, (np.ndarray, float, int, np.generic)) for v in values):
+        return np, scipy.linalg.expm
+    return jnp, jsl.expm
+
+
 def discretize_matrices(A, B, C, D, dt, method: str = "zoh") -> tuple:
-    """(Ad, Bd, Cd, Dd) of the continuous (A, B, C, D) sampled every `dt`; traceable."""
-    A, B, C, D = (jnp.asarray(M, jnp.float64) for M in (A, B, C, D))
+    """(Ad, Bd, Cd, Dd) of the continuous (A, B, C, D) sampled every `dt`.
+
+    Traceable: with JAX arrays (or inside `jit`/`grad`) it runs in `jax.numpy`;
+    with NumPy arrays it uses NumPy and SciPy.
+    """
+    xp, expm = _backend(A, B, C, D, dt)
+    A, B, C, D = (xp.asarray(M, dtype=xp.float64) for M in (A, B, C, D))
     n, m = A.shape[0], B.shape[1]
     method = method.lower()
     if method == "zoh":
-        M = jnp.block([[A, B], [jnp.zeros((m, n + m))]]) * dt
-        E = jsl.expm(M)
+        M = xp.block([[A, B], [xp.zeros((m, n + m))]]) * dt
+        E = expm(M)
         return E[:n, :n], E[:n, n:], C, D
     if method == "foh":
         # expm of [[A dt, B dt, 0], [0, 0, I], [0, 0, 0]] holds Phi, Gamma1 and Gamma2 (Franklin & Powell).
-        M = jnp.zeros((n + 2 * m, n + 2 * m))
-        M = M.at[:n, :n].set(A * dt).at[:n, n:n + m].set(B * dt).at[n:n + m, n + m:].set(jnp.eye(m))
-        E = jsl.expm(M)
+        M = xp.block([[A * dt, B * dt, xp.zeros((n, m))],
+                      [xp.zeros((m, n + m)), xp.eye(m)],
+                      [xp.zeros((m, n + 2 * m))]])
+        E = expm(M)
         phi, g1, g2 = E[:n, :n], E[:n, n:n + m], E[:n, n + m:]
         return phi, g1 - g2 + phi @ g2, C, D + C @ g2
     alphas = {"tustin": 0.5, "bilinear": 0.5, "euler": 0.0, "forward_euler": 0.0, "backward_euler": 1.0,
@@ -55,10 +70,10 @@ def discretize_matrices(A, B, C, D, dt, method: str = "zoh") -> tuple:
         raise ParameterError(f"discretize: method={method!r} is not one of {DISCRETIZATION_METHODS}")
     alpha = alphas[method]
     # Generalised bilinear transform (Zhang, Chen & Chen 2007), as scipy.signal.cont2discrete "gbt".
-    ima = jnp.eye(n) - alpha * dt * A
-    Ad = jnp.linalg.solve(ima, jnp.eye(n) + (1.0 - alpha) * dt * A)
-    Bd = jnp.linalg.solve(ima, dt * B)
-    Cd = jnp.linalg.solve(ima.T, C.T).T
+    ima = xp.eye(n) - alpha * dt * A
+    Ad = xp.linalg.solve(ima, xp.eye(n) + (1.0 - alpha) * dt * A)
+    Bd = xp.linalg.solve(ima, dt * B)
+    Cd = xp.linalg.solve(ima.T, C.T).T
     Dd = D + alpha * (C @ Bd)
     return Ad, Bd, Cd, Dd
 

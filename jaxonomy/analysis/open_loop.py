@@ -144,6 +144,8 @@ def _port_from_spec(root, spec: PortSpec, kind: str):
 
 
 def _port_label(root, port) -> str:
+    if port.system is root and not isinstance(root, LeafSystem):
+        return port.name  # a diagram's own (exported) port
     names = []
     system = port.system
     while system is not None and system is not root:
