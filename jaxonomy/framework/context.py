@@ -8,6 +8,7 @@ part is the `parameters` dict of a leaf context, so that the idiom
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import MutableMapping
 from typing import TYPE_CHECKING, Any, Iterable
 
 import jax
@@ -206,13 +207,12 @@ class DiagramContext:
         return self._replace_subs(dict(self.subcontexts), time=jnp.asarray(time, dtype=jnp.float64))
 
     @property
-    def parameters(self) -> dict:
-        """A flat read-only view `{"block.param": value}` of every dynamic parameter."""
-        out = {}
-        for path, leaf in self.owning_system.leaf_paths().items():
-            for name, value in self.subcontexts[leaf.system_id].parameters.items():
-                out[f"{path}.{name}"] = value
-        return out
+    def parameters(self) -> "DiagramParameters":
+        """Every dynamic parameter by dot path, `{"block.param": value}`.
+
+        Assignment writes through to the block's context, like the leaf idiom:
+        `ctx.parameters["plant.k"] = 2.0`."""
+        return DiagramParameters(self)
 
     def with_parameter(self, path: str, value: Any) -> "DiagramContext":
         return self.with_parameters({path: value})
@@ -233,6 +233,40 @@ class DiagramContext:
 
     def __repr__(self) -> str:
         return f"DiagramContext({self.owning_system.name!r}, time={self.time}, leaves={len(self.subcontexts)})"
+
+
+class DiagramParameters(MutableMapping):
+    """The write-through `{"block.param": value}` view of a diagram context."""
+
+    def __init__(self, context: DiagramContext):
+        self._context = context
+
+    def _paths(self) -> dict:
+        out = {}
+        for path, leaf in self._context.owning_system.leaf_paths().items():
+            for name in self._context.subcontexts[leaf.system_id].parameters:
+                out[f"{path}.{name}"] = (leaf.system_id, name)
+        return out
+
+    def __getitem__(self, path: str) -> Any:
+        leaf, name = self._context.owning_system.resolve_parameter_path(path)
+        return self._context.subcontexts[leaf.system_id].parameters[name]
+
+    def __setitem__(self, path: str, value: Any) -> None:
+        leaf, name = self._context.owning_system.resolve_parameter_path(path)
+        self._context.subcontexts[leaf.system_id].parameters[name] = value
+
+    def __delitem__(self, path: str) -> None:
+        raise TypeError("parameters cannot be deleted from a context")
+
+    def __iter__(self):
+        return iter(self._paths())
+
+    def __len__(self) -> int:
+        return len(self._paths())
+
+    def __repr__(self) -> str:
+        return repr(dict(self.items()))
 
 
 def _reject_port_index(key: Any) -> None:

@@ -155,3 +155,16 @@ def test_submodel_function_is_pure_and_differentiable():
     assert float(jax.jit(g)(ctx, 1.5)) == 4.5
     assert float(jax.grad(lambda u: g(ctx, u))(1.0)) == 3.0
     np.testing.assert_allclose(jax.vmap(lambda u: g(ctx, u))(jnp.arange(3.0)), [0.0, 3.0, 6.0])
+
+
+def test_diagram_context_parameters_write_through():
+    diagram, inner = _outer()
+    ctx = diagram.create_context()
+    assert float(ctx.parameters["inner.g.k"]) == 3.0
+    ctx.parameters["inner.g.k"] = 0.5
+    assert float(ctx[inner["g"].system_id].parameters["k"]) == 0.5
+    assert dict(ctx.parameters).keys() == {"inner.g.k"}
+    res = jx.simulate(diagram, ctx, (0.0, 2.0))
+    np.testing.assert_allclose(res.context[inner["i"].system_id].continuous_state, 0.25 * 4, atol=1e-9)
+    with pytest.raises(errors.ParameterError, match="has no parameter 'zz'"):
+        ctx.parameters["inner.g.zz"] = 1.0
