@@ -27,7 +27,7 @@ from jaxonomy.models.spec import ModelSpec
 
 from .errors import ToolError
 from .limits import Limits
-from .runner import prepare, simulator_options
+from .runner import default_max_step, prepare, simulator_options
 
 __all__ = ["FitData", "FitOutcome", "parse_data", "fit_parameters"]
 
@@ -149,11 +149,11 @@ def fit_parameters(session, spec: ModelSpec, paths: list[str], data: FitData,
     sizes = [int(np.prod(shapes[p], dtype=int)) for p in paths]
     # Forward mode compiles faster and costs one tangent per parameter: best for a few parameters.
     mode = "forward" if sum(sizes) <= 8 else "reverse"
-    key = ("fit", tuple(paths), tuple(sorted(signal_names)), mode, len(t_data))
+    key = ("fit", tuple(paths), tuple(sorted(signal_names)), mode, len(t_data), default_max_step(stop))
     value_and_grad = prepared.functions.get(key)
     if value_and_grad is None:
         value_and_grad = _loss_function(diagram, prepared.signals, paths, shapes, signal_names, mode,
-                                        simulator_options(spec, limits, max_steps=min(limits.max_steps, 50_000),
+                                        simulator_options(spec, limits, stop_time=stop, max_steps=min(limits.max_steps, 50_000),
                                                           buffer_length=4096,
                                                           **({"diff_mode": "forward"} if mode == "forward"
                                                              else {"enable_autodiff": True})))

@@ -14,6 +14,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import logging
+import math
 import time
 from typing import Any, Callable
 
@@ -216,13 +217,22 @@ def default_signals(diagram: Diagram, limit: int) -> list[str]:
     return refs[:limit]
 
 
-def simulator_options(spec: ModelSpec, limits: Limits, solver: str | None = None, **extra: Any):
+def default_max_step(stop_time: float) -> float:
+    """A power of two near stop_time / 400: enough samples for faithful summaries and plots, and the same
+    value (so the same compiled program) for every stop time within a factor of two."""
+    return 2.0 ** math.floor(math.log2(stop_time / 400.0))
+
+
+def simulator_options(spec: ModelSpec, limits: Limits, solver: str | None = None, stop_time: float | None = None,
+                      **extra: Any):
     import jaxonomy as jx
 
     method = solver or spec.solver.method
     options = dict(ode_solver_method=method, rtol=spec.solver.rtol, atol=spec.solver.atol, max_steps=limits.max_steps)
     if spec.solver.max_step is not None:
         options["max_minor_step_size"] = spec.solver.max_step
+    elif stop_time is not None:
+        options["max_minor_step_size"] = default_max_step(stop_time)
     options.update(extra)
     return jx.SimulatorOptions(**options)
 
@@ -253,7 +263,7 @@ def run_simulation(session, spec: ModelSpec, stop_time: float, signals: list[str
     check_stop_time(stop_time, limits)
     start = time.perf_counter()
     prepared = prepare(session, spec, signals)
-    options = simulator_options(spec, limits, solver)
+    options = simulator_options(spec, limits, solver, stop_time=stop_time)
     try:
         results = jx.simulate(prepared.diagram, prepared.context, (0.0, float(stop_time)), options,
                               recorded_signals=prepared.signals)

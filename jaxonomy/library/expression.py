@@ -200,7 +200,8 @@ class _Compiler:
 
     def _Call(self, node: ast.Call) -> Compiled:
         if not isinstance(node.func, ast.Name):
-            raise self.fail("only calls of the listed functions by name are allowed (no attribute access)")
+            raise self.fail("calling anything but a listed function by its name is not allowed (no attribute "
+                            "access, no calls of call results)")
         name = node.func.id
         if name not in FUNCTIONS:
             close = difflib.get_close_matches(name, sorted(FUNCTIONS), n=3)

@@ -51,7 +51,7 @@ def _run_sweep(session, spec, parameter: str, values: list, signals: list[str], 
         if x is not None:
             initial[path] = np.broadcast_to(np.asarray(x), (n,) + np.shape(x))
     grid = np.linspace(0.0, stop_time, 401)
-    options = simulator_options(spec, session.limits)
+    options = simulator_options(spec, session.limits, stop_time=stop_time)
     start = time.perf_counter()
     try:
         res = jx.simulate_batch(view, (0.0, stop_time), {parameter: batch}, options,
