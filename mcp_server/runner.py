@@ -243,7 +243,7 @@ class SimulationOutcome:
     outputs: dict[str, np.ndarray]
     stats: Any
     wall_time_s: float
-    reused: bool
+    compiled: bool  # a new program was compiled for this call
 
 
 def check_stop_time(stop_time: float, limits: Limits) -> None:
@@ -264,6 +264,7 @@ def run_simulation(session, spec: ModelSpec, stop_time: float, signals: list[str
     start = time.perf_counter()
     prepared = prepare(session, spec, signals)
     options = simulator_options(spec, limits, solver, stop_time=stop_time)
+    programs = len(prepared.diagram._plan_cache)  # compiled programs live there, one entry each
     try:
         results = jx.simulate(prepared.diagram, prepared.context, (0.0, float(stop_time)), options,
                               recorded_signals=prepared.signals)
@@ -274,5 +275,6 @@ def run_simulation(session, spec: ModelSpec, stop_time: float, signals: list[str
             "stop_time, loosen rtol/atol, or use solver='bdf' if the model is stiff"
         ) from None
     outputs = {k: np.asarray(v) for k, v in results.outputs.items()}
+    compiled = len(prepared.diagram._plan_cache) > programs
     return SimulationOutcome(np.asarray(results.time), outputs, results.stats, time.perf_counter() - start,
-                             prepared.reused)
+                             compiled)

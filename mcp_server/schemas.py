@@ -172,7 +172,8 @@ class SimulationAnswer(_Out):
     rejected_steps: int
     samples: int = Field(description="Recorded samples; get_signal returns them downsampled.")
     wall_time_s: float
-    recompiled: bool = Field(description="False when a compiled program of the same structure was reused.")
+    recompiled: bool = Field(description="True when this call compiled a new program; a new parameter value "
+                                         "reuses the program of the same structure and signals.")
 
 
 class SignalData(_Out):

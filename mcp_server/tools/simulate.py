@@ -78,7 +78,7 @@ def register(server: MCPServer) -> None:
             signals=summaries_of(outcome.time, outcome.outputs),
             events={k: v for k, v in stats.event_counts.items() if v},
             steps=stats.accepted_steps, rejected_steps=stats.rejected_steps, samples=len(outcome.time),
-            wall_time_s=rnd(outcome.wall_time_s, 3), recompiled=not outcome.reused,
+            wall_time_s=rnd(outcome.wall_time_s, 3), recompiled=outcome.compiled,
         )
         png = b""
         if plot:
