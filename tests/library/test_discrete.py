@@ -163,7 +163,9 @@ def test_gradient_of_a_filtered_signal_matches_finite_differences():
     builder.connect(lp.output_ports[0], ll.input_ports[0])
     diagram = builder.build()
     base = diagram.create_context()
-    options = jx.SimulatorOptions(enable_autodiff=True, max_major_steps=100)
+    # Forward mode (jacfwd) compiles much faster than the checkpointed reverse loop; the reverse
+    # path is exercised in test_integrators.
+    options = jx.SimulatorOptions(diff_mode="forward")
 
     def final_output(params):
         ctx = base.with_parameters({"lp.cutoff_hz": params[0], "ll.T_lead": params[1]})
@@ -171,7 +173,7 @@ def test_gradient_of_a_filtered_signal_matches_finite_differences():
         return res.context[ll.system_id].discrete_state.output
 
     p = jnp.array([1.0, 0.5])
-    grad = jax.grad(final_output)(p)
+    grad = jax.jacfwd(final_output)(p)
     eps = 1e-6
     fd = [(final_output(p + eps * e) - final_output(p - eps * e)) / (2 * eps) for e in jnp.eye(2)]
     np.testing.assert_allclose(grad, fd, rtol=1e-6)
