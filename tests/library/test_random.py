@@ -209,6 +209,24 @@ def test_vmapped_seeds_give_independent_streams():
     np.testing.assert_array_equal(u2[0], u[3])
 
 
+def test_simulate_batch_over_seeds_gives_independent_streams():
+    b = jx.DiagramBuilder()
+    blk = b.add(R.UniformRandomNumber(DT, shape=(100,), name="u"))
+    diagram = b.build()
+    seeds = jnp.arange(10, 20)
+    res = jx.simulate_batch(diagram, (0.0, 0.55), param_batches={"u.seed": seeds},
+                            recorded_signals={"u": blk.output_ports[0]})
+    last = np.asarray(res.outputs["u"][:, -1, :])  # sample 5 of each member
+    c = np.corrcoef(last)
+    assert np.max(np.abs(c[~np.eye(len(c), dtype=bool)])) < 5 / np.sqrt(100)
+    single = jx.simulate(diagram, diagram.create_context(), (0.0, 0.55), recorded_signals={"u": blk.output_ports[0]})
+    assert not np.array_equal(single.outputs["u"][-1], last[0])  # the default seed is not 10
+    ctx = diagram.create_context()
+    ctx[blk.system_id].parameters["seed"] = 13
+    single = jx.simulate(diagram, ctx, (0.0, 0.55), recorded_signals={"u": blk.output_ports[0]})
+    np.testing.assert_array_equal(single.outputs["u"][-1], last[3])
+
+
 def test_seed_helpers_batch_index_and_default_seeds():
     keys = jax.random.split(jax.random.key(0), 4)
     seeds = jax.vmap(R.seed_from_key)(keys)
