@@ -448,7 +448,9 @@ class IfThenElse(LeafSystem):
             self.declare_input_port()
         self.declare_discrete_state(default_value=lambda pred, a, b: _Latch(
             jnp.asarray(False), jnp.zeros(jnp.shape(pred), dtype=bool)))
-        latch = lambda time, state, pred, a, b, **p: _Latch(jnp.asarray(True), jnp.asarray(pred).astype(bool))  # noqa: E731
+        def latch(time, state, pred, a, b, **p):
+            return _Latch(jnp.asarray(True), jnp.asarray(pred).astype(bool))
+
         _declare_start_update(self, latch)
         self.declare_output_port(self._output, requires_inputs=True)
         self.declare_zero_crossing(

@@ -190,6 +190,39 @@ def test_latches_follow_inputs_that_jump_at_ticks_and_at_other_events():
     np.testing.assert_array_equal(values, r_values > 0.5)
 
 
+def test_switching_times_are_differentiable_through_simulate():
+    """d/d(threshold) of the integral of a Relay and of a Comparator output, through event times,
+    against the analytic derivative: a switch at t* with sin(W t*) = c moves by 1 / (W cos(W t*))."""
+    b = jx.DiagramBuilder()
+    sine = b.add(Sine(amplitude=1.0, frequency=W, name="sine"))
+    relay = b.add(L.Relay(0.5, -0.5, 2.0, -1.0, 0.0, name="relay"))
+    level = b.add(Constant(0.3, name="level"))
+    cmp = b.add(L.Comparator(operator=">", name="cmp"))
+    i_relay, i_cmp = b.add(_Integrate(name="i_relay")), b.add(_Integrate(name="i_cmp"))
+    b.connect(sine.output_ports[0], relay.input_ports[0])
+    b.connect(relay.output_ports[0], i_relay.input_ports[0])
+    b.connect(sine.output_ports[0], cmp.input_ports[0])
+    b.connect(level.output_ports[0], cmp.input_ports[1])
+    b.connect(cmp.output_ports[0], i_cmp.input_ports[0])
+    diagram = b.build()
+    opts = jx.SimulatorOptions(enable_autodiff=True, max_major_steps=100, rtol=1e-10, atol=1e-12)
+
+    def integrals(p):
+        ctx = diagram.create_context()
+        ctx[relay.system_id].parameters["on_threshold"] = p[0]
+        ctx[level.system_id].parameters["value"] = p[1]
+        r = jx.simulate(diagram, ctx, (0.0, 3.0), options=opts)
+        return jnp.stack([r.context[i_relay.system_id].continuous_state, r.context[i_cmp.system_id].continuous_state])
+
+    jac = np.asarray(jax.jacrev(integrals)(jnp.array([0.5, 0.3])))
+    # Relay: 0 until it switches on at t1 (sin(2 t1) = 0.5), then 2: d/d(on) = -2 dt1/d(on).
+    t1 = np.arcsin(0.5) / W
+    # Comparator: true on (tu, td) with sin = 0.3 at both ends; both ends move inwards.
+    tu = np.arcsin(0.3) / W
+    expected = np.array([[-2.0 / (W * np.cos(W * t1)), 0.0], [0.0, -2.0 / (W * np.cos(W * tu))]])
+    np.testing.assert_allclose(jac, expected, rtol=1e-6, atol=1e-9)
+
+
 def test_edge_detection_samples_edges_of_a_pulse():
     b = jx.DiagramBuilder()
     pulse = b.add(Pulse(amplitude=1.0, pulse_width=0.5, period=1.0, phase_delay=0.1, name="pulse"))

@@ -109,7 +109,8 @@ def test_input_gradients_match_finite_differences(label, make, inputs, ref):
     (lambda: M.Power(1.5), "exponent", (POS,)),
     (lambda: M.Exponent(2.5), "base", (V3,)),
     (lambda: M.Logarithm(3.0), "base", (POS,)),
-    (lambda: M.Product(2, operators="*/", denominator_limit=0.3), "denominator_limit", (V3, np.array([0.1, -0.2, 2.0]))),
+    (lambda: M.Product(2, operators="*/", denominator_limit=0.3), "denominator_limit",
+     (V3, np.array([0.1, -0.2, 2.0]))),
 ])
 def test_parameter_gradients_match_finite_differences(make, name, inputs):
     block = make()
