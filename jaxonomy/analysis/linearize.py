@@ -25,7 +25,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .open_loop import OpenLoopModel, PortSpec, jacobians, open_loop
+from .open_loop import OpenLoopModel, PortSpec, evaluate_linearization, open_loop
 
 __all__ = ["LinearizedSystem", "OperatingPoint", "linearize", "linearize_to_lti", "linearize_model"]
 
@@ -120,10 +120,9 @@ class LinearizedSystem:
 
 def linearize_model(model: OpenLoopModel, x=None, u=None, name: str | None = None) -> LinearizedSystem:
     """Linearise an `OpenLoopModel` at (x, u), default its operating point."""
-    x = model.x0 if x is None else jnp.asarray(x, jnp.float64)
-    u = model.u0 if u is None else jnp.asarray(u, jnp.float64)
-    A, B, C, D = (np.asarray(M) for M in jacobians(model, x, u))
-    fx, y = (np.asarray(v) for v in jax.jit(model.fh)(x, u))
+    x = np.asarray(model.x0 if x is None else x, dtype=float)
+    u = np.asarray(model.u0 if u is None else u, dtype=float)
+    fx, y, A, B, C, D = (np.asarray(v) for v in evaluate_linearization(model, x, u))
     residual = fx - np.asarray(x) if model.kind == "discrete" else fx
     ctx = model.context_with(x)
     values = tuple(np.asarray(v) for v in model.input_values(u))

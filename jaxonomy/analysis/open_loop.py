@@ -36,7 +36,7 @@ from ..framework.leaf_system import LeafSystem
 from ..framework.plan import Evaluator, context_arrays, get_plan
 from ..framework.ports import InputPort, OutputPort
 
-__all__ = ["OpenLoopModel", "PortSpec", "open_loop"]
+__all__ = ["OpenLoopModel", "PortSpec", "open_loop", "jacobians", "evaluate_linearization"]
 
 PortSpec = Any  # an InputPort/OutputPort, "block.path.port", or an int index of the root's ports
 
@@ -66,9 +66,9 @@ class _Packing:
     @classmethod
     def of(cls, tree) -> "_Packing":
         leaves, treedef = jax.tree_util.tree_flatten(tree)
-        mask = tuple(bool(jnp.issubdtype(jnp.result_type(a), jnp.floating)) for a in leaves)
-        return cls(treedef, mask, tuple(tuple(jnp.shape(a)) for a in leaves),
-                   tuple(jnp.result_type(a) for a in leaves))
+        dtypes = tuple(np.dtype(a.dtype) if hasattr(a, "dtype") else np.result_type(a) for a in leaves)
+        mask = tuple(bool(np.issubdtype(d, np.floating)) for d in dtypes)
+        return cls(treedef, mask, tuple(tuple(np.shape(a)) for a in leaves), dtypes)
 
     @property
     def size(self) -> int:
@@ -76,17 +76,22 @@ class _Packing:
 
     def pack(self, tree) -> jax.Array:
         leaves = jax.tree_util.tree_leaves(tree)
-        parts = [jnp.ravel(jnp.asarray(a, jnp.float64)) for a, f in zip(leaves, self.float_mask) if f]
+        chosen = [a for a, f in zip(leaves, self.float_mask) if f]
+        if not any(isinstance(a, jax.core.Tracer) for a in chosen):  # host values: NumPy, no dispatch
+            parts = [np.ravel(np.asarray(a, np.float64)) for a in chosen]
+            return np.concatenate(parts) if parts else np.zeros((0,))
+        parts = [jnp.ravel(jnp.asarray(a, jnp.float64)) for a in chosen]
         return jnp.concatenate(parts) if parts else jnp.zeros((0,), jnp.float64)
 
     def unpack(self, vec, template) -> Any:
         """`template` with its float leaves taken from `vec`."""
+        xp = jnp if isinstance(vec, jax.core.Tracer) else np
         leaves = jax.tree_util.tree_leaves(template)
         out, start = [], 0
         for a, f, shape, dtype in zip(leaves, self.float_mask, self.shapes, self.dtypes):
             if f:
                 size = math.prod(shape)
-                out.append(jnp.reshape(vec[start:start + size], shape).astype(dtype))
+                out.append(xp.reshape(vec[start:start + size], shape).astype(dtype))
                 start += size
             else:
                 out.append(a)
@@ -226,11 +231,16 @@ class OpenLoopModel:
         self.x_packing = _Packing.of(self._state_parts(states))
         self.x0 = self.x_packing.pack(self._state_parts(states))
         self.u0 = self.u_packing.pack(self._u_values)
-        self.y_packing = _Packing.of(jax.eval_shape(lambda x, u: self._outputs_tree(x, u), self.x0, self.u0))
+        self._key = (self.kind, tuple(tuple(t) for t in self.input_targets), tuple(self.output_locs),
+                     self.x_packing, self.u_packing) + _structure_key(self.states, self.params)
+        y_shapes = self.system._plan_cache.get(("open_loop_outputs",) + self._key)
+        if y_shapes is None:
+            y_shapes = jax.eval_shape(lambda x, u: self._outputs_tree(x, u), self.x0, self.u0)
+            self.system._plan_cache[("open_loop_outputs",) + self._key] = y_shapes
+        self.y_packing = _Packing.of(y_shapes)
         self.state_names = self._state_names()
         self.input_names = self._names(self.input_labels, self._u_values)
-        self.output_names = self._names(self.output_labels,
-                                        jax.eval_shape(lambda x, u: self._outputs_tree(x, u), self.x0, self.u0))
+        self.output_names = self._names(self.output_labels, y_shapes)
 
     # -- structure ------------------------------------------------------------------
     def _choose_kind(self) -> None:
@@ -310,7 +320,7 @@ class OpenLoopModel:
 
     def _input_values(self, u0) -> tuple:
         given = self._given_u0(u0)
-        ev = Evaluator(self.plan, self.t, self.states, self.params, self.ext)
+        sourced = self._source_values([n for n, g in enumerate(given) if g is None])
         values = []
         for n, (label, targets) in enumerate(zip(self.input_labels, self.input_targets)):
             if given[n] is not None:
@@ -318,25 +328,47 @@ class OpenLoopModel:
                                                                                   np.number)
                               else jnp.asarray(given[n]))
                 continue
-            i, k = targets[0]
-            src = self.plan.sources[i][k]
-            value = None
-            if src.kind == "output":
-                value = ev.output(src.leaf, src.port)
-            elif src.kind == "fixed":
-                value = src.value
-            elif src.kind == "external" and src.port < len(self.ext):
-                value = self.ext[src.port]
+            value = sourced.get(n)
             if value is None:
                 # A block may know the shape of an input it reads (LTI blocks do: B has m columns).
-                leaf = self.plan.leaves[i]
-                hint = getattr(leaf, "default_input_value", None)
+                i, k = targets[0]
+                hint = getattr(self.plan.leaves[i], "default_input_value", None)
                 value = hint(k) if hint is not None else None
             if value is None:
                 value = jnp.zeros((), jnp.float64)
                 self._guessed = getattr(self, "_guessed", []) + [label]
             values.append(jnp.asarray(value))
         return tuple(values)
+
+    def _source_values(self, which: list[int]) -> dict:
+        """What the sources of the inputs in `which` give at the operating point (one compiled call)."""
+        plan, wanted = self.plan, {}
+        for n in which:
+            i, k = self.input_targets[n][0]
+            src = plan.sources[i][k]
+            if src.kind == "output":
+                wanted[n] = ("output", (src.leaf, src.port))
+            elif src.kind == "fixed":
+                wanted[n] = ("value", src.value)
+            elif src.kind == "external" and src.port < len(self.ext) and self.ext[src.port] is not None:
+                wanted[n] = ("value", self.ext[src.port])
+        outputs = tuple(sorted({loc for kind, loc in wanted.values() if kind == "output"}))
+        out = {n: v for n, (kind, v) in wanted.items() if kind == "value"}
+        if outputs:
+            key = ("open_loop_sources", outputs) + _structure_key(self.states, self.params)
+            fn = self.system._plan_cache.get(key)
+            if fn is None:
+                ext = self.ext
+
+                def evaluate(t, states, params):
+                    ev = Evaluator(plan, t, states, params, ext)
+                    return tuple(ev.output(i, p) for i, p in outputs)
+
+                fn = jax.jit(evaluate)
+                self.system._plan_cache[key] = fn
+            values = dict(zip(outputs, fn(self.t, self.states, self.params)))
+            out.update({n: values[loc] for n, (kind, loc) in wanted.items() if kind == "output"})
+        return out
 
     def _given_u0(self, u0) -> list:
         n = len(self.input_labels)
@@ -365,7 +397,7 @@ class OpenLoopModel:
     def _names(self, labels, values) -> tuple[str, ...]:
         names = []
         for label, value in zip(labels, values):
-            if jnp.issubdtype(value.dtype, jnp.floating):
+            if np.issubdtype(np.dtype(value.dtype), np.floating):
                 names.extend(_element_names(label, tuple(value.shape)))
         return tuple(names)
 
@@ -390,8 +422,8 @@ class OpenLoopModel:
     def _tree_names(names: list, label: str, tree) -> None:
         leaves = jax.tree_util.tree_leaves(tree)
         for j, a in enumerate(leaves):
-            if jnp.issubdtype(jnp.result_type(a), jnp.floating):
-                names.extend(_element_names(label if len(leaves) == 1 else f"{label}.{j}", tuple(jnp.shape(a))))
+            if np.issubdtype(np.dtype(a.dtype) if hasattr(a, "dtype") else np.result_type(a), np.floating):
+                names.extend(_element_names(label if len(leaves) == 1 else f"{label}.{j}", tuple(np.shape(a))))
 
     # -- evaluation -------------------------------------------------------------------
     def _evaluator(self, x, u, t):
@@ -407,9 +439,17 @@ class OpenLoopModel:
         for i, p in self.output_locs:
             port = self.plan.leaves[i].output_ports[p]
             if self.kind == "discrete" and port.cache_index is not None:
-                # A sampled output is measured as the value it takes at the tick.
+                # A sampled output is measured as the value it takes at the tick: its callback at the
+                # block's state after the updates declared before it (they run in declaration order).
+                state = states[i]
+                for e in self.periodic:
+                    if e.leaf != i:
+                        continue
+                    if e.update.target == port.cache_index:
+                        break
+                    state = self._apply_update(state, e.update, t, ev, i)
                 spec = self.plan.leaves[i]._caches[port.cache_index]
-                out.append(spec.callback(t, states[i], *ev.inputs(i), **self.params[i]))
+                out.append(spec.callback(t, state, *ev.inputs(i), **self.params[i]))
             else:
                 out.append(ev.output(i, p))
         return tuple(jnp.asarray(v) for v in out)
@@ -421,21 +461,23 @@ class OpenLoopModel:
         if self.kind == "continuous":
             return self.x_packing.pack(tuple(ev.time_derivative(i) for i in self.cont_index))
         if self.kind == "discrete":
+            # As the simulator: inputs are pre-update; a block's own updates chain in declaration order.
             new = list(states)
             for e in self.periodic:
-                i, up = e.leaf, e.update
-                value = up.callback(t, states[i], *ev.inputs(i), **self.params[i])
-                if up.target == "discrete":
-                    new[i] = new[i].with_discrete_state(value)
-                else:
-                    prev = new[i].cache[up.target]
-                    value = jax.tree_util.tree_map(jnp.asarray, value)
-                    if prev is not None and jax.tree_util.tree_structure(prev) == jax.tree_util.tree_structure(value):
-                        value = jax.tree_util.tree_map(
-                            lambda a, b: jnp.asarray(b, dtype=jnp.result_type(a)).reshape(jnp.shape(a)), prev, value)
-                    new[i] = new[i].with_cached_value(up.target, value)
+                new[e.leaf] = self._apply_update(new[e.leaf], e.update, t, ev, e.leaf)
             return self.x_packing.pack(self._state_parts(new))
         return jnp.zeros((0,), jnp.float64)
+
+    def _apply_update(self, state, up, t, ev, i):
+        value = up.callback(t, state, *ev.inputs(i), **self.params[i])
+        if up.target == "discrete":
+            return state.with_discrete_state(value)
+        prev = state.cache[up.target]
+        value = jax.tree_util.tree_map(jnp.asarray, value)
+        if prev is not None and jax.tree_util.tree_structure(prev) == jax.tree_util.tree_structure(value):
+            value = jax.tree_util.tree_map(
+                lambda a, b: jnp.asarray(b, dtype=jnp.result_type(a)).reshape(jnp.shape(a)), prev, value)
+        return state.with_cached_value(up.target, value)
 
     def h(self, x, u, t=None) -> jax.Array:
         """The stacked outputs y at state `x`, inputs `u` and time `t`."""
@@ -446,13 +488,15 @@ class OpenLoopModel:
 
     def input_values(self, u) -> tuple:
         """The flat input vector `u` split into one value per input port."""
-        return self.u_packing.unpack(jnp.asarray(u, jnp.float64), self._u_values)
+        u = u if isinstance(u, jax.core.Tracer) else np.asarray(u, np.float64)
+        return self.u_packing.unpack(u, self._u_values)
 
     def context_with(self, x, u=None):
         """A context like the model's holding state `x` (and, for the record, time t)."""
         from ..framework.plan import context_from_arrays
 
-        states = self._states_from_x(jnp.asarray(x, jnp.float64))
+        x = x if isinstance(x, jax.core.Tracer) else np.asarray(x, np.float64)
+        states = self._states_from_x(x)
         return context_from_arrays(self.plan, self.context, self.t, states, self.params)
 
     def check_guessed_inputs(self, error: Exception) -> None:
@@ -489,42 +533,48 @@ def open_loop(system, context=None, inputs: PortSpec | Sequence[PortSpec] | None
         ) from exc
 
 
-def jacobians(model: OpenLoopModel, x=None, u=None) -> tuple[jax.Array, ...]:
-    """(A, B, C, D): exact Jacobians of (f, h) at (x, u), default the operating point."""
-    x = model.x0 if x is None else jnp.asarray(x, jnp.float64)
-    u = model.u0 if u is None else jnp.asarray(u, jnp.float64)
-    fn = _compiled_jacobian(model)
+def _structure_key(states, params) -> tuple:
+    leaves, treedef = jax.tree_util.tree_flatten((states, params))
+    return (treedef, tuple((np.shape(a), str(a.dtype) if hasattr(a, "dtype") else type(a).__name__)
+                           for a in leaves))
+
+
+def evaluate_linearization(model: OpenLoopModel, x=None, u=None) -> tuple[jax.Array, ...]:
+    """(f, h, A, B, C, D) at (x, u), default the operating point: the values and their exact Jacobians.
+
+    Compiled once per structure and kept on the root system (like its simulation
+    programs); new operating points and parameter values reuse it.
+    """
+    x = model.x0 if x is None else x
+    u = model.u0 if u is None else u
+    key = ("open_loop_linearization",) + model._key
+    cache = model.system._plan_cache
+    fn = cache.get(key)
+    if fn is None:
+        def lin(x, u, t, states, params, u_values):
+            m = _rebind(model, t, states, params, u_values)
+            (A, B), (C, D) = jax.jacfwd(m.fh, argnums=(0, 1))(x, u)
+            fx, y = m.fh(x, u)
+            return fx, y, A, B, C, D
+
+        fn = jax.jit(lin)
+        cache[key] = fn
     try:
-        (A, B), (C, D) = fn(x, u)
+        return fn(x, u, model.t, model.states, model.params, model._u_values)
     except JaxonomyError:
         raise
     except (TypeError, ValueError) as exc:
         model.check_guessed_inputs(exc)
-    return A, B, C, D
 
 
-def _compiled_jacobian(model: OpenLoopModel) -> Callable:
-    # Kept on the root system like its simulation programs; dropped when its structure changes.
-    cache = model.system._plan_cache
-    key = ("linearize", model.kind, tuple(tuple(t) for t in model.input_targets), tuple(model.output_locs),
-           model.x_packing, model.u_packing,
-           jax.tree_util.tree_structure((model.states, model.params)),
-           tuple((jnp.shape(a), jnp.result_type(a)) for a in jax.tree_util.tree_leaves((model.states,
-                                                                                          model.params))))
-    entry = cache.get(key)
-    if entry is None:
-        def jac(x, u, t, states, params):
-            m = _rebind(model, t, states, params)
-            return jax.jacfwd(m.fh, argnums=(0, 1))(x, u)
-
-        entry = jax.jit(jac)
-        cache[key] = entry
-    return lambda x, u: entry(x, u, model.t, model.states, model.params)
+def jacobians(model: OpenLoopModel, x=None, u=None) -> tuple[jax.Array, ...]:
+    """(A, B, C, D): exact Jacobians of (f, h) at (x, u), default the operating point."""
+    return evaluate_linearization(model, x, u)[2:]
 
 
-def _rebind(model: OpenLoopModel, t, states, params) -> OpenLoopModel:
-    """A shallow copy of `model` evaluated at other (traced) time, states and parameters."""
+def _rebind(model: OpenLoopModel, t, states, params, u_values) -> OpenLoopModel:
+    """A shallow copy of `model` evaluated at other (traced) time, states, parameters and input templates."""
     other = object.__new__(OpenLoopModel)
     other.__dict__.update(model.__dict__)
-    other.t, other.states, other.params = t, states, params
+    other.t, other.states, other.params, other._u_values = t, states, params, u_values
     return other

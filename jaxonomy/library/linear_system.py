@@ -363,10 +363,11 @@ class _DiscreteLTIBase(LeafSystem, _LTIShapes):
         x0 = self._initial_state(initialize_states)
         self.declare_input_port()
         self.declare_discrete_state(default_value=jnp.asarray(x0, dtype=jnp.float64))
-        self.declare_periodic_update(self._update, period=dt, offset=0.0)
-        # The output is sampled at each tick from the pre-update state and held (as dlsim's y[k]).
+        # The output is sampled at each tick and held (as dlsim's y[k]). Updates of one block run in
+        # declaration order, so declaring it before the state update makes it read x[k], not x[k+1].
         y0 = self._shape_output(jnp.asarray(C @ x0))
         self.declare_output_port(self._output, period=dt, offset=0.0, default_value=y0)
+        self.declare_periodic_update(self._update, period=dt, offset=0.0)
 
     def _matrices(self, params: dict) -> tuple:
         raise NotImplementedError

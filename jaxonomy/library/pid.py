@@ -132,8 +132,9 @@ class PIDDiscrete(LeafSystem):
             self.declare_input_port("initial_state")
         self.declare_discrete_state(default_value=PIDState(jnp.asarray(float(initial_state)), jnp.asarray(0.0),
                                                            jnp.asarray(True)))
-        self.declare_periodic_update(self._update, period=self.dt, offset=0.0)
+        # Sampled output first: a block's updates run in declaration order, so u[k] reads the state before it.
         self.declare_output_port(self._output, period=self.dt, offset=0.0, default_value=self._cast(0.0))
+        self.declare_periodic_update(self._update, period=self.dt, offset=0.0)
 
     def _cast(self, u):
         u = jnp.asarray(u, dtype=jnp.float64)
@@ -230,8 +231,9 @@ class PIDController2DOF(LeafSystem):
         self.declare_input_port()
         self.declare_discrete_state(default_value=PIDState(jnp.asarray(float(initial_integral)), jnp.asarray(0.0),
                                                            jnp.asarray(True)))
-        self.declare_periodic_update(self._update, period=self.dt, offset=0.0)
+        # Sampled output first: a block's updates run in declaration order, so u[k] reads the state before it.
         self.declare_output_port(self._output, period=self.dt, offset=0.0, default_value=jnp.asarray(0.0))
+        self.declare_periodic_update(self._update, period=self.dt, offset=0.0)
 
     def _terms(self, state, r, y, p):
         r = jnp.reshape(jnp.asarray(r, jnp.float64), ())
