@@ -138,7 +138,7 @@ def _osqp_solve_host(settings: dict):
         if np.all(np.isfinite(x0)):
             prob.warm_start(x=x0)
         with _quiet_stdout():
-            res = prob.solve()
+            res = prob.solve(raise_error=False)
         ok = res.info.status_val in (1, 2)  # solved, solved inaccurate
         x = np.where(np.isfinite(res.x), res.x, 0.0) if res.x is not None else np.zeros_like(q)
         return x.astype(np.float64), np.asarray(ok)

@@ -128,7 +128,7 @@ def solve_qp(P, q, G=None, h=None, A=None, b=None, lb=None, ub=None, *, x0=None,
     if x0 is None:
         x0 = jnp.full((n,), jnp.nan)
     x0 = jax.lax.stop_gradient(jnp.asarray(x0, jnp.float64))
-    x, s, z, y, info = _solve(int(max_iter), float(tol), P, q, Gm, hm, A, b, x0)
+    x, s, z, y, info = _solve_jit(int(max_iter), float(tol), P, q, Gm, hm, A, b, x0)
     return QPSolution(x=x, z=z, y=y, s=s, iterations=info[0].astype(jnp.int32), converged=info[1] > 0.5,
                       primal_residual=info[2], dual_residual=info[3], gap=info[4])
 
@@ -283,3 +283,7 @@ def _solve_jvp(max_iter, tol, primals, tangents):
     dx, dz, dy = d[:n], d[n:n + m], d[n + m:]
     ds = dh - dG @ x - G @ dx
     return (x, s, z, y, info), (dx, ds, dz, dy, jnp.zeros_like(info))
+
+
+# Compiled once per shape, so that calls outside `jax.jit` do not retrace the loop.
+_solve_jit = jax.jit(_solve, static_argnums=(0, 1))
