@@ -215,7 +215,7 @@ _BATCH_DOC = "Fold a dynamic 'batch_index' parameter (default 0) into the key, s
         "Sample k is jax.random.<distribution>(fold_in(key(seed), k), shape, **distribution_parameters), held "
         "over [k*dt, (k+1)*dt). The distribution's parameters are keyword arguments (dynamic parameters), e.g. "
         "RandomNumber(0.1, 'uniform', minval=-1, maxval=1); 'normal' takes loc and scale. DISTRIBUTIONS lists "
-        "every distribution with its parameters."
+        "every distribution with its parameters. RandomSource takes them as one dict (handier in a model spec)."
     ),
     parameters={
         "dt": ParamDoc("Sample period.", unit="s"),
@@ -226,7 +226,7 @@ _BATCH_DOC = "Fold a dynamic 'batch_index' parameter (default 0) into the key, s
     },
     outputs=[PortDoc("out_0", "The held sample.", shape="shape")],
     differentiable=False,
-    example="RandomNumber(0.1, 'normal', seed=3, loc=1.0, scale=0.5)",
+    example="RandomNumber(0.1, 'normal', seed=3)",
     example_args={"dt": 0.1},
 )
 class RandomNumber(_RandomBlock):
