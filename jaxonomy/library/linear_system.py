@@ -33,6 +33,21 @@ __all__ = [
     "LTISystemDiscrete",
     "TransferFunctionDiscrete",
     "state_space_matrices",
+    # The linearisation workflow, re-exported from jaxonomy.analysis (API: jaxonomy.library namespace).
+    "linearize",
+    "linearize_to_lti",
+    "LinearizedSystem",
+    "OperatingPoint",
+    "findop",
+    "discretize",
+    "frequency_response",
+    "FrequencyResponse",
+    "bode_data",
+    "nyquist_data",
+    "pole_zero_map",
+    "step_response",
+    "impulse_response",
+    "margins",
 ]
 
 
@@ -443,3 +458,22 @@ class TransferFunctionDiscrete(_DiscreteLTIBase):
 
     def _matrices(self, params):
         return tuple(jnp.asarray(M) for M in (self.A, self.B, self.C, self.D))
+
+
+# jaxonomy.analysis imports nothing from the library at import time, so this does not cycle.
+from ..analysis import (  # noqa: E402
+    FrequencyResponse,
+    LinearizedSystem,
+    OperatingPoint,
+    bode_data,
+    discretize,
+    findop,
+    frequency_response,
+    impulse_response,
+    linearize,
+    linearize_to_lti,
+    margins,
+    nyquist_data,
+    pole_zero_map,
+    step_response,
+)
