@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import logging
+import os
 import sys
 
 __all__ = ["main"]
@@ -21,6 +22,9 @@ def _parser() -> argparse.ArgumentParser:
                         help="stdio (for Claude Desktop, Claude Code, Cursor) or streamable-http")
     parser.add_argument("--host", default="127.0.0.1", help="host for streamable-http (default 127.0.0.1)")
     parser.add_argument("--port", type=int, default=8000, help="port for streamable-http (default 8000)")
+    parser.add_argument("--compile-cache", default=os.environ.get("JAXONOMY_MCP_COMPILE_CACHE"),
+                        help="folder for JAX's persistent compilation cache, reused across restarts "
+                             "(default: $JAXONOMY_MCP_COMPILE_CACHE; off when unset)")
     parser.add_argument("--log-level", default="WARNING", choices=["DEBUG", "INFO", "WARNING", "ERROR"],
                         help="logging level (logs go to stderr)")
     return parser
@@ -32,11 +36,11 @@ def main(argv: list[str] | None = None) -> int:
                         format="%(asctime)s %(levelname)s %(name)s: %(message)s")
     # Anything printed while importing goes to stderr, never to the protocol stream.
     with contextlib.redirect_stdout(sys.stderr):
-        import os
-
         os.environ.setdefault("MPLBACKEND", "Agg")
-        from .server import build_server
+        from .server import build_server, enable_compile_cache
 
+        if args.compile_cache:
+            enable_compile_cache(args.compile_cache)
         server = build_server()
     if args.transport == "stdio":
         server.run("stdio")

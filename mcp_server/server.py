@@ -21,7 +21,7 @@ from .sessions import SessionRegistry
 from .tools import catalog, fit, linearize, models, simulate, sweep
 from .tools._common import AppState
 
-__all__ = ["build_server", "INSTRUCTIONS"]
+__all__ = ["build_server", "enable_compile_cache", "INSTRUCTIONS"]
 
 log = logging.getLogger("jaxonomy.mcp")
 
@@ -34,6 +34,16 @@ samples). Then fit_parameters (exact gradients), linearize (A, B, C, D, poles), 
 Custom equations: ExpressionODE / Expression blocks with formula strings (no Python code).
 Errors say what to change in their first line; a failed call leaves the model as it was.
 """
+
+
+def enable_compile_cache(path: str) -> None:
+    """Keep XLA executables in `path` across server restarts (JAX's persistent compilation cache): a model
+    compiled once starts in a fraction of the time in the next session."""
+    import jax
+    from jax.experimental.compilation_cache import compilation_cache
+
+    compilation_cache.set_cache_dir(path)
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
 
 
 def build_server(limits: Limits | None = None) -> MCPServer:

@@ -1,0 +1,56 @@
+"""Every bundled transcript replays as scripted, in memory and over stdio through `jaxonomy-mcp`."""
+
+from __future__ import annotations
+
+import anyio
+import pytest
+from mcp import Client
+
+from mcp_server import build_server
+from mcp_server.transcripts import bundled_transcripts, load_transcript, replay
+
+TRANSCRIPTS = bundled_transcripts()
+
+
+def _failures(outcomes) -> list[str]:
+    return [f"step {o.index} {o.tool} ({o.note}): {'; '.join(o.failures)} | {o.text[:300]}"
+            for o in outcomes if o.failures]
+
+
+def test_there_are_at_least_ten_transcripts():
+    names = {p.stem for p in TRANSCRIPTS}
+    assert len(names) >= 10
+    for required in ("pid_mass_spring_damper", "lqr_pendulum", "bouncing_ball", "fit_first_order",
+                     "linearize_pendulum", "damping_sweep", "kalman_noisy_plant", "van_der_pol",
+                     "recover_from_errors", "export_and_reimport"):
+        assert required in names
+
+
+@pytest.mark.parametrize("path", TRANSCRIPTS, ids=[p.stem for p in TRANSCRIPTS])
+def test_transcript_in_memory(path):
+    transcript = load_transcript(path)
+
+    async def run():
+        async with Client(build_server()) as client:
+            return await replay(client.call_tool, transcript)
+
+    outcomes = anyio.run(run)
+    assert len(outcomes) == len(transcript.steps)
+    assert _failures(outcomes) == []
+
+
+def test_every_transcript_over_stdio(stdio_params):
+    """One `jaxonomy-mcp` subprocess serves every transcript in turn (one session, so ids keep counting)."""
+
+    async def run():
+        failures = []
+        async with Client(stdio_params, read_timeout_seconds=300) as client:
+            for path in TRANSCRIPTS:
+                outcomes = await replay(client.call_tool, load_transcript(path))
+                failures += [f"{path.stem}: {f}" for f in _failures(outcomes)]
+            tools = await client.list_tools()
+        return failures, {t.name for t in tools.tools}
+
+    failures, tools = anyio.run(run)
+    assert failures == []
+    assert {"simulate", "fit_parameters", "linearize", "sweep"} <= tools
