@@ -21,8 +21,6 @@ from __future__ import annotations
 import dataclasses
 from typing import Any, Sequence
 
-import jax
-import jax.numpy as jnp
 import numpy as np
 
 from .open_loop import OpenLoopModel, PortSpec, evaluate_linearization, open_loop

@@ -25,21 +25,17 @@ from __future__ import annotations
 import dataclasses
 import math
 import warnings
-from typing import Any, Callable, Sequence
+from typing import Any, Sequence
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
 from ..framework.errors import BuildError, JaxonomyError, ParameterError
-from ..framework.leaf_system import LeafSystem
 from ..framework.plan import Evaluator, context_arrays, get_plan
-from ..framework.ports import InputPort, OutputPort
+from .ports import PortSpec, as_list, leaf_output, leaf_targets, port_from_spec, port_label
 
 __all__ = ["OpenLoopModel", "PortSpec", "open_loop", "jacobians", "evaluate_linearization"]
-
-PortSpec = Any  # an InputPort/OutputPort, "block.path.port", or an int index of the root's ports
-
 
 class _OpenLoopEvaluator(Evaluator):
     """An `Evaluator` where some leaf inputs read given values instead of their sources."""
@@ -105,95 +101,6 @@ def _element_names(label: str, shape: tuple[int, ...]) -> list[str]:
             for idx in np.ndindex(*shape)]
 
 
-def _port_index(system, spec: str, kind: str, whole: str) -> int:
-    ports = system.input_ports if kind == "input" else system.output_ports
-    if spec.lstrip("-").isdigit():
-        k = int(spec)
-        if not 0 <= k < len(ports):
-            raise BuildError(f"{kind} '{whole}': {type(system).__name__} '{system.name}' has {len(ports)} {kind} "
-                             f"port(s) ({[p.name for p in ports]}); index {k} is out of range")
-        return k
-    for port in ports:
-        if port.name == spec:
-            return port.index
-    raise BuildError(f"{kind} '{whole}': {type(system).__name__} '{system.name}' has no {kind} port '{spec}'; "
-                     f"its {kind} ports are {[p.name for p in ports]}")
-
-
-def _port_from_spec(root, spec: PortSpec, kind: str):
-    port_type = InputPort if kind == "input" else OutputPort
-    if isinstance(spec, port_type):
-        return spec
-    if isinstance(spec, (InputPort, OutputPort)):
-        raise BuildError(f"{spec!r} is an {spec.direction}put port, but an {kind} port was expected here")
-    if isinstance(spec, (int, np.integer)):
-        ports = root.input_ports if kind == "input" else root.output_ports
-        return ports[int(spec)]
-    if isinstance(spec, str):
-        path, _, port = spec.rpartition(".")
-        if not path:
-            raise BuildError(f"{kind} '{spec}' must look like 'block.port' (port index or name), "
-                             "e.g. 'plant.0'")
-        if isinstance(root, LeafSystem):
-            if path != root.name:
-                raise BuildError(f"{kind} '{spec}': the system is the single block '{root.name}'")
-            system = root
-        else:
-            try:
-                system = root.find_system_with_path(path)
-            except KeyError as exc:
-                raise BuildError(f"{kind} '{spec}': {exc.args[0]}") from None
-        index = _port_index(system, port, kind, spec)
-        return (system.input_ports if kind == "input" else system.output_ports)[index]
-    raise BuildError(f"cannot use {spec!r} as an {kind} port; pass a port, 'block.port' or an index")
-
-
-def _port_label(root, port) -> str:
-    if port.system is root and not isinstance(root, LeafSystem):
-        return port.name  # a diagram's own (exported) port
-    names = []
-    system = port.system
-    while system is not None and system is not root:
-        names.append(system.name)
-        system = system.parent
-    path = ".".join(reversed(names)) or port.system.name
-    return f"{path}.{port.name}"
-
-
-def _leaf_targets(plan, port: InputPort) -> list[tuple[int, int]]:
-    """The leaf inputs an input port drives (an exported diagram input may drive several)."""
-    system = port.system
-    if isinstance(system, LeafSystem):
-        if system.system_id not in plan.index:
-            raise BuildError(f"input port {port.name} of '{system.name}' is not part of '{plan.root.name}'")
-        return [(plan.index[system.system_id], port.index)]
-    if system is plan.root:
-        return [(i, k) for i, srcs in enumerate(plan.sources) for k, s in enumerate(srcs)
-                if s.kind == "external" and s.port == port.index]
-    _, targets = system.exported_inputs[port.index]
-    out = []
-    for target in targets:
-        out.extend(_leaf_targets(plan, target))
-    return out
-
-
-def _leaf_output(plan, port: OutputPort) -> tuple[int, int]:
-    inner = port
-    while not isinstance(inner.system, LeafSystem):
-        inner = inner.inner
-    if inner.system.system_id not in plan.index:
-        raise BuildError(f"output port {port.name} of '{inner.system.name}' is not part of '{plan.root.name}'")
-    return plan.index[inner.system.system_id], inner.index
-
-
-def _as_list(specs) -> list:
-    if specs is None:
-        return []
-    if isinstance(specs, (list, tuple)):
-        return list(specs)
-    return [specs]
-
-
 class OpenLoopModel:
     """A root system opened at `inputs` and measured at `outputs` (see the module docstring).
 
@@ -216,15 +123,15 @@ class OpenLoopModel:
         self.states, self.params = states, params
         self.ext = plan.fixed_external_inputs()
 
-        in_ports = [_port_from_spec(system, s, "input") for s in inputs]
-        out_ports = [_port_from_spec(system, s, "output") for s in outputs]
-        self.input_labels = [_port_label(system, p) for p in in_ports]
-        self.output_labels = [_port_label(system, p) for p in out_ports]
-        self.input_targets = [_leaf_targets(plan, p) for p in in_ports]
+        in_ports = [port_from_spec(system, s, "input") for s in inputs]
+        out_ports = [port_from_spec(system, s, "output") for s in outputs]
+        self.input_labels = [port_label(system, p) for p in in_ports]
+        self.output_labels = [port_label(system, p) for p in out_ports]
+        self.input_targets = [leaf_targets(plan, p) for p in in_ports]
         for label, targets in zip(self.input_labels, self.input_targets):
             if not targets:
                 raise BuildError(f"input '{label}' does not lead to any block input")
-        self.output_locs = [_leaf_output(plan, p) for p in out_ports]
+        self.output_locs = [leaf_output(plan, p) for p in out_ports]
         self._choose_kind()
         self._u_values = self._input_values(u0)
         self.u_packing = _Packing.of(self._u_values)
@@ -519,8 +426,8 @@ def open_loop(system, context=None, inputs: PortSpec | Sequence[PortSpec] | None
     `inputs`/`outputs` default to the root system's own input and output ports.
     Raises `BuildError` for unknown ports, or several sample rates.
     """
-    inputs = list(system.input_ports) if inputs is None else _as_list(inputs)
-    outputs = list(system.output_ports) if outputs is None else _as_list(outputs)
+    inputs = list(system.input_ports) if inputs is None else as_list(inputs)
+    outputs = list(system.output_ports) if outputs is None else as_list(outputs)
     try:
         return OpenLoopModel(system, context, inputs, outputs, u0=u0, time=time)
     except JaxonomyError:

@@ -16,7 +16,7 @@ import numpy as np
 import scipy.linalg
 
 from ..framework.errors import ParameterError
-from .state_space import StateSpaceData, as_state_space
+from .state_space import as_state_space
 
 __all__ = ["TimeResponse", "step_response", "impulse_response", "default_time_grid"]
 
