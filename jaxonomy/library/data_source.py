@@ -205,7 +205,7 @@ class DataSource(_SampledSignal):
             if not np.all(np.diff(times) > 0):
                 bad = int(np.argmin(np.diff(times) > 0))
                 raise _error(self, f"time_column={time_column!r} must be strictly increasing; row {bad + 1} has "
-                                   f"t={times[bad + 1]!r} after t={times[bad]!r}")
+                                   f"t={float(times[bad + 1])!r} after t={float(times[bad])!r}")
         else:
             dt = float(resolve(sampling_interval))
             if not dt > 0:

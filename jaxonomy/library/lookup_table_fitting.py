@@ -59,7 +59,7 @@ def _minimise(loss: Callable, initial: np.ndarray, method: str, steps: int, lear
             return float(value), np.asarray(grad, dtype=float)
 
         result = scipy.optimize.minimize(fun, initial.ravel(), jac=True, method="L-BFGS-B",
-                                         options={"maxiter": int(steps), "ftol": tolerance, "gtol": tolerance})
+                                         options={"maxiter": int(steps), "ftol": 1e-15, "gtol": tolerance})
         return np.reshape(result.x, shape)
 
     import optax

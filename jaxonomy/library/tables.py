@@ -181,8 +181,8 @@ def _check_axis(block, name, values) -> np.ndarray:
         raise _error(block, f"{name} must be a 1-D array of at least 2 breakpoints, got shape {axis.shape}")
     if not np.all(np.diff(axis) > 0):
         bad = int(np.argmin(np.diff(axis) > 0))
-        raise _error(block, f"{name} must be strictly increasing; {name}[{bad}]={axis[bad]!r} >= "
-                            f"{name}[{bad + 1}]={axis[bad + 1]!r}")
+        raise _error(block, f"{name} must be strictly increasing; {name}[{bad}]={float(axis[bad])!r} >= "
+                            f"{name}[{bad + 1}]={float(axis[bad + 1])!r}")
     return axis
 
 
