@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import control
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -21,7 +22,7 @@ from jaxonomy.library import (
     TransferFunction,
     TransferFunctionDiscrete,
 )
-from jaxonomy.library.base import SourceBlock
+from jaxonomy.library.base import ReduceBlock, SourceBlock
 
 TIGHT = jx.SimulatorOptions(rtol=1e-11, atol=1e-12)
 
@@ -211,3 +212,26 @@ def test_metadata_of_every_block():
         assert info.summary and info.description and info.inputs and info.outputs
         block = cls(**info.example_args)  # every example builds
         assert block.input_ports and block.output_ports
+
+
+def test_gradient_through_a_pid_gain_matches_central_differences():
+    b = jx.DiagramBuilder()
+    r = b.add(Constant(1.0, name="r"))
+    err = b.add(ReduceBlock(2, lambda xs: xs[0] - xs[1], name="err"))
+    pid = b.add(PID(kp=2.0, ki=1.0, kd=0.1, n=20.0, name="pid"))
+    plant = b.add(LTISystem(-1.0, 1.0, 1.0, 0.0, name="plant"))
+    b.connect(r.output_ports[0], err.input_ports[0])
+    b.connect(plant.output_ports[0], err.input_ports[1])
+    b.connect(err.output_ports[0], pid.input_ports[0])
+    b.connect(pid.output_ports[0], plant.input_ports[0])
+    d = b.build()
+    ctx0 = d.create_context()
+    opts = jx.SimulatorOptions(enable_autodiff=True, max_major_steps=50, rtol=1e-10, atol=1e-12)
+
+    def final_output(kp):
+        res = jx.simulate(d, ctx0.with_parameters({"pid.kp": kp}), (0.0, 2.0), options=opts)
+        return res.context[plant.system_id].continuous_state[0]
+
+    eps = 1e-5
+    fd = (final_output(2.0 + eps) - final_output(2.0 - eps)) / (2 * eps)
+    np.testing.assert_allclose(jax.grad(final_output)(2.0), fd, rtol=1e-6)

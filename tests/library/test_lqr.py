@@ -287,3 +287,15 @@ def test_lqr_errors_name_the_block_and_the_problem():
         LinearQuadraticRegulator(A, B, np.eye(3), np.array([[1.0]]), name="k")
     with pytest.raises(ParameterError, match="no stabilising solution"):
         LinearQuadraticRegulator(np.eye(2), np.array([[1.0], [0.0]]), np.eye(2), np.array([[1.0]]), name="k")
+
+
+def test_metadata_of_the_regulators():
+    from jaxonomy.framework.metadata import get_block_info
+
+    for cls in (LinearQuadraticRegulator, DiscreteTimeLinearQuadraticRegulator, LinearQuadraticGaussian):
+        info = get_block_info(cls)
+        assert info.category == "control" and info.mcp
+        block = cls(**info.example_args)
+        assert block.output_ports[0].name == "out_0"
+    info = get_block_info(FiniteHorizonLinearQuadraticRegulator)
+    assert not info.mcp  # needs a plant and Python functions

@@ -213,3 +213,15 @@ def test_ziegler_nichols_step_and_simc_rules():
     with pytest.raises(ParameterError, match="pass tau_c"):
         simc(1.0, 1.0, 0.0)
     assert simc(1.0, 1.0, 0.0, tau_c=0.5).kp == pytest.approx(2.0)
+
+
+def test_metadata_of_the_pid_blocks():
+    from jaxonomy.framework.metadata import get_block_info
+
+    for cls in (PIDDiscrete, PIDController2DOF):
+        info = get_block_info(cls)
+        assert info.category == "control" and info.summary and len(info.parameters) >= 9
+        assert info.parameter("filter_type").choices == ("none", "forward", "backward", "bilinear")
+        cls(**info.example_args)
+    assert get_block_info(PIDController2DOF).parameter("anti_windup_method").choices == (
+        "none", "clamping", "back_calculation")
