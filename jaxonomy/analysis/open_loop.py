@@ -327,10 +327,11 @@ class OpenLoopModel:
 
     @staticmethod
     def _tree_names(names: list, label: str, tree) -> None:
-        leaves = jax.tree_util.tree_leaves(tree)
-        for j, a in enumerate(leaves):
+        """Element names of a state pytree: "plant[0]", or "pid.integral" for a NamedTuple field."""
+        leaves, _ = jax.tree_util.tree_flatten_with_path(tree)
+        for path, a in leaves:
             if np.issubdtype(np.dtype(a.dtype) if hasattr(a, "dtype") else np.result_type(a), np.floating):
-                names.extend(_element_names(label if len(leaves) == 1 else f"{label}.{j}", tuple(np.shape(a))))
+                names.extend(_element_names(label + jax.tree_util.keystr(path), tuple(np.shape(a))))
 
     # -- evaluation -------------------------------------------------------------------
     def _evaluator(self, x, u, t):

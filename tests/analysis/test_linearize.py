@@ -297,3 +297,35 @@ def test_mixed_continuous_and_discrete_is_linearised_continuously_with_a_warning
     np.testing.assert_allclose(lin.A, [[-1.0]])
     c = Constant(1.0, name="c")
     assert linearize(c).D.shape == (1, 0)  # no state, no input: a static map
+
+
+def test_discrete_closed_loop_linearisation_predicts_the_simulation():
+    from jaxonomy.library import PIDDiscrete
+    from jaxonomy.library.base import FeedthroughBlock
+
+    dt = 0.1
+    b = jx.DiagramBuilder()
+    plant = b.add(LTISystemDiscrete([[1.0, dt], [0.0, 0.95]], [[0.0], [dt]], [[1.0, 0.0]], [[0.0]], dt=dt,
+                                    initialize_states=[1.0, 0.0], name="plant"))
+    neg = b.add(FeedthroughBlock(lambda y: -y, name="neg"))
+    pid = b.add(PIDDiscrete(dt, kp=0.8, ki=0.2, kd=0.3, filter_type="backward", filter_coefficient=10.0,
+                            name="pid"))
+    b.connect(plant.output_ports[0], neg.input_ports[0])
+    b.connect(neg.output_ports[0], pid.input_ports[0])
+    b.connect(pid.output_ports[0], plant.input_ports[0])
+    d = b.build()
+    ctx = d.create_context()
+    lin = linearize(d, ctx, inputs=[], outputs=["plant.0"])
+    assert lin.dt == dt
+    # States: plant x, the PID's integral and filter, and the two held outputs that other blocks read.
+    assert lin.state_names == ("plant[0]", "plant[1]", "pid.integral", "pid.filter", "plant.out_0(held)[0]",
+                               "pid.out_0(held)")
+    res = jx.simulate(d, ctx, (0.0, 3.0), recorded_signals={"y": plant.output_ports[0]})
+    x = lin.operating_point.x
+    predicted = []
+    for _ in range(30):
+        predicted.append((lin.C @ x)[0])
+        x = lin.A @ x
+    tk = np.arange(30) * dt
+    idx = [np.flatnonzero(res.time <= t + 1e-12)[-1] for t in tk]
+    np.testing.assert_allclose(np.asarray(res.outputs["y"])[idx, 0], predicted, atol=1e-12)
