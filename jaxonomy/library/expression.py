@@ -157,12 +157,12 @@ class _Compiler:
     def _check_exponent(self, node: ast.BinOp) -> None:
         exponent = _constant_value(node.right)
         if exponent is _OVERFLOW:
-            raise self.fail("an exponent overflows")
+            raise self.fail("an exponent is too large (it overflows)")
         if exponent is not None and abs(exponent) > MAX_EXPONENT:
             raise self.fail(f"the exponent {exponent:g} is too large (at most {MAX_EXPONENT:g} in magnitude)")
         base = _constant_value(node.left)
         if base is _OVERFLOW:
-            raise self.fail("a power overflows")
+            raise self.fail("a power is too large (it overflows)")
 
     def _UnaryOp(self, node: ast.UnaryOp) -> Compiled:
         op = _UNARY.get(type(node.op))

@@ -117,14 +117,15 @@ def register(server: MCPServer) -> None:
 
     @server.tool(annotations=READ_ONLY)
     async def list_models(ctx: Context) -> Annotated[CallToolResult, ModelList]:
-        """The models of this session, with their model_id and size."""
+        """The models of this session, with their model_id, name and number of blocks and connections."""
         models = [ModelRef(model_id=k, name=e.spec.name, blocks=e.spec.count_blocks(),
                            connections=len(e.spec.connections)) for k, e in session_of(ctx).models.items()]
         return answer(ModelList(models=models))
 
     @server.tool(annotations=DESTRUCTIVE_IDEMPOTENT)
     async def delete_model(model_id: ModelId, ctx: Context) -> Annotated[CallToolResult, Deleted]:
-        """Delete a model and its stored runs."""
+        """Delete a model and its stored runs (list_models shows what is left). It cannot be undone; export_model
+        first to keep a copy."""
         entry = session_of(ctx).delete_model(model_id)
         return answer(Deleted(model_id=model_id, name=entry.spec.name))
 
