@@ -167,6 +167,10 @@ class TrajectoryProblem:
         ux = jnp.concatenate([free, jnp.tile(jnp.broadcast_to(ub_x, (self.nx,)), self.N)])
         return jnp.concatenate([lx, lu]), jnp.concatenate([ux, uu])
 
+    def input_rows(self, value, name="u"):
+        """An input array (nu,) or per interval, as (knots, nu)."""
+        return _rows(value, self.n_knots_u, self.nu, name)
+
     def initial_guess(self, x0, U):
         """Variables for the input guess U (its states by rollout)."""
         if self.method == "shooting":
@@ -222,7 +226,7 @@ def trajopt(plant, x0, N: int, dt: float, Q, R, QN=None, x_ref=None, u_ref=None,
     ub_x = np.inf if ub_x is None else ub_x
     x_ref = jnp.zeros(nx) if x_ref is None else x_ref
     u_ref = jnp.zeros(nu) if u_ref is None else u_ref
-    U0 = _rows(jnp.zeros(nu) if u_init is None else u_init, problem.n_knots_u, nu, "u_init")
+    U0 = problem.input_rows(jnp.zeros(nu) if u_init is None else u_init, "u_init")
     U0 = jnp.clip(U0, jnp.asarray(lb_u, jnp.float64), jnp.asarray(ub_u, jnp.float64))
 
     @jax.jit
