@@ -440,6 +440,11 @@ def resolve_deferred_defaults(root: SystemBase, context, external_inputs: Sequen
         resolved = new
         if stable:
             break
+    # Shapes are settled: one concrete pass gives the values the defaults return.
+    trial = _with_placeholders(plan, states, resolved)
+    values = shapes(trial, params)
+    resolved = {k: jax.tree_util.tree_map(lambda v, r: jnp.asarray(v, r.dtype).reshape(r.shape), values[k],
+                                          resolved[k]) for k in resolved}
     states = _with_placeholders(plan, states, resolved)
     return context_from_arrays(plan, context, t, states, params)
 

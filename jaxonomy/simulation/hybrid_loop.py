@@ -71,13 +71,16 @@ _DIRECTION_CODES = {"crosses_zero": 0, "positive_then_non_positive": 1, "negativ
 
 _PROBES = (0.25, 0.5, 0.75)
 _STATELESS_STEPS = 1000
+_TINY = 1e-300
 
 
 def _triggered(codes: np.ndarray, w0, w1):
     if codes.size == 0:
         return jnp.zeros((0,), dtype=bool)
-    down = (w0 > 0) & (w1 <= 0)
-    up = (w0 < 0) & (w1 >= 0)
+    # A guard left at exactly zero carries the sign it moves towards as +-_TINY;
+    # staying at zero is not a crossing.
+    down = (w0 > 0) & ((w1 < 0) | ((w1 == 0) & (w0 > _TINY)))
+    up = (w0 < 0) & ((w1 > 0) | ((w1 == 0) & (w0 < -_TINY)))
     table = jnp.stack([down | up, down, up, w0 != w1, jnp.zeros_like(down)])
     return table[jnp.asarray(codes), jnp.arange(codes.size)]
 
@@ -196,7 +199,7 @@ class HybridLoop:
             h = jnp.asarray(self.solver.step_size, jnp.float64)
         h = jax.lax.stop_gradient(jnp.minimum(h, jnp.maximum(tf - t0, 1e-300)))
         ticks = self.first_ticks(t0)
-        w0 = self.guards(t0, xc, rest, params, ext)
+        w0 = self._guards_leaving(t0, xc, rest, params, ext)
         shapes = self.record_shapes(t0, states, params, ext)
         buf_y = tuple(jnp.zeros((self.B + 2,) + s.shape, s.dtype) for s in shapes)
         carry = Carry(
@@ -270,7 +273,7 @@ class HybridLoop:
         w1 = self.guards(c.t, xc, rest, params, ext)
         trig = _triggered(self.codes, c.w0, w1) & self.plan.guards_active(self.join(xc, rest))
         c = jax.lax.cond(jnp.any(trig), lambda c: self._apply_events(c, c.t, c.xc, trig, params, ext, None),
-                         lambda c: c._replace(w0=w1), c)
+                         lambda c: c._replace(w0=self._guards_leaving(c.t, c.xc, c.rest, params, ext)), c)
         row = self.record_values(c.t, c.xc, c.rest, params, ext)
         c = self._write(c, (c.t, row), (c.t, row), 1)
         aux = self.solver.init(self.rhs(params, ext, c.rest), c.t, c.xc)
@@ -388,7 +391,7 @@ class HybridLoop:
         _, w_dot = jax.jvp(lambda tt, xx: self.guards(tt, xx, rest, params, ext),
                            (t, xc), (jnp.ones_like(t), f(t, xc)))
         sign_based = jnp.asarray(self.codes <= 2)
-        return jnp.where(sign_based & (w == 0), jnp.sign(w_dot) * 1e-300, w)
+        return jnp.where(sign_based & (w == 0), jnp.sign(w_dot) * _TINY, w)
 
     def _apply_events(self, c: Carry, t_event, x_event, trig, params, ext, x_prev) -> Carry:
         states = self.join(x_event, c.rest)
