@@ -20,7 +20,7 @@ from ..framework.errors import ParameterError
 from ..framework.leaf_system import LeafSystem
 from ..framework.metadata import ParamDoc, PortDoc, block_info
 from ..framework.parameters import resolve
-from .discrete import check_period, held
+from .discrete import check_period
 
 __all__ = ["TransportDelay", "VariableTransportDelay", "ShiftRegister", "MaskedDelayBuffer"]
 

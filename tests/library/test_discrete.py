@@ -237,3 +237,36 @@ def test_validation_errors_name_block_parameter_and_value(build, words):
         build()
     for word in words:
         assert word in str(info.value)
+
+
+@pytest.mark.parametrize(
+    "make, name",
+    [
+        (lambda: LowPassDiscrete(DT, cutoff_hz=1.5, initial_state=0.2), "cutoff_hz"),
+        (lambda: LeadLag(DT, K=2.0, T_lead=0.5, T_lag=0.1), "T_lag"),
+        (lambda: Notch(DT, frequency_hz=2.0, bandwidth_hz=0.5, depth=0.9), "depth"),
+        (lambda: Notch(DT, frequency_hz=2.0, bandwidth_hz=0.5, depth=0.9), "frequency_hz"),
+        (lambda: DerivativeDiscrete(DT, filter_type="bilinear", filter_coefficient=20.0), "filter_coefficient"),
+    ],
+)
+def test_filter_update_gradients_match_finite_differences(make, name):
+    """jax.grad of three filter steps (first sample, then two more) in a coefficient and the input."""
+    block = make()
+    block.input_ports[0].fix_value(0.0)
+    ctx = block.create_context()
+
+    def run(value, u0):
+        params = dict(ctx.parameters)
+        params[name] = value
+        state = ctx.state
+        for u in (u0, 0.3, -0.2):
+            state = state.with_discrete_state(block._update(0.0, state, u, **params))
+        return state.discrete_state.output
+
+    p0 = float(ctx.parameters[name])
+    grad_p, grad_u = jax.grad(run, argnums=(0, 1))(p0, 0.7)
+    eps = 1e-6
+    assert float(grad_p) == pytest.approx(float((run(p0 + eps, 0.7) - run(p0 - eps, 0.7)) / (2 * eps)), rel=1e-6,
+                                          abs=1e-9)
+    assert float(grad_u) == pytest.approx(float((run(p0, 0.7 + eps) - run(p0, 0.7 - eps)) / (2 * eps)), rel=1e-6,
+                                          abs=1e-9)

@@ -212,7 +212,8 @@ def test_blocks_build_from_their_example_arguments():
 @pytest.mark.parametrize(
     "build, words",
     [
-        (lambda: LookupTable1d([0.0, 1.0], [0.0, 1.0], "cubic", name="t"), ["LookupTable1d 't'", "interpolation='cubic'"]),
+        (lambda: LookupTable1d([0.0, 1.0], [0.0, 1.0], "cubic", name="t"),
+         ["LookupTable1d 't'", "interpolation='cubic'"]),
         (lambda: LookupTable1d([0.0, 1.0], [0.0, 1.0], "linear", extrapolation="hold", name="t"),
          ["LookupTable1d 't'", "extrapolation='hold'"]),
         (lambda: LookupTable1d([0.0, 2.0, 1.0], [0.0, 1.0, 2.0], "linear", name="t"),
