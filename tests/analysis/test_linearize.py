@@ -81,6 +81,9 @@ def test_pendulum_at_both_equilibria_matches_hand_jacobians():
     assert lin.state_names == ("pend[0]", "pend[1]")
     assert lin.input_names == ("pend.in_0",)
     assert lin.output_names == ("pend.out_0[0]", "pend.out_0[1]", "pend.tip_x")
+    tip = linearize(pend, u0=0.0, output_index=2)
+    assert tip.output_names == ("pend.tip_x",) and tip.C.shape == (1, 2)
+    np.testing.assert_allclose(tip.C, [[0.7, 0.0]], atol=1e-12)
 
 
 def test_cartpole_at_upright_matches_hand_jacobian():
