@@ -227,9 +227,12 @@ class EvaluationPlan:
         for e, entry in enumerate(self.periodic):
             i, up = entry.leaf, entry.update
             old = new_states[i]
-            # Inputs are pre-update; a block with several updates due at once sees its
-            # own earlier results (declaration order), so none is lost.
-            value = up.callback(t, old, *ev.inputs(i), **params[i])
+            # Every update reads the pre-update state and inputs (sample-and-hold outputs
+            # sample x[k]); only the discrete state chains between several discrete
+            # updates of one block due at once, so none of them is lost.
+            seen = states[i] if up.target != "discrete" else dataclasses.replace(
+                states[i], discrete_state=old.discrete_state)
+            value = up.callback(t, seen, *ev.inputs(i), **params[i])
             if up.target == "discrete":
                 new = old.with_discrete_state(value)
             else:
