@@ -6,6 +6,8 @@
 - `jaxonomy run model.json [--stop-time T] [--signals a.out_0 ...] [--plot FILE]`:
   simulate a model spec file and print a summary per signal.
 - `jaxonomy transcripts`: list the bundled sessions.
+- `jaxonomy mcp [--transport ...]`: run the MCP server (same as `jaxonomy-mcp`), so
+  registry clients that launch a package by its name (`uvx jaxonomy mcp`) reach it.
 """
 
 from __future__ import annotations
@@ -155,10 +157,16 @@ def _parser() -> argparse.ArgumentParser:
     run.set_defaults(func=_run)
     listing = sub.add_parser("transcripts", help="list the bundled MCP sessions")
     listing.set_defaults(func=_transcripts)
+    sub.add_parser("mcp", help="run the MCP server (stdio by default; see jaxonomy mcp --help)", add_help=False)
     return parser
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv[:1] == ["mcp"]:  # everything after 'mcp' belongs to the server's own parser
+        from mcp_server.__main__ import main as serve
+
+        return serve(argv[1:])
     args = _parser().parse_args(argv)
     return int(args.func(args))
 
