@@ -199,7 +199,7 @@ def test_arenstorf_orbit_closes_after_its_period():
     opts = jx.SimulatorOptions(rtol=1e-12, atol=1e-13)
     res = jx.simulate(model, model.create_context(), (0.0, ArenstorfOrbit.PERIOD), options=opts)
     x_end = np.asarray(res.context.continuous_state)
-    np.testing.assert_allclose(x_end, x0, atol=1e-6)
+    np.testing.assert_allclose(x_end, x0, atol=1e-7)  # 9e-9 measured
     # Half-way it is far from the start (the orbit does not close early).
     half = jx.simulate(model, model.create_context(), (0.0, ArenstorfOrbit.PERIOD / 2), options=opts)
     assert np.linalg.norm(np.asarray(half.context.continuous_state)[:2] - x0[:2]) > 1.0
