@@ -65,6 +65,9 @@ def run():
         builder.add(blk)
         builder.connect(src.output_ports[0], blk.input_ports[0])
     builder.connect(ceiling.output_ports[0], blocks["sat_dyn"].input_ports[1])
+    pair = builder.add(SourceBlock(lambda t: jnp.array([1.2 * jnp.sin(t), 0.6 * jnp.cos(t)]), name="pair"))
+    blocks["sat_vec"] = builder.add(Saturate(limit=0.5, name="sat_vec"))
+    builder.connect(pair.output_ports[0], blocks["sat_vec"].input_ports[0])
     integ = builder.add(Integrator(0.0, name="integ"))
     builder.connect(blocks["sat"].output_ports[0], integ.input_ports[0])
     cond = builder.add(SourceBlock(lambda t: t >= T_STOP, name="cond"))
@@ -90,6 +93,7 @@ def test_static_nonlinearities_match_numpy(run):
     np.testing.assert_allclose(out["dz_soft"], u - soft_clip(u, -0.5, 0.5, 30.0), atol=1e-12)
     np.testing.assert_allclose(out["dzi"], np.where(u > 0, u + 0.2, np.where(u < 0, u - 0.2, 0.0)), atol=1e-12)
     np.testing.assert_allclose(out["q"], 0.25 * np.round(u / 0.25), atol=1e-12)
+    np.testing.assert_allclose(out["sat_vec"], np.clip(np.stack([u, 0.6 * np.cos(t)], 1), -0.5, 0.5), atol=1e-12)
     # The soft versions approach the hard ones as the sharpness grows.
     assert np.max(np.abs(soft_saturate(u, -0.5, 0.5, 1e4) - np.clip(u, -0.5, 0.5))) < 1e-4
 
@@ -105,6 +109,13 @@ def test_limit_crossings_are_located_and_stop_ends_the_run(run):
     assert counts["stop.stop"] == 1
     jumps = t[1:][np.diff(t) == 0]
     for c in crossings:
+        assert np.min(np.abs(jumps - c)) < 1e-9
+    # An array input: each element crossing a limit flips the parity guard, so each is located too.
+    b = np.arccos(0.5 / 0.6)
+    vec_crossings = np.r_[crossings, b, np.pi - b, np.pi + b, 2 * np.pi - b]  # 0.6 cos t starts above 0.5
+    vec_crossings = np.unique(vec_crossings[(vec_crossings > 0) & (vec_crossings < T_STOP)])
+    assert counts["sat_vec.upper_limit"] + counts["sat_vec.lower_limit"] == len(vec_crossings)
+    for c in vec_crossings:
         assert np.min(np.abs(jumps - c)) < 1e-9
     # Quantizer levels change where u crosses (k + 1/2) * 0.25.
     levels = (np.arange(-5, 5) + 0.5) * 0.25
