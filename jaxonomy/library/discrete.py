@@ -363,8 +363,9 @@ class LeadLag(_LinearFilter):
             raise _error(self, f"T_lag={T_lag!r} must be positive (a stable pole)")
         if float(resolve(T_lead)) < 0:
             raise _error(self, f"T_lead={T_lead!r} must not be negative")
-        for name, value in (("K", K), ("T_lead", T_lead), ("T_lag", T_lag), ("initial_state", initial_state)):
-            self.declare_dynamic_parameter(name, float(resolve(value)) if name != "initial_state" else value)
+        for name, value in (("K", K), ("T_lead", T_lead), ("T_lag", T_lag)):
+            self.declare_dynamic_parameter(name, float(resolve(value)))
+        self.declare_dynamic_parameter("initial_state", initial_state)
         self._dt = float(resolve(dt))
 
     def _coefficients(self, K, T_lead, T_lag, **params):
