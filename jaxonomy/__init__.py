@@ -45,6 +45,8 @@ __all__ = [
     "submodel_function",
     "linearize",
     "LinearizedSystem",
+    "discretize",
+    "findop",
     "BatchSimulationResults",
     "library",
     "__version__",
@@ -57,6 +59,8 @@ _LAZY_ATTRIBUTES = {
     "BatchSimulationResults": ("jaxonomy.simulation.batch", "BatchSimulationResults"),
     "linearize": ("jaxonomy.analysis.linearize", "linearize"),
     "LinearizedSystem": ("jaxonomy.analysis.linearize", "LinearizedSystem"),
+    "discretize": ("jaxonomy.analysis", "discretize"),
+    "findop": ("jaxonomy.analysis", "findop"),
 }
 
 

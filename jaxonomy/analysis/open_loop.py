@@ -37,18 +37,6 @@ from .ports import PortSpec, as_list, leaf_output, leaf_targets, port_from_spec,
 
 __all__ = ["OpenLoopModel", "PortSpec", "open_loop", "jacobians", "evaluate_linearization"]
 
-class _OpenLoopEvaluator(Evaluator):
-    """An `Evaluator` where some leaf inputs read given values instead of their sources."""
-
-    def __init__(self, plan, t, states, params, ext, overrides: dict):
-        super().__init__(plan, t, states, params, ext)
-        self.overrides = overrides
-
-    def _source_value(self, i: int, k: int):
-        if (i, k) in self.overrides:
-            return self.overrides[(i, k)]
-        return super()._source_value(i, k)
-
 
 @dataclasses.dataclass(frozen=True)
 class _Packing:
@@ -338,7 +326,7 @@ class OpenLoopModel:
         states = self._states_from_x(x)
         values = self.u_packing.unpack(u, self._u_values)
         overrides = {target: v for targets, v in zip(self.input_targets, values) for target in targets}
-        return states, _OpenLoopEvaluator(self.plan, t, states, self.params, self.ext, overrides)
+        return states, self.plan.evaluator(t, states, self.params, self.ext, overrides=overrides)
 
     def _outputs_tree(self, x, u, t=None) -> tuple:
         t = self.t if t is None else t
@@ -347,15 +335,9 @@ class OpenLoopModel:
         for i, p in self.output_locs:
             port = self.plan.leaves[i].output_ports[p]
             if self.kind == "discrete" and port.cache_index is not None:
-                # A sampled output is measured as the value it takes at the tick: its callback at the
-                # block's state after the updates declared before it (they run in declaration order).
+                # A sampled output is measured as the value it takes at the tick: its callback
+                # at the pre-update state, as the simulator samples it.
                 state = states[i]
-                for e in self.periodic:
-                    if e.leaf != i:
-                        continue
-                    if e.update.target == port.cache_index:
-                        break
-                    state = self._apply_update(state, e.update, t, ev, i)
                 spec = self.plan.leaves[i]._caches[port.cache_index]
                 out.append(spec.callback(t, state, *ev.inputs(i), **self.params[i]))
             else:
@@ -369,23 +351,11 @@ class OpenLoopModel:
         if self.kind == "continuous":
             return self.x_packing.pack(tuple(ev.time_derivative(i) for i in self.cont_index))
         if self.kind == "discrete":
-            # As the simulator: inputs are pre-update; a block's own updates chain in declaration order.
-            new = list(states)
-            for e in self.periodic:
-                new[e.leaf] = self._apply_update(new[e.leaf], e.update, t, ev, e.leaf)
+            # Exactly the simulator's update, every periodic entry taken as due.
+            due = jnp.asarray([any(e is f for f in self.periodic) for e in self.plan.periodic], dtype=bool)
+            new = self.plan.discrete_update(t, states, self.params, self.ext, due, evaluator=ev)
             return self.x_packing.pack(self._state_parts(new))
         return jnp.zeros((0,), jnp.float64)
-
-    def _apply_update(self, state, up, t, ev, i):
-        value = up.callback(t, state, *ev.inputs(i), **self.params[i])
-        if up.target == "discrete":
-            return state.with_discrete_state(value)
-        prev = state.cache[up.target]
-        value = jax.tree_util.tree_map(jnp.asarray, value)
-        if prev is not None and jax.tree_util.tree_structure(prev) == jax.tree_util.tree_structure(value):
-            value = jax.tree_util.tree_map(
-                lambda a, b: jnp.asarray(b, dtype=jnp.result_type(a)).reshape(jnp.shape(a)), prev, value)
-        return state.with_cached_value(up.target, value)
 
     def h(self, x, u, t=None) -> jax.Array:
         """The stacked outputs y at state `x`, inputs `u` and time `t`."""

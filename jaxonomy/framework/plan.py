@@ -158,8 +158,10 @@ class EvaluationPlan:
         )
 
     # -- evaluation -------------------------------------------------------------
-    def evaluator(self, t, states, params, ext=()) -> "Evaluator":
-        return Evaluator(self, t, states, params, ext)
+    def evaluator(self, t, states, params, ext=(), overrides: dict | None = None) -> "Evaluator":
+        """An evaluator at one point. `overrides` `{(leaf, input): value}` feed those
+        leaf inputs instead of their sources (opening a loop, as linearize does)."""
+        return Evaluator(self, t, states, params, ext, overrides)
 
     def derivatives(self, t, states, params, ext=()) -> tuple:
         ev = self.evaluator(t, states, params, ext)
@@ -220,9 +222,10 @@ class EvaluationPlan:
             new_states[i] = _select(triggered[z], new, old)
         return tuple(new_states)
 
-    def discrete_update(self, t, states, params, ext, due) -> tuple:
-        """New states after the periodic events flagged in `due` (one bool per entry)."""
-        ev = self.evaluator(t, states, params, ext)
+    def discrete_update(self, t, states, params, ext, due, evaluator: "Evaluator | None" = None) -> tuple:
+        """New states after the periodic events flagged in `due` (one bool per entry);
+        inputs come from `evaluator` when given (one made at the pre-update point)."""
+        ev = evaluator if evaluator is not None else self.evaluator(t, states, params, ext)
         new_states = list(states)
         for e, entry in enumerate(self.periodic):
             i, up = entry.leaf, entry.update
@@ -274,11 +277,14 @@ def _check_state(leaf: LeafSystem, old, new, what: str) -> None:
 class Evaluator:
     """Evaluates ports at one point, memoising each output (trace-time only)."""
 
-    def __init__(self, plan: EvaluationPlan, t, states, params, ext):
+    def __init__(self, plan: EvaluationPlan, t, states, params, ext, overrides: dict | None = None):
         self.plan, self.t, self.states, self.params, self.ext = plan, t, states, params, ext
+        self.overrides = overrides or {}
         self.memo: dict[tuple[int, int], Any] = {}
 
     def _source_value(self, i: int, k: int):
+        if (i, k) in self.overrides:
+            return self.overrides[(i, k)]
         src = self.plan.sources[i][k]
         if src.kind == "output":
             return self.output(src.leaf, src.port)
