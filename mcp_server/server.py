@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import contextlib
 import logging
+import threading
 from typing import AsyncIterator
 
 from mcp.server import MCPServer
@@ -36,6 +37,31 @@ Errors say what to change in their first line; a failed call leaves the model as
 """
 
 
+_warm_up_started = threading.Event()
+
+
+def _start_warm_up() -> None:
+    """Start `_warm_up` once per process (when the first model is created, not while the catalog is browsed)."""
+    if not _warm_up_started.is_set():
+        _warm_up_started.set()
+        threading.Thread(target=_warm_up, name="jaxonomy-warm-up", daemon=True).start()
+
+
+def _warm_up() -> None:
+    """Load what the first simulation needs (XLA backend, plotting, SciPy) while the agent is still
+    building its model, so the first simulate does not pay for it."""
+    try:
+        import jax
+        import jax.numpy as jnp
+        from matplotlib.backends.backend_agg import FigureCanvasAgg  # noqa: F401
+        from matplotlib.figure import Figure  # noqa: F401
+        import scipy.signal  # noqa: F401
+
+        jax.jit(lambda x: jnp.sin(x) + 1.0)(jnp.float64(0.0)).block_until_ready()
+    except Exception:  # noqa: BLE001 - warming up is only an optimisation
+        log.debug("warm-up failed", exc_info=True)
+
+
 def enable_compile_cache(path: str) -> None:
     """Keep XLA executables in `path` across server restarts (JAX's persistent compilation cache): a model
     compiled once starts in a fraction of the time in the next session."""
@@ -56,7 +82,7 @@ def build_server(limits: Limits | None = None) -> MCPServer:
         from jaxonomy.library.catalog import catalog as load_catalog
 
         load_catalog()  # import every block once, before the first request
-        yield AppState(SessionRegistry(limits), workers, limits)
+        yield AppState(SessionRegistry(limits), workers, limits, warm_up=_start_warm_up)
 
     from jaxonomy import __version__
 

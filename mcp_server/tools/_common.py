@@ -24,6 +24,7 @@ class AppState:
     registry: SessionRegistry
     workers: Workers
     limits: Limits
+    warm_up: Callable[[], None] = lambda: None  # loads what the first simulation needs, in the background
 
 
 def app_of(ctx: Context) -> AppState:

@@ -28,7 +28,7 @@ from ..schemas import (
 )
 from ..summaries import rnd_list
 from ._common import (
-    ADDITIVE, ADDITIVE_IDEMPOTENT, DESTRUCTIVE_IDEMPOTENT, READ_ONLY, ToolError, answer, light, session_of,
+    ADDITIVE, ADDITIVE_IDEMPOTENT, DESTRUCTIVE_IDEMPOTENT, READ_ONLY, ToolError, answer, app_of, light, session_of,
 )
 
 __all__ = ["register", "spec_json", "parse_spec"]
@@ -113,6 +113,7 @@ def register(server: MCPServer) -> None:
         if not (clean[0].isalpha() or clean[0] == "_"):
             clean = f"m_{clean}"[:64]
         entry = session_of(ctx).add_model(ModelSpec(name=clean, description=description))
+        app_of(ctx).warm_up()
         return answer(ModelRef(model_id=entry.model_id, name=clean, blocks=0, connections=0))
 
     @server.tool(annotations=READ_ONLY)
@@ -171,6 +172,7 @@ def register(server: MCPServer) -> None:
             raise ToolError(f"the spec cannot be built: {fatal[0].message}; {fatal[0].fix}"
                             + (f" ({len(fatal) - 1} more problems)" if len(fatal) > 1 else ""))
         entry = session.add_model(parsed)
+        app_of(ctx).warm_up()
         return answer(ImportedModel(model_id=entry.model_id, name=parsed.name, blocks=parsed.count_blocks(),
                                     connections=len(parsed.connections), problems=problems))
 
