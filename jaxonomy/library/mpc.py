@@ -133,11 +133,11 @@ def _osqp_solve_host(settings: dict):
         import scipy.sparse as sp
 
         P, q, C, l, u, x0 = (np.asarray(a, dtype=float) for a in (P, q, C, l, u, x0))
-        prob = osqp.OSQP()
-        prob.setup(sp.csc_matrix(np.triu(P)), q, sp.csc_matrix(C), l, u, **settings)
-        if np.all(np.isfinite(x0)):
-            prob.warm_start(x=x0)
         with _quiet_stdout():
+            prob = osqp.OSQP()
+            prob.setup(sp.csc_matrix(np.triu(P)), q, sp.csc_matrix(C), l, u, **settings)
+            if np.all(np.isfinite(x0)):
+                prob.warm_start(x=x0)
             res = prob.solve(raise_error=False)
         ok = res.info.status_val in (1, 2)  # solved, solved inaccurate
         x = np.where(np.isfinite(res.x), res.x, 0.0) if res.x is not None else np.zeros_like(q)
@@ -329,7 +329,9 @@ class LinearDiscreteTimeMPC(LeafSystem):
             lo = jnp.concatenate([lo, -h[k:]])
             hi = jnp.concatenate([hi, h[:k]])
         x0 = jnp.full((Nm,), jnp.nan) if start is None else start
-        return _osqp_call(self, P, q, C, lo, hi, x0)
+        u, ok = _osqp_call(self, P, q, C, lo, hi, x0)
+        # OSQP meets the bounds to its tolerance; the held input must never exceed them.
+        return jnp.clip(u, lb, ub), ok
 
 
 def _osqp_call(block, P, q, C, lo, hi, x0):

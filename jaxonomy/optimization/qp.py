@@ -102,7 +102,8 @@ def solve_qp(P, q, G=None, h=None, A=None, b=None, lb=None, ub=None, *, x0=None,
     inequalities `G` (m, n) / `h` (m,), equalities `A` (p, n) / `b` (p,) and
     bounds `lb`, `ub` (scalars or (n,), +-inf for none). `x0` is an optional
     primal starting point (a warm start; the result does not depend on it
-    beyond the tolerance). Iterations stop when the scaled primal and dual
+    beyond the tolerance). The returned x satisfies `lb <= x <= ub` exactly;
+    other constraints hold to the tolerance. Iterations stop when the scaled primal and dual
     residuals and the duality gap are below `tol`, or after `max_iter`.
 
     Returns a `QPSolution`. It does not raise on an infeasible or unbounded
@@ -129,6 +130,11 @@ def solve_qp(P, q, G=None, h=None, A=None, b=None, lb=None, ub=None, *, x0=None,
         x0 = jnp.full((n,), jnp.nan)
     x0 = jax.lax.stop_gradient(jnp.asarray(x0, jnp.float64))
     x, s, z, y, info = _solve_jit(int(max_iter), float(tol), P, q, Gm, hm, A, b, x0)
+    # The iterates reach the bounds from an infeasible start (within tol): make lb <= x <= ub exact.
+    if lb is not None:
+        x = jnp.maximum(x, jnp.asarray(lb, jnp.float64))
+    if ub is not None:
+        x = jnp.minimum(x, jnp.asarray(ub, jnp.float64))
     return QPSolution(x=x, z=z, y=y, s=s, iterations=info[0].astype(jnp.int32), converged=info[1] > 0.5,
                       primal_residual=info[2], dual_residual=info[3], gap=info[4])
 
