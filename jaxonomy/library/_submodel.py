@@ -28,30 +28,14 @@ import jax.numpy as jnp
 import numpy as np
 from jax.flatten_util import ravel_pytree
 
-from ..framework.context import LeafContext
-from ..framework.errors import BuildError, InputNotConnectedError, ParameterError
+from ..framework.context import DiagramContext, LeafContext
+from ..framework.errors import BuildError, ParameterError
 from ..framework.leaf_system import LeafSystem
-from ..framework.plan import context_arrays, get_plan
+from ..framework.metadata import ParamDoc
+from ..framework.plan import context_arrays, get_plan, resolve_deferred_defaults
 from ..framework.system_base import SystemBase
 
-__all__ = ["Submodel", "FunctionBlock", "DeferredDefaultsLeaf"]
-
-
-class DeferredDefaultsLeaf(LeafSystem):
-    """Base of blocks with states sized from their inputs (containers, CustomJaxBlock).
-
-    `Diagram.create_context` first builds each leaf's context on its own, where
-    such a state cannot be resolved yet; the diagram resolves it afterwards.
-    Until the framework skips that step (requested in .requests/), these blocks
-    return their unresolved context then.
-    """
-
-    def create_context(self, time: float = 0.0, check_types: bool = True):
-        try:
-            return super().create_context(time, check_types)
-        except InputNotConnectedError:
-            return LeafContext(self, jnp.asarray(time, dtype=jnp.float64), self.default_state(),
-                               self.default_parameters())
+__all__ = ["Submodel", "FunctionBlock", "SUBMODEL_DOC", "N_INPUTS_DOC", "example_double"]
 
 
 class FunctionBlock(LeafSystem):
@@ -100,22 +84,32 @@ def _gcd(values: Sequence[Fraction]) -> Fraction:
     return Fraction(num, den)
 
 
-def _context_with_free_inputs(system: SystemBase, label: str):
-    """A context of `system`; inputs it needs to size deferred states are taken as scalars."""
+def _has_deferred_defaults(system: SystemBase) -> bool:
+    """Whether some state of `system` takes its shape from an input (resolved with a context)."""
+    return any(callable(leaf._discrete_default)
+               or any(c.default is None or callable(c.default) for c in leaf._caches)
+               for leaf in system.leaves())
+
+
+def _unresolved_context(system: SystemBase):
+    t = jnp.asarray(0.0, jnp.float64)
+    if isinstance(system, LeafSystem):
+        return LeafContext(system, t, system.default_state(), system.default_parameters())
+    subs = {leaf.system_id: LeafContext(leaf, t, leaf.default_state(), leaf.default_parameters())
+            for leaf in system.leaves()}
+    ctx = DiagramContext(system, t, subs)
+    overrides = getattr(system, "_parameter_overrides", None)
+    return ctx.with_parameters(overrides) if overrides else ctx
+
+
+def _context_with_scalar_inputs(system: SystemBase, label: str):
+    """A context of `system`; states sized from unknown inputs are sized for scalar inputs."""
     try:
-        return system.create_context()
-    except InputNotConnectedError:
-        pass
-    pinned = [p for p in system.input_ports if p.fixed_value is None]
-    for port in pinned:
-        port.fix_value(0.0)
-    try:
-        return system.create_context()
-    except Exception as exc:  # pragma: no cover - reported with the container's name
+        ext = [jax.ShapeDtypeStruct((), jnp.float64) if p.fixed_value is None else p.fixed_value
+               for p in system.input_ports]
+        return resolve_deferred_defaults(system, _unresolved_context(system), external_inputs=ext)
+    except Exception as exc:  # reported with the container's name
         raise BuildError(f"{label}: cannot create a context of the submodel '{system.name}': {exc}") from exc
-    finally:
-        for port in pinned:
-            port.unfix()
 
 
 class Submodel:
@@ -153,7 +147,9 @@ class Submodel:
                 "a Diagram with exported ports, or a Python function of the inputs"
             )
         self.system = system
-        ctx = _context_with_free_inputs(system, label)
+        get_plan(system)  # checks the submodel's wiring and algebraic loops
+        self.deferred = _has_deferred_defaults(system)
+        ctx = _context_with_scalar_inputs(system, label)
         plan = get_plan(system)
         self.plan = plan
         _, states, params = context_arrays(plan, ctx)
@@ -287,6 +283,16 @@ class Submodel:
     def default_states(self) -> tuple:
         return self.x0, self.rest0
 
+    def initial_rest(self, ext: Sequence) -> tuple:
+        """The submodel's initial `rest` for inputs shaped like `ext` (values or ShapeDtypeStructs).
+
+        Differs from `rest0` only for states sized from the submodel's inputs."""
+        if not self.deferred:
+            return self.rest0
+        ctx = resolve_deferred_defaults(self.system, _unresolved_context(self.system), external_inputs=list(ext))
+        _, states, _ = context_arrays(self.plan, ctx)
+        return tuple(_strip(s) for s in states)
+
 
 def broadcast_like(value: Any, like: Any) -> Any:
     """`value` broadcast to the shape and dtype of each leaf of `like`."""
@@ -304,3 +310,17 @@ def per_output(value: Any, n: int, label: str, name: str) -> list:
     if arr.dtype.kind not in "biuf":
         raise ParameterError(f"{label}: {name}={value!r} is not numeric")
     return [value] * n
+
+
+# Shared metadata of the container blocks.
+SUBMODEL_DOC = ParamDoc(
+    "The submodel: a LeafSystem, a Diagram with exported inputs and outputs, or a Python function of the "
+    "inputs returning one output.", type="system"
+)
+N_INPUTS_DOC = ("Number of data inputs. For a function it is the number of its arguments; for a system it "
+                 "must equal its number of input ports.")
+
+
+def example_double(u):
+    """The example submodel of the container blocks' metadata."""
+    return 2.0 * u

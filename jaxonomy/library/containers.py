@@ -19,14 +19,23 @@ disabled.
 from __future__ import annotations
 
 import enum
-from typing import Any, Callable, Sequence
+from typing import Any, Callable
 
 import jax
 import jax.numpy as jnp
 
 from ..framework.errors import ParameterError, ShapeError
+from ..framework.leaf_system import LeafSystem
 from ..framework.metadata import ParamDoc, PortDoc, block_info
-from ._submodel import DeferredDefaultsLeaf, Submodel, broadcast_like, per_output
+from ._replicated import ForEach, ForLoop, ReplicatedFunction, WhileLoop
+from ._submodel import (
+    N_INPUTS_DOC as _N_INPUTS_DOC,
+    SUBMODEL_DOC as _SUBMODEL_DOC,
+    Submodel,
+    broadcast_like,
+    example_double as _example_double,
+    per_output,
+)
 
 __all__ = [
     "EnabledMode",
@@ -36,8 +45,11 @@ __all__ = [
     "EnabledSubsystem",
     "Conditional",
     "TriggeredSubsystem",
+    "ZeroCrossingTriggeredSubsystem",
     "ForEach",
     "ReplicatedFunction",
+    "ForLoop",
+    "WhileLoop",
 ]
 
 
@@ -81,7 +93,7 @@ def _is_on(value, label: str, port: str):
     return jnp.reshape(value, ()) > 0
 
 
-class _GatedSubsystem(DeferredDefaultsLeaf):
+class _GatedSubsystem(LeafSystem):
     """Shared machinery of EnabledSubsystem and Conditional."""
 
     _control_name = "enable"
@@ -108,8 +120,14 @@ class _GatedSubsystem(DeferredDefaultsLeaf):
             self.declare_continuous_state(default_value=sub.x0, ode=self._ode)
         # `on` gates the derivatives. It changes only at events (the control's edges, and a first tick at
         # t0 that reads the control), so no solver step straddles a switch of the dynamics.
-        discrete = {"sub": sub.rest0, "tick": jnp.asarray(0, jnp.int64), "on": jnp.asarray(True)}
-        self.declare_discrete_state(default_value=discrete)
+        def discrete(*inputs):
+            rest = sub.initial_rest(inputs[:n])
+            d = {"sub": rest, "tick": jnp.asarray(0, jnp.int64), "on": jnp.asarray(True)}
+            if sub.deferred and self._state_mode is EnabledStateMode.RESET:
+                d["sub0"] = rest  # the start to return to, sized from the inputs
+            return d
+
+        self.declare_discrete_state(default_value=discrete if sub.deferred else discrete())
         self.declare_periodic_update(self._update, period=sub.base_period if sub.has_periodic else float("inf"),
                                      offset=0.0)
         self._held = None
@@ -141,8 +159,8 @@ class _GatedSubsystem(DeferredDefaultsLeaf):
         return _is_on(inputs[self._n], self._label, self._control_name)
 
     def _zero_outputs(self, inputs):
-        xc, rest = self._sub.default_states()
-        ys = self._sub.outputs(0.0, xc, rest, dict(self._sub.param_defaults), tuple(inputs[: self._n]))
+        ext = tuple(inputs[: self._n])
+        ys = self._sub.outputs(0.0, self._sub.x0, self._sub.initial_rest(ext), dict(self._sub.param_defaults), ext)
         return tuple(jax.tree_util.tree_map(jnp.zeros_like, y) for y in ys)
 
     # -- callbacks ------------------------------------------------------------------
@@ -158,7 +176,7 @@ class _GatedSubsystem(DeferredDefaultsLeaf):
         new_rest = rest
         if self._sub.has_periodic:
             new_rest = self._sub.update(time, xc, rest, params, ext, self._sub.due(d["tick"]) & on)
-        return {"sub": new_rest, "tick": d["tick"] + 1, "on": on}
+        return {**d, "sub": new_rest, "tick": d["tick"] + 1, "on": on}
 
     def _refresh_held(self, time, state, *inputs, **params):
         xc, rest, ext = self._pieces(state, inputs)
@@ -181,6 +199,10 @@ class _GatedSubsystem(DeferredDefaultsLeaf):
             if self._output_mode is EnabledMode.HOLD:
                 valid, held = state.cache[self._held]
                 off = jax.tree_util.tree_map(lambda h, o: jnp.where(valid, h, o), held[j], off)
+                # Between a disabling edge and its event (`on` still set) the held value is the live one.
+                # (`on` is read only after the first tick at t0 has set it from the control.)
+                d = state.discrete_state
+                on = on | (d["on"] & (d["tick"] > 0))
             if self._use_cond:
                 return jax.lax.cond(on, active, lambda _: off, None)
             y = active(None)
@@ -204,6 +226,7 @@ class _GatedSubsystem(DeferredDefaultsLeaf):
         if self._state_mode is EnabledStateMode.RESET:
             # Enabled now: restart the submodel from its initial state.
             x0, rest0 = self._sub.default_states()
+            rest0 = state.discrete_state.get("sub0", rest0)
             new_rest = jax.tree_util.tree_map(lambda a, b: jnp.where(on, a, b), rest0, rest)
             if xc is not None:
                 state = state.with_continuous_state(jnp.where(on, x0, xc))
@@ -228,16 +251,6 @@ class _GatedSubsystem(DeferredDefaultsLeaf):
         return reset
 
 
-_SUBMODEL_DOC = ParamDoc(
-    "The submodel: a LeafSystem, a Diagram with exported inputs and outputs, or a Python function of the "
-    "inputs returning one output.", type="system"
-)
-_N_INPUTS_DOC = ("Number of data inputs. For a function it is the number of its arguments; for a system it "
-                 "must equal its number of input ports.")
-
-
-def _example_double(u):
-    return 2.0 * u
 
 
 @block_info(
@@ -343,7 +356,7 @@ class Conditional(_GatedSubsystem):
     example_args={"submodel": _example_double},
     mcp=False,
 )
-class TriggeredSubsystem(DeferredDefaultsLeaf):
+class TriggeredSubsystem(LeafSystem):
     def __init__(self, submodel: Any, n_inputs: int = 1, edge: TriggerEdge | str = TriggerEdge.RISING,
                  sample_period: float = 0.0, initial_value: Any = 0.0, **kwargs):
         super().__init__(**kwargs)
@@ -372,8 +385,11 @@ class TriggeredSubsystem(DeferredDefaultsLeaf):
         self.declare_input_port("trigger")
         # `trigger` is the level at the last sample; `primed` is False until the first sample, so a
         # trigger that is already high at t0 is not taken for a rising edge.
-        self.declare_discrete_state(default_value={"sub": sub.rest0, "fired": jnp.asarray(False),
-                                                   "trigger": jnp.asarray(False), "primed": jnp.asarray(False)})
+        def discrete(*inputs):
+            return {"sub": sub.initial_rest(inputs[: self._n]), "fired": jnp.asarray(False),
+                    "trigger": jnp.asarray(False), "primed": jnp.asarray(False)}
+
+        self.declare_discrete_state(default_value=discrete if sub.deferred else discrete())
         zeros = lambda *inputs: self._zero_outputs(inputs)  # noqa: E731
         if sample_period > 0:
             self.declare_periodic_update(self._sampled_update, period=sample_period)
@@ -385,7 +401,8 @@ class TriggeredSubsystem(DeferredDefaultsLeaf):
             self.declare_output_port(self._output_callback(j), requires_inputs=False)
 
     def _zero_outputs(self, inputs):
-        ys = self._sub.outputs(0.0, None, self._sub.rest0, dict(self._sub.param_defaults), tuple(inputs[: self._n]))
+        ext = tuple(inputs[: self._n])
+        ys = self._sub.outputs(0.0, None, self._sub.initial_rest(ext), dict(self._sub.param_defaults), ext)
         return tuple(jax.tree_util.tree_map(jnp.zeros_like, y) for y in ys)
 
     def _high(self, inputs):
@@ -440,121 +457,27 @@ class TriggeredSubsystem(DeferredDefaultsLeaf):
 
 @block_info(
     category="containers",
-    summary="Runs n copies of a submodel side by side (jax.vmap over a leading axis).",
+    summary="Runs a submodel once whenever its trigger signal crosses zero, and holds its outputs.",
     description=(
-        "Each input marked in `in_axes` (all of them by default) carries a leading axis of length n; copy k "
-        "of the submodel sees slice k. Inputs with in_axes None are shared by every copy. Each copy has its "
-        "own states (stacked along a leading axis of the container's state) and all copies share the "
-        "submodel's parameters. Outputs gain a leading axis of length n. Zero-crossing events of the "
-        "submodel are tracked for every copy."
+        "A TriggeredSubsystem whose trigger edges are always located as zero-crossing events (rising: the "
+        "trigger goes from <= 0 to > 0; falling: the reverse). The submodel must not have continuous states. "
+        "Inputs: the submodel's inputs `in_0...`, then `trigger` (last)."
     ),
     parameters={
         "submodel": _SUBMODEL_DOC,
-        "n": "Number of copies (the length of the leading axis).",
         "n_inputs": _N_INPUTS_DOC,
-        "in_axes": ParamDoc("One entry per input: 0 for inputs sliced along their leading axis, None for "
-                            "inputs shared by all copies. None (default) slices every input.", type="list"),
+        "edge": ParamDoc("Which crossings run the submodel.", choices=("rising", "falling", "either"),
+                         type="str"),
+        "initial_value": "Outputs before the first trigger; a scalar, or one value per output.",
     },
-    inputs=[PortDoc("in_{i}", "Input i of the submodel, stacked along a leading axis of length n.")],
-    outputs=[PortDoc("out_{i}", "Output i of every copy, stacked along a leading axis of length n.")],
-    example="ForEach(lambda u: 2.0 * u, n=3)",
-    example_args={"submodel": _example_double, "n": 3},
+    inputs=[PortDoc("in_{i}", "Input i of the submodel."), PortDoc("trigger", "Its zero crossings run it.")],
+    outputs=[PortDoc("out_{i}", "Output i of the submodel at the last trigger.")],
+    example="ZeroCrossingTriggeredSubsystem(lambda u: 2.0 * u, edge='either')",
+    example_args={"submodel": _example_double},
     mcp=False,
 )
-class ForEach(DeferredDefaultsLeaf):
-    def __init__(self, submodel: Any, n: int, n_inputs: int = 1, in_axes: Sequence[int | None] | None = None,
-                 **kwargs):
-        super().__init__(**kwargs)
-        label = f"{type(self).__name__} '{self.name}'"
-        self._label = label
-        if int(n) != n or n < 1:
-            raise ParameterError(f"{label}: n={n!r} must be a positive integer (the number of copies)")
-        n = int(n)
-        sub = Submodel(label, submodel, n_inputs)
-        m = sub.n_inputs
-        if in_axes is None:
-            axes = (0,) * m
-        else:
-            axes = tuple(None if a is None else int(a) for a in in_axes)
-            if len(axes) != m or any(a not in (None, 0) for a in axes):
-                raise ParameterError(f"{label}: in_axes={in_axes!r} must have {m} entries, each 0 or None")
-        self._sub, self._n, self._axes = sub, n, axes
-        self.declare_static_parameters(n=n, n_inputs=m)
-        for name, value in sub.param_defaults.items():
-            self.declare_dynamic_parameter(name, value)
-        for _ in range(m):
-            self.declare_input_port()
-        stack = lambda a: jnp.broadcast_to(jnp.asarray(a), (n,) + jnp.shape(a))  # noqa: E731
-        if sub.x0 is not None:
-            self.declare_continuous_state(default_value=stack(sub.x0), ode=self._ode)
-        self.declare_discrete_state(default_value={"sub": jax.tree_util.tree_map(stack, sub.rest0),
-                                                   "tick": jnp.asarray(0, jnp.int64)})
-        if sub.has_periodic:
-            self.declare_periodic_update(self._update, period=sub.base_period, offset=0.0)
-        for j in range(sub.n_outputs):
-            self.declare_output_port(self._output_callback(j), requires_inputs=sub.output_feedthrough[j])
-        for k, z in enumerate(sub.zero_crossings):
-            for copy in range(n):
-                self.declare_zero_crossing(self._guard(k, copy), self._reset(k, copy), direction=z.event.direction,
-                                           terminal=z.event.terminal, name=f"sub_{z.label}_{copy}")
-
-    def _check(self, inputs):
-        for value, axis in zip(inputs, self._axes):
-            if value is not None and axis == 0 and (jnp.ndim(value) == 0 or jnp.shape(value)[0] != self._n):
-                raise ShapeError(f"{self._label}: an input sliced by in_axes has shape {jnp.shape(value)}; it "
-                                 f"needs a leading axis of length n={self._n}")
-
-    def _vmap(self, fn, state, inputs):
-        """vmap `fn(xc, rest, ext, *extra)` over the copies."""
-        inputs = tuple(inputs[: len(self._axes)])
-        self._check(inputs)
-        xc = state.continuous_state
-        in_axes = (None if xc is None else 0, 0, tuple(None if v is None else a for v, a in zip(inputs,
-                                                                                                 self._axes)))
-        return jax.vmap(fn, in_axes=in_axes)(xc, state.discrete_state["sub"], inputs)
-
-    def _ode(self, time, state, *inputs, **params):
-        return self._vmap(lambda xc, rest, ext: self._sub.derivative(time, xc, rest, params, ext), state, inputs)
-
-    def _update(self, time, state, *inputs, **params):
-        d = state.discrete_state
-        due = self._sub.due(d["tick"])
-        rest = self._vmap(lambda xc, rest, ext: self._sub.update(time, xc, rest, params, ext, due), state, inputs)
-        return {"sub": rest, "tick": d["tick"] + 1}
-
-    def _output_callback(self, j: int):
-        def output(time, state, *inputs, **params):
-            return self._vmap(lambda xc, rest, ext: self._sub.outputs(time, xc, rest, params, ext, which=[j])[0],
-                              state, inputs)
-
-        return output
-
-    def _guard(self, k: int, copy: int):
-        def guard(time, state, *inputs, **params):
-            g = self._vmap(lambda xc, rest, ext: self._sub.guard(k, time, xc, rest, params, ext), state, inputs)
-            return g[copy]
-
-        return guard
-
-    def _reset(self, k: int, copy: int):
-        def reset(time, state, *inputs, **params):
-            gate = jnp.arange(self._n) == copy
-            new_xc, new_rest = self._vmap_reset(k, time, state, inputs, params, gate)
-            state = state.with_discrete_state({**state.discrete_state, "sub": new_rest})
-            if new_xc is not None:
-                state = state.with_continuous_state(new_xc)
-            return state
-
-        return reset
-
-    def _vmap_reset(self, k, time, state, inputs, params, gate):
-        inputs = tuple(inputs[: len(self._axes)])
-        self._check(inputs)
-        xc = state.continuous_state
-        ext_axes = tuple(None if v is None else a for v, a in zip(inputs, self._axes))
-        in_axes = (None if xc is None else 0, 0, ext_axes, 0)
-        fn = lambda xc, rest, ext, g: self._sub.reset(k, time, xc, rest, params, ext, gate=g)  # noqa: E731
-        return jax.vmap(fn, in_axes=in_axes)(xc, state.discrete_state["sub"], inputs, gate)
-
-
-ReplicatedFunction = ForEach
+class ZeroCrossingTriggeredSubsystem(TriggeredSubsystem):
+    def __init__(self, submodel: Any, n_inputs: int = 1, edge: TriggerEdge | str = TriggerEdge.RISING,
+                 initial_value: Any = 0.0, **kwargs):
+        super().__init__(submodel, n_inputs=n_inputs, edge=edge, sample_period=0.0, initial_value=initial_value,
+                         **kwargs)

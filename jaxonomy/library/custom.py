@@ -34,7 +34,6 @@ import numpy as np
 from ..framework.errors import BuildError, ParameterError, ShapeError
 from ..framework.leaf_system import LeafSystem
 from ..framework.metadata import ParamDoc, PortDoc, block_info
-from ._submodel import DeferredDefaultsLeaf
 
 __all__ = ["CustomJaxBlock", "ode_block", "feedthrough_block"]
 
@@ -101,7 +100,7 @@ def _dtype(spec: Any):
                   "user_statements": "y = 0.9 * y + 0.1 * u"},
     mcp=False,
 )
-class CustomJaxBlock(DeferredDefaultsLeaf):
+class CustomJaxBlock(LeafSystem):
     def __init__(self, dt: float | None = None, init_script: str = "", user_statements: str = "",
                  finalize_script: str = "", accelerate_with_jax: bool = True, time_mode: str = "discrete",
                  inputs: Sequence[str] | None = None, outputs: dict | Sequence[str] | None = None,

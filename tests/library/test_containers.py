@@ -8,7 +8,17 @@ import pytest
 
 import jaxonomy as jx
 from jaxonomy.framework.errors import ParameterError
-from jaxonomy.library import Conditional, Constant, EnabledSubsystem, ForEach, ReplicatedFunction, TriggeredSubsystem
+from jaxonomy.library import (
+    Conditional,
+    Constant,
+    EnabledSubsystem,
+    ForEach,
+    ForLoop,
+    ReplicatedFunction,
+    TriggeredSubsystem,
+    WhileLoop,
+    ZeroCrossingTriggeredSubsystem,
+)
 
 
 class Lag(jx.LeafSystem):
@@ -101,9 +111,9 @@ def test_enabled_subsystem_integrates_only_while_enabled(mode):
     res = jx.simulate(diagram, diagram.create_context(), (0.0, 5.0), options=OPTS,
                       recorded_signals={"y": es.output_ports[0]})
     t, y = res.time, res.outputs["y"]
-    for tq in (1.5, 1.99, 3.5, 3.99):
-        k = np.argmin(np.abs(t - tq))
-        assert y[k] == pytest.approx(lag_reference(t[k]), abs=1e-8)
+    on = ((t > 1.0) & (t < 2.0)) | ((t > 3.0) & (t < 4.0))
+    assert on.sum() > 20
+    np.testing.assert_allclose(y[on], [lag_reference(tk) for tk in t[on]], atol=1e-8)
     final = float(res.context[es.system_id].continuous_state[0])
     assert final == pytest.approx(lag_reference(5.0), abs=1e-8)
     off = (t > 2.01) & (t < 2.99)
@@ -185,6 +195,25 @@ def test_enabled_subsystem_wraps_a_diagram_and_exposes_its_parameters():
         assert x == pytest.approx(1.0 - np.exp(-1.0 / tau), abs=1e-8)
 
 
+def test_submodel_states_sized_from_vector_inputs():
+    # ZeroOrderHold's state takes the shape of its input: here (2,) per copy and (3, 2) for ForEach.
+    builder = jx.DiagramBuilder()
+    clock = builder.add(Signal(lambda t: jnp.array([t, -t]), name="clock"))
+    grid = builder.add(Signal(lambda t: jnp.outer(jnp.arange(1.0, 4.0), jnp.array([t, 2 * t])), name="grid"))
+    en = builder.add(Signal(lambda t: jnp.where(t < 0.5, 1.0, 0.0), name="en"))
+    es = builder.add(EnabledSubsystem(jx.library.ZeroOrderHold(0.1, name="zoh"), mode="hold", name="es"))
+    fe = builder.add(ForEach(jx.library.ZeroOrderHold(0.1, name="zoh"), n=3, name="fe"))
+    builder.connect(clock.output_ports[0], es.input_ports[0])
+    builder.connect(en.output_ports[0], es.input_ports[1])
+    builder.connect(grid.output_ports[0], fe.input_ports[0])
+    diagram = builder.build()
+    res = jx.simulate(diagram, diagram.create_context(), (0.0, 0.75),
+                      recorded_signals={"es": es.output_ports[0], "fe": fe.output_ports[0]})
+    # Samples at 0, 0.1, ..., 0.4 while enabled; the value sampled at 0.4 is held after t = 0.5.
+    np.testing.assert_allclose(res.outputs["es"][-1], [0.4, -0.4], atol=1e-12)
+    np.testing.assert_allclose(res.outputs["fe"][-1], np.outer([1.0, 2.0, 3.0], [0.7, 1.4]), atol=1e-12)
+
+
 def test_conditional_does_not_evaluate_the_false_branch():
     builder = jx.DiagramBuilder()
     s = builder.add(Signal(lambda t: jnp.sin(t), name="s"))
@@ -236,6 +265,22 @@ def test_triggered_subsystem_runs_discrete_submodel_once_per_edge():
     assert int(np.sum(np.diff(res.outputs["y"]) != 0)) == 5
 
 
+def test_zero_crossing_triggered_subsystem_fires_on_both_edges():
+    builder = jx.DiagramBuilder()
+    clock = builder.add(Signal(lambda t: t, name="clock"))
+    trig = builder.add(Signal(lambda t: jnp.sin(2 * jnp.pi * t + 0.3), name="trig"))
+    zc = builder.add(ZeroCrossingTriggeredSubsystem(lambda u: u, edge="either", name="zc"))
+    builder.connect(clock.output_ports[0], zc.input_ports[0])
+    builder.connect(trig.output_ports[0], zc.input_ports[1])
+    diagram = builder.build()
+    res = jx.simulate(diagram, diagram.create_context(), (0.0, 1.2), options=OPTS,
+                      recorded_signals={"y": zc.output_ports[0]})
+    edges = np.array([0.5, 1.0]) - 0.3 / (2 * np.pi)
+    t, y = res.time, res.outputs["y"]
+    np.testing.assert_allclose(y[(t > edges[0] + 1e-6) & (t < edges[1] - 1e-6)], edges[0], atol=1e-9)
+    np.testing.assert_allclose(y[t > edges[1] + 1e-6], edges[1], atol=1e-9)
+
+
 def test_triggered_subsystem_sampled_trigger():
     diagram, ts = trigger_diagram(submodel=lambda u: u, edge="rising", sample_period=0.05, initial_value=-1.0)
     res = jx.simulate(diagram, diagram.create_context(), (0.0, 2.2), recorded_signals={"y": ts.output_ports[0]})
@@ -280,14 +325,35 @@ def test_for_each_slices_and_shares_inputs():
     k = builder.add(Constant(10.0, name="k"))
     fe = builder.add(ForEach(lambda u, k: k * u + 1.0, n=3, n_inputs=2, in_axes=[0, None], name="fe"))
     lags = builder.add(ForEach(Lag(tau=0.5, name="lag"), n=3, name="lags"))
+    accs = builder.add(ForEach(Accumulate(0.1, name="acc"), n=3, name="accs"))
     builder.connect(u.output_ports[0], fe.input_ports[0])
     builder.connect(k.output_ports[0], fe.input_ports[1])
     builder.connect(u.output_ports[0], lags.input_ports[0])
+    builder.connect(u.output_ports[0], accs.input_ports[0])
     diagram = builder.build()
     res = jx.simulate(diagram, diagram.create_context(), (0.0, 1.0), options=OPTS,
-                      recorded_signals={"y": fe.output_ports[0], "x": lags.output_ports[0]})
+                      recorded_signals={"y": fe.output_ports[0], "x": lags.output_ports[0],
+                                        "acc": accs.output_ports[0]})
     np.testing.assert_allclose(res.outputs["y"][-1], [11.0, 21.0, 31.0])
     np.testing.assert_allclose(res.outputs["x"][-1], np.array([1.0, 2.0, 3.0]) * (1 - np.exp(-2.0)), atol=1e-8)
+    # Ticks at 0, 0.1, ..., 0.9 have updated each copy by its own input; the tick at t_end is not run.
+    np.testing.assert_allclose(res.outputs["acc"][-1], 10 * np.array([1.0, 2.0, 3.0]))
+
+
+def test_for_loop_and_while_loop():
+    newton = ForLoop(lambda i, x: 0.5 * (x + 2.0 / x), n_iter=6)
+    newton.input_ports[0].fix_value(1.0)
+    assert float(newton.output_ports[0].eval(newton.create_context())) == pytest.approx(np.sqrt(2.0), abs=1e-15)
+    halve = WhileLoop(lambda x: x / 2.0, lambda x: x > 1.0, n_inputs=1)
+    halve.input_ports[0].fix_value(40.0)
+    assert float(halve.output_ports[0].eval(halve.create_context())) == 0.625
+    capped = WhileLoop(lambda k: k + 1, lambda k: k >= 0, max_iter=7)
+    assert int(capped.output_ports[0].eval(capped.create_context())) == 7
+    pair = WhileLoop(lambda c: (c[0] + 1, c[1] * 2.0), lambda c: c[1] < 100.0, n_inputs=2)
+    pair.input_ports[0].fix_value(0)
+    pair.input_ports[1].fix_value(3.0)
+    k, v = pair.output_ports[0].eval(pair.create_context())
+    assert (int(k), float(v)) == (6, 192.0)
 
 
 def test_container_errors_name_the_block_and_the_fix():
