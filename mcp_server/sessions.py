@@ -81,8 +81,8 @@ class Session:
         entry = self.models.get(model_id)
         if entry is None:
             known = ", ".join(f"{k} ({e.spec.name})" for k, e in self.models.items()) or "none"
-            raise ToolError(f"no model with model_id '{model_id}'; create_model makes one. Models in this session: "
-                            f"{known}")
+            raise ToolError(f"no model with model_id '{model_id}'; create_model makes one (sessions idle for "
+                            f"{self.limits.idle_expiry_s:g} s are cleared). Models in this session: {known}")
         return entry
 
     def delete_model(self, model_id: str) -> ModelEntry:

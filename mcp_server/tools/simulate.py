@@ -69,7 +69,7 @@ def register(server: MCPServer) -> None:
         entry = session.model(model_id)
         spec = entry.spec
         t_end = float(stop_time if stop_time is not None else spec.stop_time)
-        refs = _expand(spec, signals) if signals else None
+        refs = _expand(signals) if signals else None
         outcome = await heavy(ctx, run_simulation, session, spec, t_end, refs, solver)
         record = session.add_run(model_id, outcome.time, outcome.outputs)
         stats = outcome.stats
@@ -117,7 +117,7 @@ def register(server: MCPServer) -> None:
                                  points=len(ts), total_points=int(mask.sum())))
 
 
-def _expand(spec, signals: list[str]) -> list[str]:
+def _expand(signals: list[str]) -> list[str]:
     """'block' alone means every output of the block (resolved later, when the diagram exists)."""
     out = []
     for ref in signals:
