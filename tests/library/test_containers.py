@@ -370,3 +370,26 @@ def test_container_errors_name_the_block_and_the_fix():
         ForEach(lambda a, b: a + b, n=2, n_inputs=2, in_axes=[0])
     with pytest.raises(ParameterError, match="neither a block, a diagram nor a function"):
         ForEach(3.0, n=2)
+
+
+def test_enabled_subsystem_gradient_matches_finite_differences():
+    import jax
+
+    diagram, es = enabled_lag_diagram()
+    opts = jx.SimulatorOptions(enable_autodiff=True, rtol=1e-10, atol=1e-12, max_minor_step_size=0.05)
+
+    def final_state(tau):
+        ctx = diagram.create_context()
+        ctx.parameters["es.lag/tau"] = tau
+        res = jx.simulate(diagram, ctx, (0.0, 3.5), options=opts)
+        return res.context[es.system_id].continuous_state[0]
+
+    grad = float(jax.grad(final_state)(0.5))
+    fd = float((final_state(0.5 + 1e-5) - final_state(0.5 - 1e-5)) / 2e-5)
+    assert grad == pytest.approx(fd, rel=1e-6)
+    # Analytic: x = 1 - (1 - x2) e^{-0.5/tau}, x2 = 1 - e^{-1/tau} (windows (1, 2) and (3, 3.5)).
+    tau = 0.5
+    dx2 = -np.exp(-1 / tau) / tau ** 2
+    x2 = 1 - np.exp(-1 / tau)
+    expected = dx2 * np.exp(-0.5 / tau) - (1 - x2) * np.exp(-0.5 / tau) * 0.5 / tau ** 2
+    assert grad == pytest.approx(expected, rel=1e-6)

@@ -42,3 +42,25 @@ def test_battery_cell_rejects_bad_parameters():
         BatteryCell(initial_SOC=1.5, name="b")
     with pytest.raises(ParameterError, match="Q=0 must be positive"):
         BatteryCell(Q=0)
+
+
+def test_battery_voltage_gradient_matches_finite_differences():
+    import jax
+
+    cell = BatteryCell(initial_SOC=0.9, name="cell")
+    cell.input_ports[0].fix_value(1.5)
+    opts = jx.SimulatorOptions(enable_autodiff=True, rtol=1e-10, atol=1e-12)
+
+    def final_voltage(theta):
+        ctx = cell.create_context()
+        ctx.parameters["R"], ctx.parameters["tau"] = theta[0], theta[1]
+        res = jx.simulate(cell, ctx, (0.0, 60.0), options=opts)
+        return cell.output_ports[0].eval(res.context)
+
+    theta = jax.numpy.array([0.01, 30.0])
+    grad = jax.grad(final_voltage)(theta)
+    for k, h in ((0, 1e-5), (1, 1e-3)):
+        e = np.zeros(2)
+        e[k] = h
+        fd = (final_voltage(theta + e) - final_voltage(theta - e)) / (2 * h)
+        assert float(grad[k]) == pytest.approx(float(fd), rel=1e-5)

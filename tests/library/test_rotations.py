@@ -153,3 +153,23 @@ def test_rotation_errors_are_explicit():
         CoordinateRotationConversion("a_to_b")
     with pytest.raises(ParameterError, match=r"initial_orientation has shape \(2,\)"):
         RigidBody(np.zeros(3), [1.0, 0.0], np.zeros(3), np.zeros(3))
+
+
+def test_coordinate_rotation_gradient_matches_finite_differences():
+    import jax
+
+    block = CoordinateRotation("roll_pitch_yaw", enable_external_rotation_definition=False,
+                               roll_pitch_yaw=[0.3, -0.2, 1.1])
+    block.input_ports[0].fix_value(jnp.array([1.0, 2.0, 3.0]))
+    ctx = block.create_context()
+
+    def first_component(angles):
+        return block.output_ports[0].eval(ctx.with_parameter("roll_pitch_yaw", angles))[0]
+
+    angles = jnp.array([0.3, -0.2, 1.1])
+    grad = jax.grad(first_component)(angles)
+    for k in range(3):
+        e = np.zeros(3)
+        e[k] = 1e-6
+        fd = (first_component(angles + e) - first_component(angles - e)) / 2e-6
+        assert float(grad[k]) == pytest.approx(float(fd), rel=1e-6, abs=1e-9)
