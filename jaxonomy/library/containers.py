@@ -301,7 +301,8 @@ class EnabledSubsystem(_GatedSubsystem):
     description=(
         "Like EnabledSubsystem, but the outputs are computed with `jax.lax.cond`: while the condition is "
         "false the submodel's outputs are not evaluated at all (so a branch that would divide by zero or "
-        "produce NaN there does no harm, also in gradients). States hold while the condition is false. "
+        "produce NaN there does no harm, also in gradients; under jax.vmap lax.cond becomes a select and both "
+        "branches run). States hold while the condition is false. "
         "Inputs: the submodel's inputs `in_0...`, then `condition` (last)."
     ),
     parameters={
