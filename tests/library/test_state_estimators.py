@@ -5,6 +5,7 @@ matrix exponentials; and the nonlinear filters on a pendulum."""
 from __future__ import annotations
 
 import control
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -422,3 +423,40 @@ def test_catalog_documents_every_estimator():
     # The examples with default-free arguments build.
     for name in ("KalmanFilter", "InfiniteHorizonKalmanFilter", "RecursiveLeastSquares", "Luenberger"):
         blocks[name].cls(**blocks[name].example_args)
+
+
+def test_gradients_through_the_filters_match_finite_differences(linear_run):
+    a, y, _, _, _ = linear_run
+    n = 20
+    b = jx.DiagramBuilder()
+    us, ys = b.add(table(a[:n], "u")), b.add(table(y[:n], "y"))
+    kf = b.add(KalmanFilter(DT, A, B, C, D, G, Qw, Rv, np.zeros(3), np.eye(3), name="kf"))
+    rls = b.add(RecursiveLeastSquares(DT, 2, forgetting_factor=0.9, name="rls"))
+    phi = b.add(FeedthroughBlock(lambda u: u[:2], name="phi"))
+    y0 = b.add(FeedthroughBlock(lambda v: v[0], name="y0"))
+    b.connect(us.output_ports[0], kf.input_ports[0])
+    b.connect(ys.output_ports[0], kf.input_ports[1])
+    b.connect(us.output_ports[0], phi.input_ports[0])
+    b.connect(ys.output_ports[0], y0.input_ports[0])
+    b.connect(phi.output_ports[0], rls.input_ports[0])
+    b.connect(y0.output_ports[0], rls.input_ports[1])
+    d = b.build()
+    opts = jx.SimulatorOptions(enable_autodiff=True, max_major_steps=100)
+
+    def loss(theta):
+        ctx = d.create_context()
+        ctx[kf.system_id].parameters["R"] = jnp.diag(theta[:2])
+        ctx[rls.system_id].parameters["forgetting_factor"] = theta[2]
+        res = jx.simulate(d, ctx, (0.0, (n - 0.5) * DT), options=opts)
+        x = res.context[kf.system_id].discrete_state["x_hat"]
+        th = res.context[rls.system_id].discrete_state["theta"]
+        return jnp.sum(x**2) + jnp.sum(th**2)
+
+    theta = jnp.array([0.01, 0.02, 0.9])
+    g = jax.jit(jax.grad(loss))(theta)
+    f = jax.jit(loss)
+    for i in range(3):
+        e = jnp.zeros(3).at[i].set(1e-6)
+        fd = (f(theta + e) - f(theta - e)) / 2e-6
+        assert float(g[i]) == pytest.approx(float(fd), rel=1e-5, abs=1e-8)
+    assert np.all(np.abs(np.asarray(g)) > 1e-4)
