@@ -131,8 +131,9 @@ async def bench_fit() -> tuple[float, int]:
     return fit["loss_final"], fit["simulations"]
 
 
-def finite_difference_fit(target_loss: float) -> int:
-    """Simulations an L-BFGS-B fit with finite-difference gradients needs to reach `target_loss`."""
+def finite_difference_fit(target_loss: float, scheme: str = "2-point") -> int:
+    """Simulations an L-BFGS-B fit with finite-difference gradients (`scheme`, as scipy's `jac`) needs to
+    reach `target_loss`."""
     import jax
     import jax.numpy as jnp
     import scipy.optimize
@@ -166,7 +167,7 @@ def finite_difference_fit(target_loss: float) -> int:
             count["reached"] = count["n"]
         return value
 
-    scipy.optimize.minimize(fun, np.array([1.0, 1.0]), method="L-BFGS-B",
+    scipy.optimize.minimize(fun, np.array([1.0, 1.0]), method="L-BFGS-B", jac=scheme,
                             bounds=[(None, None), (0.01, None)], options={"maxiter": 500})
     return count["reached"] or count["n"]
 
@@ -205,10 +206,11 @@ async def main() -> None:
     await bench_start()
     await bench_build_simulate()
     loss, simulations = await bench_fit()
-    fd = finite_difference_fit(loss)
     row("fit: simulations with exact gradients", simulations, "", "", True)
-    row("fit: simulations with finite differences, same loss", fd, "", "", True)
-    row("fit: finite-difference / exact-gradient simulations", fd / simulations, "x", ">= 5x", fd / simulations >= 5)
+    for scheme in ("2-point", "3-point"):
+        fd = finite_difference_fit(loss, scheme)
+        row(f"fit: simulations, {scheme} finite differences, same loss", fd, "", "", True)
+        row(f"fit: {scheme} FD / exact-gradient simulations", fd / simulations, "x", ">= 5x", fd / simulations >= 5)
     await bench_concurrent()
 
 

@@ -192,7 +192,7 @@ class FitAnswer(_Out):
     loss_initial: float
     loss_final: float
     iterations: int
-    simulations: int = Field(description="Simulations run (each with its exact gradient).")
+    simulations: int = Field(description="Simulations run (each with its exact derivatives).")
     converged: bool
     applied: bool
     method: str

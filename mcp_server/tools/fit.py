@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Annotated, Any
+from typing import Annotated, Any, Literal
 
 import numpy as np
 from mcp.server.mcpserver import Context, MCPServer
@@ -46,17 +46,22 @@ def register(server: MCPServer) -> None:
                         "{'plant.tau': [0.01, null]}.")] = None,
         max_iterations: Annotated[int, Field(description="L-BFGS-B iterations at most.", ge=1)] = 200,
         apply: Annotated[bool, Field(description="Write the fitted values into the model.")] = False,
+        method: Annotated[Literal["auto", "least_squares", "lbfgs"], Field(
+            description="'least_squares': trust-region Gauss-Newton with the exact Jacobian (fewest "
+                        "simulations); 'lbfgs': L-BFGS-B with the exact gradient (reverse mode, for many "
+                        "parameters); 'auto': least_squares up to 8 parameter values, else lbfgs.")] = "auto",
     ) -> Annotated[CallToolResult, FitAnswer]:
-        """Fit parameters so the simulated signals match measured data (mean squared error). Gradients are
-        exact (JAX reverse mode through the simulation, never finite differences); the optimiser is
-        L-BFGS-B. Answers with fitted values, loss_initial, loss_final, iterations, the number of
-        simulations, and a before/after plot. apply=True writes the values into the model."""
+        """Fit parameters so the simulated signals match measured data (mean squared error). Derivatives are
+        exact (JAX through the simulation, never finite differences); the optimiser is trust-region least
+        squares or L-BFGS-B, both with bounds. Answers with fitted values, loss_initial, loss_final,
+        iterations, the number of simulations, and a before/after plot. apply=True writes the values into
+        the model."""
         session = session_of(ctx)
         entry = session.model(model_id)
         spec = entry.spec
         parsed = parse_data(data, session.limits)
         outcome = await heavy(ctx, run_fit, session, spec, list(parameters), parsed, bounds, max_iterations,
-                              what="fit")
+                              method, what="fit")
         applied = False
         if apply:
             async with entry.lock:

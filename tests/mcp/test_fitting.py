@@ -40,24 +40,28 @@ def test_gradients_are_exact_in_both_modes():
         fn = _loss_function(prepared.diagram, prepared.signals, ["plant.K", "plant.tau"], shapes, names, mode,
                             options)
         z = jnp.array([1.3, 0.9])
-        (value, _), grad = fn(z, *args)
+        (value, _, r), derivative = fn(z, *args)
+        grad = np.asarray(derivative) if mode == "reverse" else 2 * np.asarray(derivative).T @ np.asarray(r)
+        assert float(value) == pytest.approx(float(np.sum(np.asarray(r) ** 2)))
         h = 1e-5
         fd = [(float(fn(z + h * e, *args)[0][0]) - float(fn(z - h * e, *args)[0][0])) / (2 * h)
               for e in jnp.eye(2)]
-        np.testing.assert_allclose(np.asarray(grad), fd, rtol=1e-5, atol=1e-9)
-        grads[mode] = np.asarray(grad)
+        np.testing.assert_allclose(grad, fd, rtol=1e-5, atol=1e-9)
+        grads[mode] = grad
     np.testing.assert_allclose(grads["forward"], grads["reverse"], rtol=1e-9)
 
 
-def test_fit_recovers_noise_free_parameters_from_csv():
+@pytest.mark.parametrize("method", ["least_squares", "lbfgs"])
+def test_fit_recovers_noise_free_parameters_from_csv(method):
     session = Session("t", Limits(), time.monotonic)
     t = np.linspace(0.0, 10.0, 101)
     csv = "time,plant.out_0[0]\n" + "\n".join(f"{a:.6f},{b:.9f}" for a, b in zip(t, _truth(t)))
     data = parse_data(csv, session.limits)
-    out = fit_parameters(session, SPEC, ["plant.K", "plant.tau"], data, {"plant.tau": [0.01, None]}, 100)
+    out = fit_parameters(session, SPEC, ["plant.K", "plant.tau"], data, {"plant.tau": [0.01, None]}, 100, method)
     assert out.values["plant.K"] == pytest.approx(2.5, rel=1e-3)
     assert out.values["plant.tau"] == pytest.approx(1.8, rel=2e-3)
     assert out.loss_final < 1e-6 < out.loss_initial and out.converged
+    assert ("least squares" if method == "least_squares" else "L-BFGS-B") in out.method
 
 
 @pytest.mark.parametrize("data, message", [
