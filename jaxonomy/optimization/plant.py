@@ -6,9 +6,12 @@ state and (at most) one input port, through its evaluation plan, so
 `jax.jacfwd` gives exact Jacobians and `jax.jit` compiles them.
 
 ```python
-fns = plant_functions(pendulum)
-fns.f(fns.x0, jnp.zeros(1))          # time derivative at the default state
-jax.jacfwd(fns.f, argnums=1)(x, u)   # B = df/du
+from jaxonomy.library import LTISystem
+from jaxonomy.optimization import plant_functions
+
+fns = plant_functions(LTISystem([[0.0, 1.0], [0.0, 0.0]], [[0.0], [1.0]], [[1.0, 0.0]], [[0.0]]))
+fns.f(fns.x0, jnp.ones(1))                    # x' at the default state: [0, 1]
+jax.jacfwd(fns.f, argnums=1)(fns.x0, jnp.ones(1))  # B = df/du
 ```
 The input reaches the plant as a vector of length `nu`; the plant's
 discrete states and parameters are held at their defaults.

@@ -14,10 +14,15 @@ Gauss-Newton SQP of `jaxonomy.optimization.sqp`, so a call is a pure JAX
 function (jit-able; the NMPC blocks run it inside the simulation).
 
 ```python
-import jaxonomy as jx
-res = jx.optimization.trajopt(pendulum, x0=[0.0, 0.0], N=40, dt=0.1, Q=[1.0, 0.1], R=[0.01],
-                              x_ref=[3.14159, 0.0], lb_u=-3.0, ub_u=3.0)
-res.u[0], res.x[-1], res.converged
+import jax.numpy as jnp
+from jaxonomy.optimization import trajopt
+
+def pendulum(x, u):  # x = [angle, rate], u = [torque]; or pass a block with one input port
+    return jnp.array([x[1], -9.81 * jnp.sin(x[0]) + u[0]])
+
+res = trajopt(pendulum, x0=[0.0, 0.0], N=40, dt=0.1, Q=[1.0, 0.1], QN=[100.0, 10.0], R=[0.01],
+              x_ref=[3.14159, 0.0], lb_u=-4.0, ub_u=4.0, u_init=[0.5])
+res.u[0], res.x[-1], res.converged   # the swing-up's first torque, final state, status
 ```
 """
 

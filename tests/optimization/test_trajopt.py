@@ -77,3 +77,15 @@ def test_errors():
         trajopt(pendulum, [0.0, 0.0], N=5, dt=0.1, Q=1.0, R=1.0, method="shooting", lb_x=[-1.0, -1.0])
     with pytest.raises(ParameterError, match=r"x_ref has shape \(3,\)"):
         trajopt(pendulum, [0.0, 0.0], N=5, dt=0.1, Q=1.0, R=1.0, x_ref=[1.0, 2.0, 3.0])
+
+
+@pytest.mark.parametrize("module", ["qp", "plant", "trajopt"])
+def test_module_docstring_examples_run(module):
+    import importlib
+    import re
+
+    doc = importlib.import_module(f"jaxonomy.optimization.{module}").__doc__
+    blocks = re.findall(r"```python\n(.*?)```", doc, re.S)
+    assert blocks
+    for code in blocks:
+        exec(code, {})
