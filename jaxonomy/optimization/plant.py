@@ -6,6 +6,8 @@ state and (at most) one input port, through its evaluation plan, so
 `jax.jacfwd` gives exact Jacobians and `jax.jit` compiles them.
 
 ```python
+import jax
+import jax.numpy as jnp
 from jaxonomy.library import LTISystem
 from jaxonomy.optimization import plant_functions
 
