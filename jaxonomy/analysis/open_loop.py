@@ -353,7 +353,7 @@ class OpenLoopModel:
         if self.kind == "discrete":
             # Exactly the simulator's update, every periodic entry taken as due.
             due = jnp.asarray([any(e is f for f in self.periodic) for e in self.plan.periodic], dtype=bool)
-            new = self.plan.discrete_update(t, states, self.params, self.ext, due, evaluator=ev)
+            new = self.plan.discrete_update(t, states, self.params, self.ext, due, overrides=ev.overrides)
             return self.x_packing.pack(self._state_parts(new))
         return jnp.zeros((0,), jnp.float64)
 

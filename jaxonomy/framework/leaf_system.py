@@ -45,6 +45,7 @@ class PeriodicUpdate:
     offset: float
     target: Any = "discrete"
     absolute: bool = False
+    feedthrough: tuple | None = None  # inputs a sampled output reads at its tick (None: all)
 
 
 @dataclasses.dataclass
@@ -233,7 +234,8 @@ class LeafSystem(SystemBase):
         period, offset = resolve(period), resolve(offset)
         if period is not None:
             # Sample-and-hold: the callback runs on a periodic event into a cache slot.
-            cache_index = self.declare_cache(callback, period=period, offset=offset, default_value=default_value)
+            cache_index = self.declare_cache(callback, period=period, offset=offset, default_value=default_value,
+                                             requires_inputs=True if requires_inputs is None else requires_inputs)
             port.cache_index = cache_index
             port.callback = lambda time, state, *inputs, **params: state.cache[cache_index]
             port.feedthrough = ()
@@ -317,7 +319,8 @@ class LeafSystem(SystemBase):
         default = default_value if callable(default_value) else _array_default("cache", self, default_value)
         self._caches.append(CacheSpec(default, callback))
         if period is not None:
-            self._periodic.append(PeriodicUpdate(callback, float(resolve(period)), float(resolve(offset)), index))
+            self._periodic.append(PeriodicUpdate(callback, float(resolve(period)), float(resolve(offset)), index,
+                                                 feedthrough=self._feedthrough(requires_inputs, prerequisites_of_calc)))
         self._structure_changed()
         return index
 

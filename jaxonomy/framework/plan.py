@@ -222,30 +222,32 @@ class EvaluationPlan:
             new_states[i] = _select(triggered[z], new, old)
         return tuple(new_states)
 
-    def discrete_update(self, t, states, params, ext, due, evaluator: "Evaluator | None" = None) -> tuple:
-        """New states after the periodic events flagged in `due` (one bool per entry);
-        inputs come from `evaluator` when given (one made at the pre-update point)."""
-        ev = evaluator if evaluator is not None else self.evaluator(t, states, params, ext)
+    def discrete_update(self, t, states, params, ext, due, overrides: dict | None = None) -> tuple:
+        """New states after the periodic events flagged in `due` (one bool per entry).
+
+        A tick has two phases, as in Simulink: first every due sample-and-hold
+        output computes y[k] = g(x[k], u[k]) (in dependency order, so a chain of
+        blocks at one rate sees this tick's values); then every due discrete
+        update computes x[k+1] = f(x[k], u[k]) with those new outputs visible. So
+        a loop through a delay at one rate has exactly one sample of delay.
+        """
+        due_caches = {}
+        for e, entry in enumerate(self.periodic):
+            if entry.update.target != "discrete":
+                due_caches[(entry.leaf, entry.update.target)] = (due[e], entry.update)
+        ev = Evaluator(self, t, states, params, ext, overrides, due_caches=due_caches)
         new_states = list(states)
         for e, entry in enumerate(self.periodic):
             i, up = entry.leaf, entry.update
             old = new_states[i]
-            # Every update reads the pre-update state and inputs (sample-and-hold outputs
-            # sample x[k]); only the discrete state chains between several discrete
-            # updates of one block due at once, so none of them is lost.
-            seen = states[i] if up.target != "discrete" else dataclasses.replace(
-                states[i], discrete_state=old.discrete_state)
-            value = up.callback(t, seen, *ev.inputs(i), **params[i])
             if up.target == "discrete":
-                new = old.with_discrete_state(value)
+                # Only the discrete state chains between several discrete updates of
+                # one block due at once (declaration order), so none is lost.
+                seen = dataclasses.replace(states[i], discrete_state=old.discrete_state)
+                new = old.with_discrete_state(up.callback(t, seen, *ev.inputs(i), **params[i]))
+                new_states[i] = _select(due[e], new, old)
             else:
-                value = jax.tree_util.tree_map(jnp.asarray, value)
-                prev = old.cache[up.target]
-                if prev is not None and jax.tree_util.tree_structure(prev) == jax.tree_util.tree_structure(value):
-                    value = jax.tree_util.tree_map(lambda a, b: jnp.asarray(b, dtype=a.dtype).reshape(a.shape),
-                                                   prev, value)
-                new = old.with_cached_value(up.target, value)
-            new_states[i] = _select(due[e], new, old)
+                new_states[i] = old.with_cached_value(up.target, ev.tick_cache(i, up.target))
         return tuple(new_states)
 
     def outputs(self, t, states, params, ext, ports: Sequence[tuple[int, int]]) -> list:
@@ -277,10 +279,42 @@ def _check_state(leaf: LeafSystem, old, new, what: str) -> None:
 class Evaluator:
     """Evaluates ports at one point, memoising each output (trace-time only)."""
 
-    def __init__(self, plan: EvaluationPlan, t, states, params, ext, overrides: dict | None = None):
+    def __init__(self, plan: EvaluationPlan, t, states, params, ext, overrides: dict | None = None,
+                 due_caches: dict | None = None):
         self.plan, self.t, self.states, self.params, self.ext = plan, t, states, params, ext
         self.overrides = overrides or {}
+        # At a tick: {(leaf, cache): (due flag, callback)}; due sample-and-hold outputs
+        # then read their new value y[k] instead of the stored one.
+        self.due_caches = due_caches or {}
         self.memo: dict[tuple[int, int], Any] = {}
+        self._cache_memo: dict[tuple[int, int], Any] = {}
+        self._in_progress: set = set()
+
+    def tick_cache(self, i: int, c: int):
+        """The value cache `c` of leaf `i` holds after this tick (new if due, else kept)."""
+        key = (i, c)
+        if key in self._cache_memo:
+            return self._cache_memo[key]
+        old = self.states[i].cache[c]
+        if key not in self.due_caches:
+            return old
+        if key in self._in_progress:
+            leaf = self.plan.leaves[i]
+            raise AlgebraicLoopError(
+                f"{_label(leaf)}: its sampled output depends on itself within one tick (a discrete loop "
+                "without delay); put a UnitDelay in the loop"
+            )
+        self._in_progress.add(key)
+        due, update = self.due_caches[key]
+        value = jax.tree_util.tree_map(jnp.asarray, update.callback(self.t, self.states[i],
+                                                                    *self.inputs(i, update.feedthrough),
+                                                                    **self.params[i]))
+        self._in_progress.discard(key)
+        if old is not None and jax.tree_util.tree_structure(old) == jax.tree_util.tree_structure(value):
+            value = jax.tree_util.tree_map(lambda a, b: jnp.asarray(b, dtype=a.dtype).reshape(a.shape), old, value)
+            value = _select(due, value, old)
+        self._cache_memo[key] = value
+        return value
 
     def _source_value(self, i: int, k: int):
         if (i, k) in self.overrides:
@@ -329,6 +363,8 @@ class Evaluator:
         port = leaf.output_ports[p]
         if port.callback is None:
             raise BuildError(f"{_label(leaf)}: output '{port.name}' has no callback; configure_output_port first")
+        if port.cache_index is not None and (i, port.cache_index) in self.due_caches:
+            return self.tick_cache(i, port.cache_index)
         inputs = self.inputs(i, self.plan.feedthrough(i, p))
         return port.callback(self.t, self.states[i], *inputs, **self.params[i])
 

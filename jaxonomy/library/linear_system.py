@@ -378,10 +378,11 @@ class _DiscreteLTIBase(LeafSystem, _LTIShapes):
         x0 = self._initial_state(initialize_states)
         self.declare_input_port()
         self.declare_discrete_state(default_value=jnp.asarray(x0, dtype=jnp.float64))
-        # The output is sampled at each tick and held (as dlsim's y[k]). Updates of one block run in
-        # declaration order, so declaring it before the state update makes it read x[k], not x[k+1].
+        # The output is sampled at each tick and held (as dlsim's y[k] = C x[k] + D u[k]); it reads
+        # the input at the tick only when D has a non-zero entry, so loops through the plant close.
         y0 = self._shape_output(jnp.asarray(C @ x0))
-        self.declare_output_port(self._output, period=dt, offset=0.0, default_value=y0)
+        self.declare_output_port(self._output, period=dt, offset=0.0, default_value=y0,
+                                 requires_inputs=self._has_feedthrough)
         self.declare_periodic_update(self._update, period=dt, offset=0.0)
 
     def _matrices(self, params: dict) -> tuple:
@@ -393,7 +394,10 @@ class _DiscreteLTIBase(LeafSystem, _LTIShapes):
 
     def _output(self, time, state, u, **params):
         _, _, C, D = self._matrices(params)
-        return self._shape_output(C @ state.discrete_state + D @ self._input_vector(u))
+        y = C @ state.discrete_state
+        if self._has_feedthrough:
+            y = y + D @ self._input_vector(u)
+        return self._shape_output(y)
 
 
 @block_info(

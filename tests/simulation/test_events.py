@@ -209,3 +209,76 @@ def test_cascaded_events_fire_in_the_same_instant():
     k = int(np.argmax(res.outputs["m"]))
     assert abs(res.time[k] - 0.5) < 1e-9  # the second flip happens at the first one's instant
     assert res.stats.event_counts == {"first.zc_0": 1, "second.zc_0": 1}
+
+
+class SampledDelay(jx.LeafSystem):
+    """y[k] = x[k] (sampled output), x[k+1] = u[k]: a unit delay written the two-phase way."""
+
+    def __init__(self, dt, x0=0.0, **kwargs):
+        super().__init__(**kwargs)
+        self.declare_input_port()
+        self.declare_discrete_state(default_value=x0)
+        self.declare_output_port(lambda t, s, u: s.discrete_state, period=dt, default_value=x0,
+                                 requires_inputs=False)
+        self.declare_periodic_update(lambda t, s, u: u, period=dt)
+
+
+class PlusOne(jx.LeafSystem):
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self.declare_input_port()
+        self.declare_output_port(lambda t, s, u: u + 1.0, requires_inputs=True)
+
+
+def test_discrete_loop_through_a_delay_has_one_sample_of_delay():
+    builder = jx.DiagramBuilder()
+    delay, inc = builder.add(SampledDelay(1.0, name="delay"), PlusOne(name="inc"))
+    builder.connect(delay.output_ports[0], inc.input_ports[0])
+    builder.connect(inc.output_ports[0], delay.input_ports[0])
+    diagram = builder.build()
+    res = jx.simulate(diagram, diagram.create_context(), (0.0, 5.5), recorded_signals={"y": delay.output_ports[0]})
+    held = [float(res.query(k + 0.5, "y")) for k in range(5)]
+    assert held == [0.0, 1.0, 2.0, 3.0, 4.0]
+
+
+def test_chain_at_one_rate_sees_this_ticks_values():
+    """Clock -> sampled delay -> sampled delay: the second sees the first's new y[k]."""
+
+    class Clock(jx.LeafSystem):
+        def __init__(self, **kwargs):
+            super().__init__(**kwargs)
+            self.declare_output_port(lambda t, s: t, requires_inputs=False)
+
+    class Sampler(jx.LeafSystem):
+        """y[k] = u[k] (sample-and-hold with direct feedthrough at the tick)."""
+
+        def __init__(self, dt, **kwargs):
+            super().__init__(**kwargs)
+            self.declare_input_port()
+            self.declare_output_port(lambda t, s, u: u, period=dt, default_value=-1.0)
+
+    builder = jx.DiagramBuilder()
+    clock = builder.add(Clock(name="clock"))
+    a, b = builder.add(Sampler(0.5, name="a"), Sampler(0.5, name="b"))
+    builder.connect(clock.output_ports[0], a.input_ports[0])
+    builder.connect(a.output_ports[0], b.input_ports[0])
+    diagram = builder.build()
+    res = jx.simulate(diagram, diagram.create_context(), (0.0, 2.2), recorded_signals={"b": b.output_ports[0]})
+    assert [float(res.query(t, "b")) for t in (0.25, 0.75, 1.25, 1.75)] == [0.0, 0.5, 1.0, 1.5]
+
+
+def test_discrete_loop_without_delay_is_reported():
+    builder = jx.DiagramBuilder()
+
+    class Sampler(jx.LeafSystem):
+        def __init__(self, **kwargs):
+            super().__init__(**kwargs)
+            self.declare_input_port()
+            self.declare_output_port(lambda t, s, u: u + 1.0, period=1.0, default_value=0.0)
+
+    a, b = builder.add(Sampler(name="a"), Sampler(name="b"))
+    builder.connect(a.output_ports[0], b.input_ports[0])
+    builder.connect(b.output_ports[0], a.input_ports[0])
+    diagram = builder.build()
+    with pytest.raises(jx.JaxonomyError, match="depends on itself within one tick"):
+        jx.simulate(diagram, diagram.create_context(), (0.0, 2.0))
