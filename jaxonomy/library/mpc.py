@@ -35,7 +35,7 @@ from ..analysis.discretize import discretize_matrices
 from ..framework.errors import ParameterError
 from ..framework.leaf_system import LeafSystem
 from ..framework.metadata import ParamDoc, PortDoc, block_info
-from ..optimization.qp import inequality_rows, solve_qp
+from ..optimization.qp import solve_qp
 
 __all__ = ["LinearDiscreteTimeMPC", "LinearDiscreteTimeMPC_OSQP", "condensed_mpc_qp"]
 
