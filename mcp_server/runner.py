@@ -263,6 +263,9 @@ def run_simulation(session, spec: ModelSpec, stop_time: float, signals: list[str
     check_stop_time(stop_time, limits)
     start = time.perf_counter()
     prepared = prepare(session, spec, signals)
+    if not prepared.signals:
+        raise ToolError("the model has no block outputs to record; add a block with an output (a source, an "
+                        "integrator, ...)")
     options = simulator_options(spec, limits, solver, stop_time=stop_time)
     programs = len(prepared.diagram._plan_cache)  # compiled programs live there, one entry each
     try:

@@ -79,6 +79,13 @@ def parse_spec(spec: dict | str, max_bytes: int) -> ModelSpec:
         raise ToolError(f"the spec is not valid: {first_validation_error(exc)}") from None
 
 
+def _check_size(parameters: dict, max_bytes: int) -> None:
+    size = len(json.dumps(parameters, default=str))
+    if size > max_bytes:
+        raise ToolError(f"the parameters are {size} bytes; the limit is {max_bytes}. Use smaller arrays, or a "
+                        "lookup table with fewer points")
+
+
 def _summary(model_id: str, spec: ModelSpec) -> ModelSummary:
     blocks = []
     for b in spec.blocks:
@@ -190,6 +197,7 @@ def register(server: MCPServer) -> None:
         """Add a library block; returns its input and output port names for connect."""
         session = session_of(ctx)
         entry = session.model(model_id)
+        _check_size(parameters or {}, session.limits.max_spec_bytes)
         async with entry.lock:
             new, built = await light(edit.add_block, entry.spec, block_type, name, parameters or {},
                                      session.limits.max_blocks_per_model)
@@ -220,7 +228,9 @@ def register(server: MCPServer) -> None:
         ctx: Context,
     ) -> Annotated[CallToolResult, ParametersSet]:
         """Change parameters of one block; the other parameters keep their values."""
-        entry = session_of(ctx).model(model_id)
+        session = session_of(ctx)
+        entry = session.model(model_id)
+        _check_size(parameters, session.limits.max_spec_bytes)
         async with entry.lock:
             new, _ = await light(edit.set_parameters, entry.spec, block, parameters)
             entry.replace(new)

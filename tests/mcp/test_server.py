@@ -172,6 +172,8 @@ def test_malformed_oversized_and_hostile_requests_get_clear_errors_and_the_serve
             "missing argument": await call(client, "add_block", model_id=mid, name="x"),
             "negative time": await call(client, "simulate", model_id=mid, stop_time=-1.0),
             "oversized spec": await call(client, "import_model", spec={"name": "big", "description": "x" * 5000}),
+            "oversized parameters": await call(client, "add_block", model_id=mid, block_type="Constant",
+                                               name="c", parameters={"value": [0.5] * 1000}),
             "stop time": await call(client, "simulate", model_id=mid, stop_time=1e6),
             "points": await call(client, "get_signal", run_id="r1", signal="plant.out_0", max_points=500),
             "sweep size": await call(client, "sweep", model_id=mid, parameter="pid.kp", values=[1, 2, 3, 4],
@@ -190,7 +192,8 @@ def test_malformed_oversized_and_hostile_requests_get_clear_errors_and_the_serve
     out, alive = run(main, limits=limits)
     expected = {
         "wrong type": "stop_time", "missing argument": "block_type", "negative time": "greater than 0",
-        "oversized spec": "the limit is 2000", "stop time": "above the server's limit of 100",
+        "oversized spec": "the limit is 2000", "oversized parameters": "bytes; the limit is 2000",
+        "stop time": "above the server's limit of 100",
         "points": "above the limit of 50", "sweep size": "the limit is 3", "import": "is not allowed",
         "attribute": "attribute access ('.__class__') is not allowed", "exponent": "is too large",
         "unknown tool": "rm_rf",
