@@ -18,7 +18,7 @@ import io
 import math
 import re
 import time
-from typing import Any
+from typing import Any, Callable
 
 import jax
 import jax.numpy as jnp
@@ -113,12 +113,14 @@ METHODS = ("auto", "least_squares", "lbfgs")
 
 
 def fit_parameters(session, spec: ModelSpec, paths: list[str], data: FitData,
-                   bounds: dict[str, list] | None, max_iterations: int, method: str = "auto") -> FitOutcome:
+                   bounds: dict[str, list] | None, max_iterations: int, method: str = "auto",
+                   on_evaluation: Callable[[int, float], None] | None = None) -> FitOutcome:
     """Fit dynamic parameters `paths` of `spec` to `data` (runs in a worker thread).
 
     `method`: "least_squares" (trust-region Gauss-Newton on the residuals with their exact forward-mode
     Jacobian: the fewest simulations), "lbfgs" (L-BFGS-B on the loss with its exact gradient, reverse mode
     for many parameters), or "auto" (least_squares for up to 8 parameter values, else lbfgs).
+    `on_evaluation(simulations, best_loss)` is called after each simulation (progress reports).
     """
     import scipy.optimize
 
@@ -171,7 +173,7 @@ def fit_parameters(session, spec: ModelSpec, paths: list[str], data: FitData,
         evaluate = _loss_function(diagram, prepared.signals, paths, shapes, signal_names, mode, options)
         prepared.functions[key] = evaluate
     tracker = _Tracker(evaluate, (jnp.asarray(scale), context, jnp.asarray(stop), t_data, measured),
-                       deadline=start + limits.max_wall_time_s * 0.8)
+                       deadline=start + limits.max_wall_time_s * 0.8, on_evaluation=on_evaluation)
     z0 = np.clip(theta0 / scale, lower, upper)
     converged = False
     try:
@@ -207,8 +209,9 @@ class _Tracker:
     """Evaluates (loss, predictions, residuals) and the derivative once per point, counting simulations
     and keeping the best point; a failed simulation away from the start counts as a very large loss."""
 
-    def __init__(self, evaluate, args: tuple, deadline: float):
-        self.evaluate, self.args, self.deadline = evaluate, args, deadline
+    def __init__(self, evaluate, args: tuple, deadline: float,
+                 on_evaluation: Callable[[int, float], None] | None = None):
+        self.evaluate, self.args, self.deadline, self.on_evaluation = evaluate, args, deadline, on_evaluation
         self.count, self.best, self.best_z = 0, math.inf, None
         self.first = self.first_preds = self.best_preds = None
         self._last: tuple | None = None
@@ -236,6 +239,8 @@ class _Tracker:
             if out[0] < self.best:
                 self.best, self.best_z, self.best_preds = out[0], z.copy(), out[1]
         self._last = (z.copy(), out)
+        if self.on_evaluation is not None:
+            self.on_evaluation(self.count, self.best)
         return out
 
     def value_and_grad(self, z):

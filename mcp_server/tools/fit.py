@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import Annotated, Any, Literal
 
-import numpy as np
+import anyio
 from mcp.server.mcpserver import Context, MCPServer
 from mcp.types import CallToolResult
 from pydantic import Field
@@ -60,8 +60,16 @@ def register(server: MCPServer) -> None:
         entry = session.model(model_id)
         spec = entry.spec
         parsed = parse_data(data, session.limits)
+
+        def progress(simulations: int, best: float) -> None:  # called in the worker thread
+            try:
+                anyio.from_thread.run(ctx.report_progress, simulations, None, f"{simulations} simulations, "
+                                      f"best loss {best:.4g}")
+            except Exception:  # noqa: BLE001 - progress is best effort (the call may be gone)
+                pass
+
         outcome = await heavy(ctx, run_fit, session, spec, list(parameters), parsed, bounds, max_iterations,
-                              method, what="fit")
+                              method, progress, what="fit")
         applied = False
         if apply:
             async with entry.lock:

@@ -345,3 +345,28 @@ def test_python_m_mcp_server_help():
     proc = subprocess.run([sys.executable, "-m", "mcp_server", "--help"], capture_output=True, text=True,
                           cwd=str(ROOT), timeout=60)
     assert proc.returncode == 0 and "--transport" in proc.stdout and "streamable-http" in proc.stdout
+
+
+def test_fit_reports_progress_to_a_client_that_asks():
+    t = np.linspace(0.0, 10.0, 200)
+    y = np.where(t > 0.5, 2.0 * (1 - np.exp(-(t - 0.5) / 1.5)), 0.0)
+    seen = []
+
+    async def progress(value, total, message):
+        seen.append((value, message))
+
+    async def main(client):
+        mid = (await call(client, "create_model", name="first_order")).structured_content["model_id"]
+        await call(client, "add_block", model_id=mid, block_type="Step", name="u", parameters={"step_time": 0.5})
+        await call(client, "add_block", model_id=mid, block_type="ExpressionODE", name="plant", parameters={
+            "states": ["y"], "equations": ["(K*u - y)/tau"], "inputs": ["u"], "parameters": {"K": 1.0, "tau": 1.0}})
+        await call(client, "connect", model_id=mid, source="u.0", target="plant.u")
+        return await client.call_tool("fit_parameters", {
+            "model_id": mid, "parameters": ["plant.K", "plant.tau"],
+            "data": {"time": t.tolist(), "plant.out_0[0]": y.tolist()}}, progress_callback=progress)
+
+    result = run(main)
+    assert not result.is_error
+    fit = result.structured_content
+    assert fit["parameters"]["plant.K"] == pytest.approx(2.0, rel=1e-3)
+    assert len(seen) == fit["simulations"] and "best loss" in seen[-1][1]
