@@ -455,41 +455,53 @@ def resolve_deferred_defaults(root: SystemBase, context, external_inputs: Sequen
     pending = _pending(plan, states)
     if not pending:
         return context
+    ext = plan.fixed_external_inputs() if external_inputs is None else tuple(
+        None if v is None else jnp.zeros(jnp.shape(v), jnp.result_type(v)) for v in external_inputs)
+
+    def item(key, trial_states, trial_params):
+        i, what = key
+        leaf = plan.leaves[i]
+        ev = plan.evaluator(t, trial_states, trial_params, ext)
+        if what == "discrete":
+            return leaf._discrete_default(*ev.inputs(i))
+        spec = leaf._caches[int(what[5:])]
+        if callable(spec.default):
+            return spec.default(*ev.inputs(i))
+        return spec.callback(t, trial_states[i], *ev.inputs(i), **trial_params[i])
+
+    def same(a, b) -> bool:
+        return jax.tree_util.tree_structure(a) == jax.tree_util.tree_structure(b) and all(
+            x.shape == y.shape and x.dtype == y.dtype
+            for x, y in zip(jax.tree_util.tree_leaves(a), jax.tree_util.tree_leaves(b)))
+
+    # Each item separately, a few passes: an item whose upstream deferred state is
+    # still a placeholder may fail to evaluate; it is retried once that one is known.
     resolved: dict = {}
-    for _ in range(4):
+    errors: dict = {}
+    for _ in range(len(pending) + 2):
         trial = _with_placeholders(plan, states, resolved)
-
-        def shapes(trial_states, trial_params):
-            ext = plan.fixed_external_inputs() if external_inputs is None else tuple(
-                None if v is None else jnp.zeros(jnp.shape(v), jnp.result_type(v)) for v in external_inputs)
-            ev = plan.evaluator(t, trial_states, trial_params, ext)
-            out = {}
-            for i, what in pending:
-                leaf = plan.leaves[i]
-                if what == "discrete":
-                    out[(i, what)] = leaf._discrete_default(*ev.inputs(i))
-                else:
-                    spec = leaf._caches[int(what[5:])]
-                    fn = spec.default if callable(spec.default) else spec.callback
-                    out[(i, what)] = fn(*ev.inputs(i)) if callable(spec.default) else fn(
-                        t, trial_states[i], *ev.inputs(i), **trial_params[i])
-            return out
-
-        shaped = jax.eval_shape(shapes, trial, params)
-        new = {k: jax.tree_util.tree_map(lambda s: jnp.zeros(s.shape, s.dtype), v) for k, v in shaped.items()}
-        stable = resolved and all(
-            jax.tree_util.tree_structure(new[k]) == jax.tree_util.tree_structure(resolved[k])
-            and all(a.shape == b.shape and a.dtype == b.dtype for a, b in
-                    zip(jax.tree_util.tree_leaves(new[k]), jax.tree_util.tree_leaves(resolved[k])))
-            for k in new)
-        resolved = new
+        new = {}
+        for key in pending:
+            try:
+                shaped = jax.eval_shape(lambda st, pr: item(key, st, pr), trial, params)
+            except InputNotConnectedError:
+                raise
+            except Exception as exc:  # noqa: BLE001 - retried next pass, reported if it persists
+                errors[key] = exc
+                continue
+            errors.pop(key, None)
+            new[key] = jax.tree_util.tree_map(lambda sd: jnp.zeros(sd.shape, sd.dtype), shaped)
+        stable = len(new) == len(pending) and all(k in resolved and same(new[k], resolved[k]) for k in new)
+        resolved.update(new)
         if stable:
             break
+    if errors:
+        key, exc = next(iter(errors.items()))
+        raise BuildError(f"{_label(plan.leaves[key[0]])}: cannot size its state from its inputs: {exc}") from exc
     # Shapes are settled: one concrete pass gives the values the defaults return.
     trial = _with_placeholders(plan, states, resolved)
-    values = shapes(trial, params)
-    resolved = {k: jax.tree_util.tree_map(lambda v, r: jnp.asarray(v, r.dtype).reshape(r.shape), values[k],
-                                          resolved[k]) for k in resolved}
+    resolved = {k: jax.tree_util.tree_map(lambda v, r: jnp.asarray(v, r.dtype).reshape(r.shape),
+                                          item(k, trial, params), resolved[k]) for k in resolved}
     states = _with_placeholders(plan, states, resolved)
     return context_from_arrays(plan, context, t, states, params)
 

@@ -362,7 +362,17 @@ class HybridLoop:
         if self.differentiable_events:
             theta = self._implicit_theta(theta, h, dense, t_a, rest, params, ext, trig)
         t_event = t_a + theta * h
-        x_event = interp(dense, theta)
+        # The state at the event: a fresh step from t_a of length theta*h rather than the
+        # interpolant, whose later stages may have seen the dynamics after the event (a
+        # hold switching, an input jumping) and would be off by O(h * jump).
+        restep = self.solver.attempt(self.rhs(params, ext, rest), t_a, x_a, theta * h, c.aux, self.tol)
+        x_interp = interp(dense, theta)
+        # Keep it only where it confirms the crossing: a guard on the state itself may sit
+        # a hair before zero on the re-stepped solution and would fire twice.
+        w_restep = self.guards(t_event, restep.x1, rest, params, ext)
+        confirms = jnp.all(_triggered(self.codes, w0, jax.lax.stop_gradient(w_restep)) == trig)
+        good = ~restep.failed & jnp.all(jnp.isfinite(restep.x1)) & confirms
+        x_event = jnp.where(good, restep.x1, x_interp)
         return self._apply_events(c, t_event, x_event, trig, params, ext, x_a)
 
     def _implicit_theta(self, theta, h, dense, t_a, rest, params, ext, trig):
@@ -400,12 +410,17 @@ class HybridLoop:
         states = self.plan.apply_resets(t_event, states, params, ext, trig)
         # Cascades: a reset can make another block's guard jump across zero (a relay
         # switching a comparator downstream). Each event fires at most once per instant.
-        for _ in range(min(len(self.codes) - 1, 3)):
-            xc, rest = self.split(states)
-            w_now = self.guards(t_event, xc, rest, params, ext)
-            more = _triggered(self.codes, w_prev, w_now) & self.plan.guards_active(states) & ~trig
-            states = self.plan.apply_resets(t_event, states, params, ext, more)
-            trig, w_prev = trig | more, w_now
+        rounds = min(len(self.codes) - 1, 3)
+        if rounds > 0:
+            def cascade(_, carry):
+                states, trig, w_prev = carry
+                xc, rest = self.split(states)
+                w_now = self.guards(t_event, xc, rest, params, ext)
+                more = _triggered(self.codes, w_prev, w_now) & self.plan.guards_active(states) & ~trig
+                return self.plan.apply_resets(t_event, states, params, ext, more), trig | more, w_now
+
+            # A loop, not an unrolled sequence: the reset code is traced once (compile time).
+            states, trig, _ = jax.lax.fori_loop(0, rounds, cascade, (states, trig, w_prev))
         xc, rest = self.split(states)
         w_after = self._guards_leaving(t_event, xc, rest, params, ext)
         row_after = self.record_values(t_event, xc, rest, params, ext)

@@ -168,11 +168,22 @@ def _conv(a, dtype=None):
 
 
 def _param_dtypes(plan) -> tuple:
+    """Per leaf, per parameter: the dtype (array parameters) or a pytree of dtypes."""
     cached = getattr(plan, "_param_dtypes", None)
     if cached is None:
-        cached = tuple({k: np.asarray(v).dtype for k, v in leaf.default_parameters().items()} for leaf in plan.leaves)
+        cached = tuple({k: jax.tree_util.tree_map(lambda a: np.asarray(a).dtype, v)
+                        for k, v in leaf.default_parameters().items()} for leaf in plan.leaves)
         plan._param_dtypes = cached
     return cached
+
+
+def _conv_param(value, dtypes):
+    if isinstance(dtypes, np.dtype) or dtypes is None:
+        return _conv(value, dtypes)
+    try:  # a structured parameter (NamedTuple, dict): convert leaf by leaf
+        return jax.tree_util.tree_map(_conv, value, dtypes)
+    except ValueError:
+        return jax.tree_util.tree_map(_conv, value)
 
 
 def prepare_inputs(system, context, t_span):
@@ -190,7 +201,7 @@ def prepare_inputs(system, context, t_span):
     plan = get_plan(system)
     _, states, params = context_arrays(plan, context)
     dtypes = _param_dtypes(plan)
-    params = tuple({k: _conv(v, dtypes[i].get(k)) for k, v in p.items()} for i, p in enumerate(params))
+    params = tuple({k: _conv_param(v, dtypes[i].get(k)) for k, v in p.items()} for i, p in enumerate(params))
     states = jax.tree_util.tree_map(_conv, states)
     t0, tf = (_conv(t, np.float64) for t in t_span)
     ext = tuple(None if v is None else _conv(v) for v in plan.fixed_external_inputs())
