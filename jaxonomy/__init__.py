@@ -47,6 +47,7 @@ __all__ = [
     "LinearizedSystem",
     "discretize",
     "findop",
+    "trajopt",
     "BatchSimulationResults",
     "library",
     "__version__",
@@ -61,6 +62,7 @@ _LAZY_ATTRIBUTES = {
     "LinearizedSystem": ("jaxonomy.analysis.linearize", "LinearizedSystem"),
     "discretize": ("jaxonomy.analysis", "discretize"),
     "findop": ("jaxonomy.analysis", "findop"),
+    "trajopt": ("jaxonomy.optimization.trajopt", "trajopt"),
 }
 
 
