@@ -31,6 +31,7 @@ _MODULES = (
     "state_estimators",
     "mpc",
     "nmpc",
+    "plants",
 )
 
 __all__: list[str] = []

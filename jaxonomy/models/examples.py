@@ -1,8 +1,7 @@
-"""Example systems: classic ODE models as blocks with dynamic parameters.
+"""Example systems: classic ODE models with dynamic parameters.
 
-Every model is a `LeafSystem` whose parameters are dynamic (change them in a
-context without recompiling, differentiate, batch) and whose output is its
-state unless said otherwise.
+They are library blocks (category "plants", `jaxonomy.library.plants`), listed
+in the block catalog; this module keeps the `jaxonomy.models` names.
 
 ```python
 import jaxonomy as jx
@@ -15,13 +14,18 @@ res = jx.simulate(vdp, vdp.create_context(), (0.0, 10.0), recorded_signals={"x":
 
 from __future__ import annotations
 
-from typing import Any
-
-import jax.numpy as jnp
-import numpy as np
-
-from ..framework.errors import ParameterError
-from ..framework.leaf_system import LeafSystem
+from ..library.plants import (
+    Acrobot,
+    ArenstorfOrbit,
+    BouncingBall,
+    CartPole,
+    FitzHughNagumo,
+    Lorenz,
+    LotkaVolterra,
+    Pendulum,
+    PlanarQuadrotor,
+    VanDerPol,
+)
 
 __all__ = [
     "Pendulum",
@@ -35,269 +39,3 @@ __all__ = [
     "Acrobot",
     "ArenstorfOrbit",
 ]
-
-
-def _initial(label: str, value: Any, n: int) -> np.ndarray:
-    arr = np.asarray(value, dtype=float)
-    if arr.shape != (n,):
-        raise ParameterError(f"{label}: x0 must have {n} entries, got shape {arr.shape}")
-    return arr
-
-
-class _Model(LeafSystem):
-    """A model with state x, ODE `rhs(t, x, u, **params)` and the state as output."""
-
-    state_size = 0
-
-    def _setup(self, x0: Any, params: dict, input_port: bool) -> None:
-        for name, value in params.items():
-            self.declare_dynamic_parameter(name, value)
-        self._has_input = bool(input_port)
-        if input_port:
-            self.declare_input_port("u")
-        x0 = _initial(f"{type(self).__name__} '{self.name}'", x0, self.state_size)
-        self.declare_continuous_state(default_value=x0, ode=self._ode, requires_inputs=self._has_input)
-
-    def _ode(self, time, state, *inputs, **params):
-        u = inputs[0] if self._has_input else None
-        return self.rhs(time, state.continuous_state, u, **params)
-
-    def rhs(self, time, x, u, **params):  # pragma: no cover - overridden
-        raise NotImplementedError
-
-
-class Pendulum(_Model):
-    """Damped pendulum, state `[theta, omega]`, theta = 0 hanging down.
-
-    `m L^2 theta'' = -m g L sin(theta) - d theta' + u`, u a torque (input
-    `u` when `input_port=True`). Output: the state, or theta alone with
-    `full_state_output=False`.
-    """
-
-    state_size = 2
-
-    def __init__(self, x0=(1.0, 0.0), m: float = 1.0, L: float = 1.0, d: float = 0.0, g: float = 9.81,
-                 input_port: bool = False, full_state_output: bool = True, **kwargs):
-        super().__init__(**kwargs)
-        self._setup(x0, dict(m=m, L=L, d=d, g=g), input_port)
-        if full_state_output:
-            self.declare_continuous_state_output(name="x")
-        else:
-            self.declare_output_port(lambda t, s, *u, **p: s.continuous_state[0], name="theta",
-                                     requires_inputs=False)
-
-    def rhs(self, time, x, u, m, L, d, g):
-        theta, omega = x[0], x[1]
-        torque = 0.0 if u is None else jnp.reshape(u, ())
-        return jnp.stack([omega, (-m * g * L * jnp.sin(theta) - d * omega + torque) / (m * L ** 2)])
-
-
-class VanDerPol(_Model):
-    """Van der Pol oscillator: `x' = y`, `y' = mu (1 - x^2) y - x + u`."""
-
-    state_size = 2
-
-    def __init__(self, mu: float = 1.0, x0=(0.0, 2.0), input_port: bool = False, **kwargs):
-        super().__init__(**kwargs)
-        self._setup(x0, dict(mu=mu), input_port)
-        self.declare_continuous_state_output(name="x")
-
-    def rhs(self, time, x, u, mu):
-        forcing = 0.0 if u is None else jnp.reshape(u, ())
-        return jnp.stack([x[1], mu * (1 - x[0] ** 2) * x[1] - x[0] + forcing])
-
-
-class BouncingBall(_Model):
-    """A ball `[height, velocity]` falling under gravity g, bouncing with restitution e.
-
-    Between bounces `h' = v`, `v' = -g`; when h crosses zero downwards the
-    velocity becomes `-e v` (an event located by bisection). With e < 1 the
-    bounces accumulate (Zeno) at a finite time: end the run before it.
-    """
-
-    state_size = 2
-
-    def __init__(self, g: float = 9.81, e: float = 0.8, x0=(5.0, 0.0), **kwargs):
-        super().__init__(**kwargs)
-        self._setup(x0, dict(g=g, e=e), False)
-        self.declare_continuous_state_output(name="state")
-        self.declare_zero_crossing(self._height, self._bounce, direction="positive_then_non_positive",
-                                   name="bounce")
-
-    def rhs(self, time, x, u, g, e):
-        return jnp.stack([x[1], -g * jnp.ones_like(x[0])])
-
-    def _height(self, time, state, **params):
-        return state.continuous_state[0]
-
-    def _bounce(self, time, state, **params):
-        v = state.continuous_state[1]
-        return state.with_continuous_state(jnp.stack([jnp.zeros_like(v), -params["e"] * v]))
-
-
-class LotkaVolterra(_Model):
-    """Predator-prey: `x' = alpha x - beta x y`, `y' = delta x y - gamma y` (x prey, y predators)."""
-
-    state_size = 2
-
-    def __init__(self, alpha: float = 1.1, beta: float = 0.4, delta: float = 0.1, gamma: float = 0.4,
-                 x0=(10.0, 10.0), **kwargs):
-        super().__init__(**kwargs)
-        self._setup(x0, dict(alpha=alpha, beta=beta, delta=delta, gamma=gamma), False)
-        self.declare_continuous_state_output(name="x")
-
-    def rhs(self, time, x, u, alpha, beta, delta, gamma):
-        prey, pred = x[0], x[1]
-        return jnp.stack([alpha * prey - beta * prey * pred, delta * prey * pred - gamma * pred])
-
-
-class FitzHughNagumo(_Model):
-    """FitzHugh-Nagumo neuron: `v' = v - v^3/3 - w + I`, `w' = (v + a - b w) / tau`.
-
-    I is `I_ext`, plus the input `u` when `input_port=True`.
-    """
-
-    state_size = 2
-
-    def __init__(self, a: float = 0.7, b: float = 0.8, tau: float = 12.5, I_ext: float = 0.5, x0=(-1.0, 1.0),
-                 input_port: bool = False, **kwargs):
-        super().__init__(**kwargs)
-        self._setup(x0, dict(a=a, b=b, tau=tau, I_ext=I_ext), input_port)
-        self.declare_continuous_state_output(name="x")
-
-    def rhs(self, time, x, u, a, b, tau, I_ext):
-        v, w = x[0], x[1]
-        current = I_ext + (0.0 if u is None else jnp.reshape(u, ()))
-        return jnp.stack([v - v ** 3 / 3 - w + current, (v + a - b * w) / tau])
-
-
-class Lorenz(_Model):
-    """Lorenz system: `x' = sigma (y - x)`, `y' = x (rho - z) - y`, `z' = x y - beta z`."""
-
-    state_size = 3
-
-    def __init__(self, sigma: float = 10.0, rho: float = 28.0, beta: float = 8.0 / 3.0, x0=(1.0, 1.0, 1.0),
-                 **kwargs):
-        super().__init__(**kwargs)
-        self._setup(x0, dict(sigma=sigma, rho=rho, beta=beta), False)
-        self.declare_continuous_state_output(name="x")
-
-    def rhs(self, time, x, u, sigma, rho, beta):
-        return jnp.stack([sigma * (x[1] - x[0]), x[0] * (rho - x[2]) - x[1], x[0] * x[1] - beta * x[2]])
-
-
-class CartPole(_Model):
-    """Cart with an inverted pendulum: state `[x, theta, x', theta']`, input the force on the cart.
-
-    Convention: theta = 0 is the pole **upright**, positive theta tilts the
-    pole towards +x; x is the cart position. The pole is a point mass `m_p`
-    at distance `L` from the pivot on a massless rod; the cart has mass `m_c`;
-    no friction. With `D = m_c + m_p sin^2(theta)`:
-
-    - `x''     = (F + m_p sin(theta) (L theta'^2 - g cos(theta))) / D`
-    - `theta'' = ((m_c + m_p) g sin(theta) - F cos(theta) - m_p L theta'^2 sin(theta) cos(theta)) / (L D)`
-    """
-
-    state_size = 4
-
-    def __init__(self, m_c: float = 1.0, m_p: float = 0.1, L: float = 0.5, g: float = 9.81,
-                 x0=(0.0, 0.0, 0.0, 0.0), **kwargs):
-        super().__init__(**kwargs)
-        self._setup(x0, dict(m_c=m_c, m_p=m_p, L=L, g=g), True)
-        self.declare_continuous_state_output(name="x")
-
-    def rhs(self, time, x, u, m_c, m_p, L, g):
-        th, xd, thd = x[1], x[2], x[3]
-        F = jnp.reshape(u, ())
-        s, c = jnp.sin(th), jnp.cos(th)
-        D = m_c + m_p * s ** 2
-        xdd = (F + m_p * s * (L * thd ** 2 - g * c)) / D
-        thdd = ((m_c + m_p) * g * s - F * c - m_p * L * thd ** 2 * s * c) / (L * D)
-        return jnp.stack([xd, thd, xdd, thdd])
-
-
-class PlanarQuadrotor(_Model):
-    """Quadrotor in the vertical plane: state `[x, y, theta, x', y', theta']`, input thrusts `[u1, u2]`.
-
-    y points up, theta is the roll angle (counter-clockwise), rotor 1 sits at
-    +r along the body axis and rotor 2 at -r:
-    `m x'' = -(u1 + u2) sin(theta)`, `m y'' = (u1 + u2) cos(theta) - m g`,
-    `I theta'' = r (u1 - u2)`. Hover: `u1 = u2 = m g / 2`.
-    """
-
-    state_size = 6
-
-    def __init__(self, m: float = 0.486, I_B: float = 0.00383, r: float = 0.25, g: float = 9.81,
-                 x0=(0.0, 0.0, 0.0, 0.0, 0.0, 0.0), **kwargs):
-        super().__init__(**kwargs)
-        self._setup(x0, dict(m=m, I_B=I_B, r=r, g=g), True)
-        self.declare_continuous_state_output(name="x")
-
-    def rhs(self, time, x, u, m, I_B, r, g):
-        th = x[2]
-        u = jnp.reshape(u, (2,))
-        thrust = u[0] + u[1]
-        return jnp.stack([x[3], x[4], x[5], -thrust * jnp.sin(th) / m, thrust * jnp.cos(th) / m - g,
-                          r * (u[0] - u[1]) / I_B])
-
-
-class Acrobot(_Model):
-    """Two-link arm actuated at the elbow: state `[q1, q2, q1', q2']`, input the elbow torque.
-
-    q1 is the shoulder angle from hanging straight down, q2 the elbow angle
-    relative to the first link (Spong's convention). `lc*` are the distances
-    of the links' centres of mass from their joints, `I*` the links' inertias
-    about their centres of mass, `b*` viscous joint damping.
-    `M(q) q'' + C(q, q') q' = tau_g(q) + [0, u] - b q'`.
-    """
-
-    state_size = 4
-
-    def __init__(self, m1: float = 1.0, m2: float = 1.0, l1: float = 1.0, lc1: float = 0.5, lc2: float = 1.0,
-                 I1: float = 0.083, I2: float = 0.33, b1: float = 0.0, b2: float = 0.0, g: float = 9.81,
-                 x0=(0.0, 0.0, 0.0, 0.0), **kwargs):
-        super().__init__(**kwargs)
-        self._setup(x0, dict(m1=m1, m2=m2, l1=l1, lc1=lc1, lc2=lc2, I1=I1, I2=I2, b1=b1, b2=b2, g=g), True)
-        self.declare_continuous_state_output(name="x")
-
-    def rhs(self, time, x, u, m1, m2, l1, lc1, lc2, I1, I2, b1, b2, g):
-        q1, q2, qd1, qd2 = x[0], x[1], x[2], x[3]
-        J1, J2 = I1 + m1 * lc1 ** 2, I2 + m2 * lc2 ** 2  # inertias about the joints
-        c2, s2 = jnp.cos(q2), jnp.sin(q2)
-        h = m2 * l1 * lc2
-        M = jnp.array([[J1 + J2 + m2 * l1 ** 2 + 2 * h * c2, J2 + h * c2], [J2 + h * c2, J2]])
-        bias = jnp.stack([-2 * h * s2 * qd1 * qd2 - h * s2 * qd2 ** 2, h * s2 * qd1 ** 2])
-        s1, s12 = jnp.sin(q1), jnp.sin(q1 + q2)
-        tau_g = jnp.stack([-m1 * g * lc1 * s1 - m2 * g * (l1 * s1 + lc2 * s12), -m2 * g * lc2 * s12])
-        tau = jnp.stack([0.0, jnp.reshape(u, ())]) - jnp.stack([b1 * qd1, b2 * qd2])
-        qdd = jnp.linalg.solve(M, tau_g + tau - bias)
-        return jnp.stack([qd1, qd2, qdd[0], qdd[1]])
-
-
-class ArenstorfOrbit(_Model):
-    """Restricted three-body problem (Earth-Moon, rotating frame): state `[x, y, x', y']`.
-
-    `x'' = x + 2 y' - mu' (x + mu) / D1 - mu (x - mu') / D2`,
-    `y'' = y - 2 x' - mu' y / D1 - mu y / D2`, with `mu' = 1 - mu`,
-    `D1 = ((x + mu)^2 + y^2)^(3/2)`, `D2 = ((x - mu')^2 + y^2)^(3/2)`.
-    The default start is Arenstorf's periodic orbit, of period `PERIOD`
-    (Hairer, Norsett and Wanner, Solving ODEs I, II.0).
-    """
-
-    state_size = 4
-    PERIOD = 17.0652165601579625588917206249
-
-    def __init__(self, mu: float = 0.012277471, x0=(0.994, 0.0, 0.0, -2.00158510637908252240537862224),
-                 **kwargs):
-        super().__init__(**kwargs)
-        self._setup(x0, dict(mu=mu), False)
-        self.declare_continuous_state_output(name="x")
-
-    def rhs(self, time, x, u, mu):
-        px, py, vx, vy = x[0], x[1], x[2], x[3]
-        mu_p = 1.0 - mu
-        d1 = ((px + mu) ** 2 + py ** 2) ** 1.5
-        d2 = ((px - mu_p) ** 2 + py ** 2) ** 1.5
-        ax = px + 2 * vy - mu_p * (px + mu) / d1 - mu * (px - mu_p) / d2
-        ay = py - 2 * vx - mu_p * py / d1 - mu * py / d2
-        return jnp.stack([vx, vy, ax, ay])
