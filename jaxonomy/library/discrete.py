@@ -1,18 +1,22 @@
 """Discrete-time blocks: delays, holds, digital filters and rate changes.
 
-Timing. A block with period `dt` updates at t0, t0 + dt, ... and, after the
-update at t_k, shows its output y[k] over [t_k, t_k + dt). All updates due at
-one tick read the inputs as they were just before the tick, so a continuous
-input is sampled at t_k exactly:
+Timing. A block with period `dt` ticks at t_k = t0 + k dt and shows its
+output y[k] over [t_k, t_k + dt). A tick has two phases (see
+`EvaluationPlan.discrete_update`): every due output first computes
+y[k] = g(x[k], u[k]), in dependency order, then every due update computes
+x[k+1] = f(x[k], u[k]) with those new outputs visible. So a block reading
+another at the same rate sees this tick's sample, and a loop through one
+`UnitDelay` has exactly one sample of delay:
 
 - `ZeroOrderHold`: y[k] = u(t_k);
-- `UnitDelay`: y[k] = u(t_{k-1}) (the initial state over [t0, t0 + dt));
+- `UnitDelay`: y[k] = x[k], x[k+1] = u[k] (the initial state over [t0, t0 + dt));
 - the filters: y[k] from u(t_k), u(t_{k-1}), ... as `scipy.signal.lfilter`
   computes it from the first sample.
 
-Each block keeps its held output in its discrete state, so the output never
-reads the input between ticks (no direct feedthrough) and the solver sees a
-piecewise-constant signal.
+Outputs are sample-and-hold ports (`declare_output_port(..., period=dt)`):
+between ticks they read only the held value (no direct feedthrough), so the
+solver sees a piecewise-constant signal; `requires_inputs` says whether y[k]
+reads u[k] at the tick.
 """
 
 from __future__ import annotations
@@ -80,13 +84,6 @@ def _cast(value, dtype):
     return value if dtype is None else jnp.asarray(value, dtype=dtype)
 
 
-class DelayState(NamedTuple):
-    """State of `UnitDelay`: the held output and the sample it shows next."""
-
-    output: Any
-    pending: Any
-
-
 @block_info(
     category="dynamics",
     summary="Delays its input by one sample period.",
@@ -111,12 +108,10 @@ class UnitDelay(LeafSystem):
         self.declare_static_parameter("dt", dt)
         x0 = _cast(jnp.asarray(resolve(initial_state)), dtype)
         self.declare_input_port()
-        # (output over the current period, sample taken at the last tick)
-        self.declare_discrete_state(default_value=DelayState(x0, x0))
-        self.declare_periodic_update(lambda time, state, u, **p: DelayState(state.discrete_state.pending,
-                                                                            _cast(u, dtype)),
-                                     period=dt, offset=0.0)
-        self.declare_output_port(lambda time, state, *u, **p: held(state, "output"), requires_inputs=False)
+        self.declare_discrete_state(default_value=x0)  # x[k]: the sample shown over [t_k, t_k + dt)
+        self.declare_output_port(lambda time, state, *u, **p: state.discrete_state, period=dt, offset=0.0,
+                                 default_value=x0, requires_inputs=False)
+        self.declare_periodic_update(lambda time, state, u, **p: _cast(u, dtype), period=dt, offset=0.0)
 
 
 @block_info(
@@ -135,9 +130,8 @@ class ZeroOrderHold(LeafSystem):
         dt = check_period(self, "dt", dt)
         self.declare_static_parameter("dt", dt)
         self.declare_input_port()
-        self.declare_discrete_state(default_value=lambda u: jnp.zeros_like(_cast(u, dtype)))
-        self.declare_periodic_update(lambda time, state, u, **p: _cast(u, dtype), period=dt, offset=0.0)
-        self.declare_output_port(lambda time, state, *u, **p: state.discrete_state, requires_inputs=False)
+        self.declare_output_port(lambda time, state, u, **p: _cast(u, dtype), period=dt, offset=0.0,
+                                 default_value=lambda u: jnp.zeros_like(_cast(u, dtype)), requires_inputs=True)
 
 
 # -- linear digital filters ------------------------------------------------------
@@ -156,10 +150,9 @@ def _lfilter_zi(b: jnp.ndarray, a: jnp.ndarray) -> jnp.ndarray:
 
 
 class FilterState(NamedTuple):
-    """State of a linear filter: transposed direct form II vector, held output, sampled yet."""
+    """State of a linear filter: the transposed direct form II vector and "sampled yet"."""
 
     z: Any
-    output: Any
     started: Any
 
 
@@ -167,10 +160,11 @@ class _LinearFilter(LeafSystem):
     """y[k] from u[k], u[k-1], ..., y[k-1], ...: `b`, `a` from `_coefficients(**params)`.
 
     The state holds the transposed direct form II vector (shape (order,) + shape
-    of u), the held output and a flag for "sampled yet". At the first sample the
-    vector is set to the
-    steady state of the input level `_initial_level(u, **params)` (zero for FIR
-    filters that start at rest, as `lfilter` does).
+    of u) and a flag for "sampled yet". At the first sample the vector is set to
+    the steady state of the input level `_initial_level(u, **params)` (zero for
+    FIR filters that start at rest, as `lfilter` does). y[k] reads u[k], so the
+    output is computed at the tick from the input (`_output`) and the state
+    advances after it (`_update`).
     """
 
     def __init__(self, dt, order: int, dtype=None, **kwargs):
@@ -181,10 +175,10 @@ class _LinearFilter(LeafSystem):
         self._dtype = dtype
         self.declare_input_port()
         self.declare_discrete_state(default_value=lambda u: FilterState(
-            jnp.zeros((self._order,) + jnp.shape(u)), jnp.zeros_like(_cast(jnp.asarray(u, float), dtype)),
-            jnp.asarray(False)))
+            jnp.zeros((self._order,) + jnp.shape(u)), jnp.asarray(False)))
+        self.declare_output_port(self._output, period=dt, offset=0.0, requires_inputs=True,
+                                 default_value=lambda u: jnp.zeros_like(_cast(jnp.asarray(u, float), dtype)))
         self.declare_periodic_update(self._update, period=dt, offset=0.0)
-        self.declare_output_port(lambda time, state, *u, **p: held(state, "output"), requires_inputs=False)
 
     def _coefficients(self, **params) -> tuple[jnp.ndarray, jnp.ndarray]:
         raise NotImplementedError
@@ -201,20 +195,27 @@ class _LinearFilter(LeafSystem):
         a = jnp.pad(a, (0, n - a.shape[0])) / a[0]
         return b, a
 
-    def _update(self, time, state, u, **params):
+    def _step(self, state, u, params):
+        """(y[k], z[k+1]) from the state x[k] and the sample u[k]."""
         b, a = self._normalised(**params)
-        z, _, started = state.discrete_state
+        z, started = state.discrete_state
         u = jnp.asarray(u, float)
         level = jnp.asarray(self._initial_level(u, **params), float)
         zi = _lfilter_zi(b, a).reshape((-1,) + (1,) * u.ndim) * level
         z = jnp.where(started, z, zi)
         if not self._order:
-            return FilterState(z, _cast(b[0] * u, self._dtype), jnp.asarray(True))
+            return b[0] * u, z
         y = b[0] * u + z[0]
         shape = (1,) * u.ndim
         z_next = jnp.concatenate([z[1:], jnp.zeros((1,) + u.shape)], axis=0)
         z_next = z_next + b[1:].reshape((-1,) + shape) * u - a[1:].reshape((-1,) + shape) * y
-        return FilterState(z_next, _cast(y, self._dtype), jnp.asarray(True))
+        return y, z_next
+
+    def _output(self, time, state, u, **params):
+        return _cast(self._step(state, u, params)[0], self._dtype)
+
+    def _update(self, time, state, u, **params):
+        return FilterState(self._step(state, u, params)[1], jnp.asarray(True))
 
 
 @block_info(
@@ -445,12 +446,12 @@ class DiscreteInitializer(LeafSystem):
         dt = check_period(self, "dt", dt)
         self.declare_static_parameter("dt", dt)
         first = bool(resolve(initial_state))
-        # Number of ticks so far (capped); the output is initial_state until the second tick.
+        # x[k]: the ticks before this one, capped at 1; y[k] is initial_state at the first tick only.
         self.declare_discrete_state(default_value=jnp.zeros((), jnp.int64))
-        self.declare_periodic_update(lambda time, state, **p: jnp.minimum(state.discrete_state + 1, 2),
+        self.declare_output_port(lambda time, state, **p: jnp.where(state.discrete_state == 0, first, not first),
+                                 period=dt, offset=0.0, default_value=jnp.asarray(first), requires_inputs=False)
+        self.declare_periodic_update(lambda time, state, **p: jnp.minimum(state.discrete_state + 1, 1),
                                      period=dt, offset=0.0)
-        self.declare_output_port(lambda time, state, **p: jnp.where(state.discrete_state <= 1, first, not first),
-                                 requires_inputs=False)
 
 
 @block_info(
@@ -489,33 +490,35 @@ class Decimator(LeafSystem):
         y0 = _hold_default(initial_state)
         self.declare_input_port()
         if mode == "pick_last":
-            self.declare_discrete_state(default_value=y0)
-            self.declare_periodic_update(lambda time, state, u, **p: u, period=slow, offset=0.0)
-            self.declare_output_port(lambda time, state, *u, **p: state.discrete_state, requires_inputs=False)
+            self.declare_output_port(lambda time, state, u, **p: u, period=slow, offset=0.0, default_value=y0,
+                                     requires_inputs=True)
             return
         zeros = (lambda u: jnp.zeros_like(jnp.asarray(u, float))) if callable(y0) else (lambda u: jnp.zeros_like(y0))
-        self.declare_discrete_state(default_value=lambda u: DecimatorState(
-            zeros(u), jnp.zeros(()), jnp.zeros((), jnp.int64), zeros(u) if callable(y0) else y0))
+        self.declare_discrete_state(default_value=lambda u: DecimatorState(zeros(u), jnp.zeros(()),
+                                                                           jnp.zeros((), jnp.int64)))
+
+        def mean(time, state, u, **p):
+            # At an output tick: the samples since the last one and this tick's u.
+            total, count, _ = state.discrete_state
+            return (total + u) / (count + 1.0)
 
         def accumulate(time, state, u, **p):
             # One update at the fast rate; phase 0 is an output tick (the rates start together at t0).
-            total, count, phase, output = state.discrete_state
+            total, count, phase = state.discrete_state
             at_output = phase == 0
             return DecimatorState(jnp.where(at_output, jnp.zeros_like(total), total + u),
-                                  jnp.where(at_output, 0.0, count + 1.0), (phase + 1) % m,
-                                  jnp.where(at_output, (total + u) / (count + 1.0), output))
+                                  jnp.where(at_output, 0.0, count + 1.0), (phase + 1) % m)
 
+        self.declare_output_port(mean, period=slow, offset=0.0, default_value=y0, requires_inputs=True)
         self.declare_periodic_update(accumulate, period=fast, offset=0.0)
-        self.declare_output_port(lambda time, state, *u, **p: held(state, "output"), requires_inputs=False)
 
 
 class DecimatorState(NamedTuple):
     """State of `Decimator` in mode 'mean'."""
 
-    total: Any  # sum of the samples since the last output tick
+    total: Any  # sum of the samples since the last output tick (excluding it)
     count: Any
     phase: Any  # input ticks since the last output tick
-    output: Any
 
 
 def RateTransition(input_dt, output_dt, initial_state=0.0, *, name=None, dtype=None) -> LeafSystem:

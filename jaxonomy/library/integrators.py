@@ -60,12 +60,11 @@ class IntegratorState(NamedTuple):
 
 
 class DiscreteIntegratorState(NamedTuple):
-    """State of `IntegratorDiscrete`: x[k+1] for the next tick, the trigger seen at the last tick and
-    the held output x[k]."""
+    """State of `IntegratorDiscrete` before the tick at t_k: x[k] (before a reset at t_k) and the trigger
+    seen at the previous tick."""
 
     x: Any
     last_trigger: Any
-    output: Any
 
 
 def _error(block: LeafSystem, message: str) -> ParameterError:
@@ -300,20 +299,30 @@ class IntegratorDiscrete(_IntegratorBase):
         self._dtype = dtype
         x0 = self._dynamic_parameters["initial_state"]
         y0 = x0 if dtype is None else jnp.asarray(x0, dtype)
-        self.declare_discrete_state(default_value=DiscreteIntegratorState(x0, jnp.asarray(False), y0))
+        self.declare_discrete_state(default_value=DiscreteIntegratorState(x0, jnp.asarray(False)))
+        # y[k] reads the reset inputs at the tick (a reset at t_k shows at once), never u or hold.
+        reads = [self._port[k] for k in ("trigger", "value") if k in self._port]
+        self.declare_output_port(self._output, period=dt, offset=0.0, default_value=y0,
+                                 requires_inputs=reads or False)
         self.declare_periodic_update(self._update, period=dt, offset=0.0)
-        self.declare_output_port(lambda time, state, *u, **p: state.discrete_state.output, requires_inputs=False)
 
-    def _update(self, time, state, *inputs, **params):
-        x, last_trigger, _ = state.discrete_state
+    def _current(self, state, inputs, params):
+        """x[k] after a reset at t_k and the limits, and the trigger seen now."""
+        x, last_trigger = state.discrete_state
         trigger = jnp.asarray(False)
         if "trigger" in self._port:
             trigger = _truthy(self._input(inputs, "trigger"))
             x = jnp.where(trigger & ~last_trigger, self._reset_target(inputs, params), x)
-        x = self._clip(x, params)
+        return self._clip(x, params), trigger
+
+    def _output(self, time, state, *inputs, **params):
+        x, _ = self._current(state, inputs, params)
+        return x if self._dtype is None else jnp.asarray(x, self._dtype)
+
+    def _update(self, time, state, *inputs, **params):
+        x, trigger = self._current(state, inputs, params)
         u = jnp.broadcast_to(jnp.asarray(inputs[self._port["u"]], float), self._shape)
         step = self._dt * u
         if "hold" in self._port:
             step = jnp.where(_truthy(self._input(inputs, "hold")), 0.0, step)
-        y = x if self._dtype is None else jnp.asarray(x, self._dtype)
-        return DiscreteIntegratorState(self._clip(x + step, params), trigger, y)
+        return DiscreteIntegratorState(self._clip(x + step, params), trigger)

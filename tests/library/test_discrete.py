@@ -11,6 +11,7 @@ import scipy.signal as sig
 import jaxonomy as jx
 from jaxonomy.framework.errors import ParameterError
 from jaxonomy.library.base import SourceBlock
+from jaxonomy.library.math_ops import Adder, Offset
 from jaxonomy.library.discrete import (
     Decimator,
     DerivativeDiscrete,
@@ -170,7 +171,7 @@ def test_gradient_of_a_filtered_signal_matches_finite_differences():
     def final_output(params):
         ctx = base.with_parameters({"lp.cutoff_hz": params[0], "ll.T_lead": params[1]})
         res = jx.simulate(diagram, ctx, (0.0, 1.05), options=options)
-        return res.context[ll.system_id].discrete_state.output
+        return res.context[ll.system_id].cache[0]  # the held output y[k] of the last tick
 
     p = jnp.array([1.0, 0.5])
     grad = jax.jacfwd(final_output)(p)
@@ -198,17 +199,16 @@ def test_decimator_and_rate_transition_between_two_rates():
     recorded = {"pick": pick.output_ports[0], "mean": mean.output_ports[0], "up": up.output_ports[0]}
     res = jx.simulate(diagram, diagram.create_context(), (0.0, 1.8), recorded_signals=recorded)
 
-    # Updates due at one tick all read the inputs as they were just before it, so a block reads
-    # the previous sample of a discrete block that ticks at the same time.
+    # Outputs due at one tick are computed before the updates and in dependency order, so a
+    # block reads this tick's sample of a discrete block that ticks at the same time.
     z = np.arange(18) * fast
     z = z * z  # fast ZOH samples z[j] = u(j fast)
     s = (np.arange(6) * slow) ** 2  # slow ZOH samples
     k_slow = np.arange(6)
-    before = lambda arr, j: np.where(j >= 0, arr[np.maximum(j, 0)], 0.0)  # noqa: E731  (0: the hold's default)
-    pick_ref = before(z, 3 * k_slow - 1)
-    mean_ref = np.array([0.0] + [z[3 * k - 3:3 * k].mean() for k in k_slow[1:]])
+    pick_ref = z[3 * k_slow]
+    mean_ref = np.array([z[0]] + [z[3 * k - 2:3 * k + 1].mean() for k in k_slow[1:]])  # fewer at the first tick
     j = np.arange(18)
-    up_ref = before(s, (j - 1) // 3)
+    up_ref = s[j // 3]
     np.testing.assert_allclose(held_values(res.time, res.outputs["pick"], k_slow * slow, slow), pick_ref, atol=1e-12)
     np.testing.assert_allclose(held_values(res.time, res.outputs["mean"], k_slow * slow, slow), mean_ref, atol=1e-12)
     np.testing.assert_allclose(held_values(res.time, res.outputs["up"], j * fast, fast), up_ref, atol=1e-12)
@@ -258,10 +258,11 @@ def test_filter_update_gradients_match_finite_differences(make, name):
     def run(value, u0):
         params = dict(ctx.parameters)
         params[name] = value
-        state = ctx.state
+        state, y = ctx.state, None
         for u in (u0, 0.3, -0.2):
+            y = block._output(0.0, state, u, **params)  # y[k] from x[k] and u[k], then x[k+1]
             state = state.with_discrete_state(block._update(0.0, state, u, **params))
-        return state.discrete_state.output
+        return y
 
     p0 = float(ctx.parameters[name])
     grad_p, grad_u = jax.grad(run, argnums=(0, 1))(p0, 0.7)
@@ -270,3 +271,58 @@ def test_filter_update_gradients_match_finite_differences(make, name):
                                           abs=1e-9)
     assert float(grad_u) == pytest.approx(float((run(p0, 0.7 + eps) - run(p0, 0.7 - eps)) / (2 * eps)), rel=1e-6,
                                           abs=1e-9)
+
+
+def test_loop_through_one_unit_delay_counts_one_per_tick():
+    """y = UnitDelay(y + 1): exactly one sample of delay around the loop, so 0, 1, 2, 3, ..."""
+    builder = jx.DiagramBuilder()
+    delay = builder.add(UnitDelay(1.0, 0.0, name="delay"))
+    plus = builder.add(Offset(1.0, name="plus"))
+    builder.connect(delay.output_ports[0], plus.input_ports[0])
+    builder.connect(plus.output_ports[0], delay.input_ports[0])
+    diagram = builder.build()
+    res = jx.simulate(diagram, diagram.create_context(), (0.0, 5.5), recorded_signals={"y": delay.output_ports[0]})
+    ticks = np.arange(6) * 1.0
+    np.testing.assert_array_equal(held_values(res.time, np.asarray(res.outputs["y"]), ticks, 1.0),
+                                  [0.0, 1.0, 2.0, 3.0, 4.0, 5.0])
+
+
+def test_filter_in_a_loop_with_a_unit_delay_matches_the_difference_equation():
+    """y = FIR(r - UnitDelay(y)) at one rate: y[k] = sum_i b[i] e[k-i], e[k] = r[k] - y[k-1]."""
+    b = np.array([0.6, 0.3, -0.1])
+    builder = jx.DiagramBuilder()
+    ref = builder.add(SourceBlock(signal, name="ref"))
+    error = builder.add(Adder(2, operators="+-", name="error"))
+    fir = builder.add(FilterDiscrete(DT, b, name="fir"))
+    delay = builder.add(UnitDelay(DT, 0.25, name="delay"))
+    builder.connect(ref.output_ports[0], error.input_ports[0])
+    builder.connect(delay.output_ports[0], error.input_ports[1])
+    builder.connect(error.output_ports[0], fir.input_ports[0])
+    builder.connect(fir.output_ports[0], delay.input_ports[0])
+    diagram = builder.build()
+    res = jx.simulate(diagram, diagram.create_context(), (0.0, T_END), recorded_signals={"y": fir.output_ports[0]})
+    r = np.asarray(signal(TICKS))
+    y, e = [], []
+    for k in range(len(r)):
+        e.append(r[k] - (0.25 if k == 0 else y[-1]))
+        y.append(sum(b[i] * e[k - i] for i in range(len(b)) if k - i >= 0))
+    np.testing.assert_allclose(held_values(res.time, np.asarray(res.outputs["y"]), TICKS, DT), y, atol=1e-13)
+
+
+def test_decimator_after_a_hold_at_the_same_rate_picks_this_ticks_sample():
+    builder = jx.DiagramBuilder()
+    src = builder.add(SourceBlock(signal, name="src"))
+    zoh = builder.add(ZeroOrderHold(DT, name="zoh"))
+    pick = builder.add(Decimator(DT, DT, name="pick"))
+    delayed = builder.add(UnitDelay(DT, -1.0, name="delayed"))
+    builder.connect(src.output_ports[0], zoh.input_ports[0])
+    builder.connect(zoh.output_ports[0], pick.input_ports[0])
+    builder.connect(pick.output_ports[0], delayed.input_ports[0])
+    diagram = builder.build()
+    res = jx.simulate(diagram, diagram.create_context(), (0.0, T_END),
+                      recorded_signals={"pick": pick.output_ports[0], "delayed": delayed.output_ports[0]})
+    u = np.asarray(signal(TICKS))
+    np.testing.assert_allclose(held_values(res.time, np.asarray(res.outputs["pick"]), TICKS, DT), u, atol=1e-14)
+    # A chain hold -> decimator -> delay adds exactly the delay's one sample.
+    np.testing.assert_allclose(held_values(res.time, np.asarray(res.outputs["delayed"]), TICKS, DT),
+                               np.r_[-1.0, u[:-1]], atol=1e-14)
