@@ -32,6 +32,9 @@ _MODULES = (
     "mpc",
     "nmpc",
     "plants",
+    "math_extra",
+    "cost",
+    "neural",
 )
 
 __all__: list[str] = []

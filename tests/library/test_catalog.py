@@ -76,6 +76,7 @@ INPUTS.update({
 INPUTS.update({name: {"x_0": [0.5, 0.0], "x_ref": [0.0, 0.0], "u_ref": [0.0]} for name in
                ("DirectShootingNMPC", "DirectTranscriptionNMPC", "HermiteSimpsonNMPC")})
 INPUTS["FiniteHorizonLinearQuadraticRegulator"] = {"in_0": [0.5, 0.0]}
+INPUTS.update({name: {"x": _PAIR, "u": [0.5]} for name in ("QuadraticCost", "IntegratedQuadraticCost")})
 
 
 @pytest.fixture(scope="module", autouse=True)
