@@ -1,9 +1,10 @@
 """Neural-network blocks: a multilayer perceptron whose weights are one dynamic parameter.
 
-The weights are a pytree (a tuple of `{"W": (fan_out, fan_in), "b": (fan_out,)}`
-layers) held in the context as the single parameter `weights`, so
-`jax.grad` of a loss computed by `jx.simulate` with respect to them works,
-and a trained set of weights is swapped in without recompiling:
+All weights and biases live in the context as the single parameter `weights`,
+a flat vector (the layers `{"W": (fan_out, fan_in), "b": (fan_out,)}` raveled
+with `jax.flatten_util.ravel_pytree`; `MLP.layers` unravels it), so `jax.grad`
+of a loss computed by `jx.simulate` with respect to them works, optax updates
+them like any array, and a trained set is swapped in without recompiling:
 
 ```python
 import jax
@@ -11,8 +12,9 @@ import jaxonomy as jx
 from jaxonomy.library import MLP
 
 mlp = MLP(in_size=2, out_size=1, width_size=16, depth=2, seed=0)
-weights = mlp.init_weights(seed=1)              # same structure, fresh values
+weights = mlp.init_weights(seed=1)              # a flat vector of mlp.n_weights values
 y = mlp.apply(weights, jax.numpy.ones(2))        # the block's function, outside a diagram
+first_layer = mlp.layers(weights)[0]["W"]        # (16, 2)
 ```
 """
 
@@ -23,6 +25,7 @@ from typing import Any, Callable
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.flatten_util import ravel_pytree
 
 from ..framework.errors import ParameterError
 from ..framework.leaf_system import LeafSystem
@@ -50,8 +53,9 @@ ACTIVATIONS: dict[str, Callable] = {
         "depth hidden layers of width_size units, each h = activation(W h + b), then a linear output layer "
         "(depth = 0 is one affine map). The input is flattened to a vector of in_size; the output is a vector "
         "of out_size. Weights are initialised from seed like common deep-learning libraries (uniform in "
-        "+-1/sqrt(fan_in)) and held as one dynamic parameter 'weights', a tuple of {'W', 'b'} layers: change "
-        "it with context.with_parameter, differentiate a simulation with respect to it, or batch over it. "
+        "+-1/sqrt(fan_in)) and held as one dynamic parameter 'weights', a flat vector of all the layers' W "
+        "and b (MLP.layers(weights) unravels it into a tuple of {'W', 'b'} dicts): change it with "
+        "context.with_parameter, differentiate a simulation with respect to it, or batch over it. "
         "MLP.apply(weights, u) evaluates the network outside a diagram."
     ),
     parameters={
@@ -81,7 +85,9 @@ class MLP(LeafSystem):
         self._activation = ACTIVATIONS[activation_str]
         self.declare_static_parameters(in_size=self.in_size, out_size=self.out_size, width_size=self.width_size,
                                        depth=self.depth, seed=seed, activation_str=activation_str)
-        self.declare_dynamic_parameter("weights", self.init_weights(seed), as_array=False)
+        flat, self._unravel = ravel_pytree(self._init_layers(seed))
+        self.n_weights = int(flat.size)
+        self.declare_dynamic_parameter("weights", flat)
         self.declare_input_port()
         self.declare_output_port(lambda t, s, u, weights: self.apply(weights, u), requires_inputs=True)
 
@@ -95,8 +101,17 @@ class MLP(LeafSystem):
     def layer_sizes(self) -> list[int]:
         return [self.in_size] + [self.width_size] * self.depth + [self.out_size]
 
-    def init_weights(self, seed: int = 0) -> tuple[dict[str, jnp.ndarray], ...]:
-        """Fresh weights: per layer W, b uniform in +-1/sqrt(fan_in)."""
+    def init_weights(self, seed: int = 0) -> jnp.ndarray:
+        """Fresh weights as the flat vector the parameter holds: per layer W, b uniform in +-1/sqrt(fan_in)."""
+        return ravel_pytree(self._init_layers(seed))[0]
+
+    def layers(self, weights) -> tuple[dict[str, jnp.ndarray], ...]:
+        """The flat weight vector as a tuple of `{"W", "b"}` layers (a tuple of layers passes through)."""
+        if isinstance(weights, (tuple, list)):
+            return tuple(weights)
+        return self._unravel(jnp.asarray(weights))
+
+    def _init_layers(self, seed: int) -> tuple[dict[str, jnp.ndarray], ...]:
         sizes = self.layer_sizes
         keys = jax.random.split(jax.random.PRNGKey(seed), len(sizes) - 1)
         layers = []
@@ -108,7 +123,8 @@ class MLP(LeafSystem):
         return tuple(layers)
 
     def apply(self, weights, u) -> jnp.ndarray:
-        """The network's output for input u with the given weights."""
+        """The network's output for input u with the given weights (flat, or a tuple of layers)."""
+        weights = self.layers(weights)
         h = jnp.reshape(jnp.asarray(u, float), (self.in_size,))
         for layer in weights[:-1]:
             h = self._activation(layer["W"] @ h + layer["b"])
