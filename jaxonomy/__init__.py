@@ -48,6 +48,7 @@ __all__ = [
     "discretize",
     "findop",
     "trajopt",
+    "StateMachineBuilder",
     "BatchSimulationResults",
     "library",
     "__version__",
@@ -63,6 +64,7 @@ _LAZY_ATTRIBUTES = {
     "discretize": ("jaxonomy.analysis", "discretize"),
     "findop": ("jaxonomy.analysis", "findop"),
     "trajopt": ("jaxonomy.optimization.trajopt", "trajopt"),
+    "StateMachineBuilder": ("jaxonomy.library.state_machine", "StateMachineBuilder"),
 }
 
 

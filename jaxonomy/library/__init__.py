@@ -24,6 +24,7 @@ _MODULES = (
     "rotations",
     "physics",
     "custom",
+    "state_machine",
     "expression",
     "linear_system",
     "pid",
