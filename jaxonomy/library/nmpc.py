@@ -67,8 +67,8 @@ class NonlinearMPCBase(LeafSystem):
     method = "transcription"
 
     def __init__(self, plant, Q, QN, R, N, dt, lb_u=None, ub_u=None, lb_x=None, ub_x=None, nh=1,
-                 u_optvars_0=None, warm_start=False, solver="native", max_iter=30, tol=1e-6, name=None,
-                 **kwargs):
+                 u_optvars_0=None, x_optvars_0=None, warm_start=False, solver="native", max_iter=30, tol=1e-6,
+                 name=None, **kwargs):
         super().__init__(name=name, **kwargs)
         label = _label(self)
         if solver not in _SOLVERS:
@@ -95,6 +95,13 @@ class NonlinearMPCBase(LeafSystem):
         if guess.size not in (nu, self.problem.n_knots_u * nu, self.N * nu):
             raise ParameterError(f"{label}: u_optvars_0 has {guess.size} values; give {nu} or "
                                  f"{self.problem.n_knots_u}x{nu}")
+        self._state_guess = x_optvars_0 is not None
+        if self._state_guess:
+            xg = np.asarray(x_optvars_0, dtype=float)
+            if self.method == "shooting" or xg.size not in (nx, (self.N + 1) * nx):
+                raise ParameterError(f"{label}: x_optvars_0 has {xg.size} values; give {nx} or {self.N + 1}x{nx} "
+                                     "(transcription and collocation only)")
+            self.declare_dynamic_parameter("x_optvars_0", xg)
         self.declare_static_parameters(N=self.N, dt=float(dt), nh=int(nh), warm_start=self._warm, solver=solver)
         for pname, value in (("Q", Q), ("QN", QN), ("R", R), ("lb_u", lb_u), ("ub_u", ub_u), ("lb_x", lb_x),
                              ("ub_x", ub_x), ("u_optvars_0", guess)):
@@ -114,8 +121,12 @@ class NonlinearMPCBase(LeafSystem):
         return jnp.where(ds["k"] > 0, U[0], 0.0)
 
     def _cold_guess(self, x0, params):
-        U0 = self.problem.input_rows(params["u_optvars_0"], "u_optvars_0")
-        return self.problem.initial_guess(x0, jnp.clip(U0, params["lb_u"], params["ub_u"]))
+        U0 = jnp.clip(self.problem.input_rows(params["u_optvars_0"], "u_optvars_0"), params["lb_u"], params["ub_u"])
+        z = self.problem.initial_guess(x0, U0, params["lb_x"], params["ub_x"])
+        if self._state_guess:  # the given state trajectory instead of the rollout (x_0 is the measurement)
+            X = jnp.broadcast_to(jnp.asarray(params["x_optvars_0"]).reshape(-1, self.nx), (self.N + 1, self.nx))
+            z = jnp.concatenate([X.at[0].set(x0).reshape(-1), U0.reshape(-1)])
+        return z
 
     def _shifted(self, z, x0):
         X, U = self.problem.split(z)
@@ -170,6 +181,8 @@ _STATE_BOUND_DOCS = {
     "ub_x": ParamDoc("Upper state bound on x_1..x_N, scalar or (nx,); None for none.", type="array"),
 }
 _NH_DOC = {"nh": ParamDoc("RK4 steps per interval (input held).", type="int")}
+_X_GUESS_DOC = {"x_optvars_0": ParamDoc("Initial guess of the states, (nx,) or (N+1, nx); the rollout of "
+                                        "u_optvars_0 when None.", type="array")}
 _PORTS = dict(
     inputs=[PortDoc("x_0", "Measured state, (nx,)."),
             PortDoc("x_ref", "State reference, (nx,) or (N+1, nx)."),
@@ -210,7 +223,7 @@ class DirectShootingNMPC(NonlinearMPCBase):
         "held) are equality constraints, so state bounds are allowed and unstable plants are handled well. "
         "Solved every dt by a Gauss-Newton SQP on the native QP solver, inside the compiled simulation."
     ),
-    parameters={**_COMMON_DOCS, **_NH_DOC, **_STATE_BOUND_DOCS},
+    parameters={**_COMMON_DOCS, **_NH_DOC, **_STATE_BOUND_DOCS, **_X_GUESS_DOC},
     **_PORTS,
     differentiable=False,
     mcp=False,
@@ -220,11 +233,11 @@ class DirectShootingNMPC(NonlinearMPCBase):
 class DirectTranscriptionNMPC(NonlinearMPCBase):
     method = "transcription"
 
-    def __init__(self, plant, Q, QN, R, N, nh, dt, lb_x=None, ub_x=None, lb_u=None, ub_u=None, u_optvars_0=None,
-                 name=None, warm_start=False, solver="native", max_iter=30, tol=1e-6, **kwargs):
+    def __init__(self, plant, Q, QN, R, N, nh, dt, lb_x=None, ub_x=None, lb_u=None, ub_u=None, x_optvars_0=None,
+                 u_optvars_0=None, name=None, warm_start=False, solver="native", max_iter=30, tol=1e-6, **kwargs):
         super().__init__(plant, Q, QN, R, N, dt, lb_u=lb_u, ub_u=ub_u, lb_x=lb_x, ub_x=ub_x, nh=nh,
-                         u_optvars_0=u_optvars_0, warm_start=warm_start, solver=solver, max_iter=max_iter, tol=tol,
-                         name=name, **kwargs)
+                         u_optvars_0=u_optvars_0, x_optvars_0=x_optvars_0, warm_start=warm_start, solver=solver,
+                         max_iter=max_iter, tol=tol, name=name, **kwargs)
 
 
 @block_info(
@@ -235,7 +248,7 @@ class DirectTranscriptionNMPC(NonlinearMPCBase):
         "inputs linear between knots), equality constraints of a Gauss-Newton SQP on the native QP solver. "
         "State bounds are allowed. The held output is the input at the first knot."
     ),
-    parameters={**_COMMON_DOCS, **_STATE_BOUND_DOCS},
+    parameters={**_COMMON_DOCS, **_STATE_BOUND_DOCS, **_X_GUESS_DOC},
     **_PORTS,
     differentiable=False,
     mcp=False,
@@ -245,8 +258,8 @@ class DirectTranscriptionNMPC(NonlinearMPCBase):
 class HermiteSimpsonNMPC(NonlinearMPCBase):
     method = "hermite_simpson"
 
-    def __init__(self, plant, Q, QN, R, N, dt, lb_x=None, ub_x=None, lb_u=None, ub_u=None, u_optvars_0=None,
-                 name=None, warm_start=False, solver="native", max_iter=30, tol=1e-6, **kwargs):
+    def __init__(self, plant, Q, QN, R, N, dt, lb_x=None, ub_x=None, lb_u=None, ub_u=None, x_optvars_0=None,
+                 u_optvars_0=None, name=None, warm_start=False, solver="native", max_iter=30, tol=1e-6, **kwargs):
         super().__init__(plant, Q, QN, R, N, dt, lb_u=lb_u, ub_u=ub_u, lb_x=lb_x, ub_x=ub_x, nh=1,
-                         u_optvars_0=u_optvars_0, warm_start=warm_start, solver=solver, max_iter=max_iter, tol=tol,
-                         name=name, **kwargs)
+                         u_optvars_0=u_optvars_0, x_optvars_0=x_optvars_0, warm_start=warm_start, solver=solver,
+                         max_iter=max_iter, tol=tol, name=name, **kwargs)

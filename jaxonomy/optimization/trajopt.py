@@ -176,11 +176,16 @@ class TrajectoryProblem:
         """An input array (nu,) or per interval, as (knots, nu)."""
         return _rows(value, self.n_knots_u, self.nu, name)
 
-    def initial_guess(self, x0, U):
-        """Variables for the input guess U (its states by rollout)."""
+    def initial_guess(self, x0, U, lb_x=-jnp.inf, ub_x=jnp.inf):
+        """Variables for the input guess U: its states by rollout, held at the last state inside
+        [lb_x, ub_x] once the rollout leaves the bounds (clipping instead would put the whole
+        infeasibility into one jump, a stationary point the SQP cannot leave)."""
         if self.method == "shooting":
             return U.reshape(-1)
         X = self.rollout(x0, U)
+        inside = jnp.all((X >= lb_x) & (X <= ub_x), axis=1).at[0].set(True)
+        valid = jnp.cumprod(inside.astype(jnp.int32)).astype(bool)
+        X = jnp.where(valid[:, None], X, X[jnp.sum(valid) - 1])
         return jnp.concatenate([X.reshape(-1), U.reshape(-1)])
 
     def solve(self, x0, x_ref, u_ref, Q, QN, R, lb_u, ub_u, lb_x, ub_x, z0, *, max_iter=30, tol=1e-8):
@@ -236,7 +241,7 @@ def trajopt(plant, x0, N: int, dt: float, Q, R, QN=None, x_ref=None, u_ref=None,
 
     @jax.jit
     def run(x0, x_ref, u_ref, Q, QN, R, lb_u, ub_u, lb_x, ub_x, U0):
-        z0 = problem.initial_guess(x0, U0)
+        z0 = problem.initial_guess(x0, U0, lb_x, ub_x)
         z, sol = problem.solve(x0, x_ref, u_ref, Q, QN, R, lb_u, ub_u, lb_x, ub_x, z0, max_iter=max_iter, tol=tol)
         return problem.states(z, x0), problem.split(z)[1], sol
 
