@@ -89,3 +89,15 @@ def test_module_docstring_examples_run(module):
     assert blocks
     for code in blocks:
         exec(code, {})
+
+
+def test_sqp_recovers_from_an_infeasible_linearisation():
+    from jaxonomy.optimization import solve_least_squares_nlp
+
+    # At the start the linearised circle constraint needs a step of ~500, far outside the bounds:
+    # the first QP is infeasible and the elastic QP takes over.
+    sol = solve_least_squares_nlp(lambda z: jnp.array([z[0] - 2.0, z[1]]), jnp.array([1e-3, 0.0]),
+                                  lambda z: jnp.array([z[0] ** 2 + z[1] ** 2 - 1.0]), lb=jnp.array([0.0, -2.0]),
+                                  ub=jnp.array([1.1, 2.0]), max_iter=50)
+    assert bool(sol.converged)
+    np.testing.assert_allclose(sol.z, [1.0, 0.0], atol=1e-7)
