@@ -228,7 +228,10 @@ def simulator_options(spec: ModelSpec, limits: Limits, solver: str | None = None
     import jaxonomy as jx
 
     method = solver or spec.solver.method
-    options = dict(ode_solver_method=method, rtol=spec.solver.rtol, atol=spec.solver.atol, max_steps=limits.max_steps)
+    # The wall-time limit also stops the engine itself at its next chunk boundary, so a
+    # call abandoned by the server does not keep a worker thread busy.
+    options = dict(ode_solver_method=method, rtol=spec.solver.rtol, atol=spec.solver.atol, max_steps=limits.max_steps,
+                   wall_time_limit=limits.max_wall_time_s)
     if spec.solver.max_step is not None:
         options["max_minor_step_size"] = spec.solver.max_step
     elif stop_time is not None:
