@@ -323,17 +323,25 @@ def test_nonlinear_filters_estimate_the_pendulum_angle(pendulum_run, key):
 
 def test_ekf_with_a_linear_model_is_the_kalman_filter(linear_run):
     a, y, _, _, res_kf = linear_run
+    ops = dict(Q=Qw, R=Rv, x_hat_0=np.zeros(3), P_hat_0=np.eye(3), G=G)
     ekf = ExtendedKalmanFilter.from_operators(DT, lambda x, u: A @ x + B @ u, lambda x, u: C @ x + D @ u,
-                                              Q=Qw, R=Rv, x_hat_0=np.zeros(3), P_hat_0=np.eye(3), G=G, name="ekf")
+                                              name="ekf", **ops)
+    pred = ExtendedKalmanFilter.from_operators(DT, lambda x, u: A @ x + B @ u, lambda x, u: C @ x + D @ u,
+                                               is_feedthrough=False, name="pred", **ops)
     b = jx.DiagramBuilder()
     us, ys = b.add(table(a, "u")), b.add(table(y, "y"))
-    b.add(ekf)
-    b.connect(us.output_ports[0], ekf.input_ports[0])
-    b.connect(ys.output_ports[0], ekf.input_ports[1])
+    for f in (ekf, pred):
+        b.add(f)
+        b.connect(us.output_ports[0], f.input_ports[0])
+        b.connect(ys.output_ports[0], f.input_ports[1])
     d = b.build()
-    res = jx.simulate(d, d.create_context(), (0.0, (K_STEPS - 0.5) * DT), recorded_signals={"x": ekf.output_ports[0]})
+    res = jx.simulate(d, d.create_context(), (0.0, (K_STEPS - 0.5) * DT),
+                      recorded_signals={"x": ekf.output_ports[0], "pred": pred.output_ports[0]})
     ref, _ = numpy_kalman(a, y, np.zeros(3), np.eye(3))
     np.testing.assert_allclose(at_samples(res, "x", K_STEPS), ref, atol=1e-10)
+    # is_feedthrough=False outputs the prediction x_hat[n|n-1], made without y[n].
+    prior = np.vstack([np.zeros(3), ref[:-1] @ A.T + a[1:] @ B.T])
+    np.testing.assert_allclose(at_samples(res, "pred", K_STEPS), prior, atol=1e-10)
 
 
 # -- parameter estimation ------------------------------------------------------------------------
