@@ -21,9 +21,6 @@ what `warm_start=True` starts the next solve from (shifted by one step).
 
 from __future__ import annotations
 
-import contextlib
-import os
-import sys
 import warnings
 from typing import Any
 
@@ -133,31 +130,16 @@ def _osqp_solve_host(settings: dict):
         import scipy.sparse as sp
 
         P, q, C, l, u, x0 = (np.asarray(a, dtype=float) for a in (P, q, C, l, u, x0))
-        with _quiet_stdout():
-            prob = osqp.OSQP()
-            prob.setup(sp.csc_matrix(np.triu(P)), q, sp.csc_matrix(C), l, u, **settings)
-            if np.all(np.isfinite(x0)):
-                prob.warm_start(x=x0)
-            res = prob.solve(raise_error=False)
+        prob = osqp.OSQP()
+        prob.setup(sp.csc_matrix(np.triu(P)), q, sp.csc_matrix(C), l, u, **settings)
+        if np.all(np.isfinite(x0)):
+            prob.warm_start(x=x0)
+        res = prob.solve(raise_error=False)
         ok = res.info.status_val in (1, 2)  # solved, solved inaccurate
         x = np.where(np.isfinite(res.x), res.x, 0.0) if res.x is not None else np.zeros_like(q)
         return x.astype(np.float64), np.asarray(ok)
 
     return solve
-
-
-@contextlib.contextmanager
-def _quiet_stdout():
-    """Silence C-level stdout: OSQP prints a polishing note even with verbose=False."""
-    sys.stdout.flush()
-    saved = os.dup(1)
-    try:
-        with open(os.devnull, "w") as devnull:
-            os.dup2(devnull.fileno(), 1)
-            yield
-    finally:
-        os.dup2(saved, 1)
-        os.close(saved)
 
 
 def _osqp_available() -> bool:
@@ -204,8 +186,9 @@ def _osqp_available() -> bool:
         "reference_input": ParamDoc("Add input port 1 (x_ref) that overrides the x_ref parameter."),
         "max_iter": ParamDoc("Iteration limit of the native QP solver.", type="int"),
         "tol": ParamDoc("Tolerance of the native QP solver (scaled residuals)."),
-        "osqp_settings": ParamDoc("Settings passed to OSQP (backend='osqp'); defaults eps_abs=eps_rel=1e-7, "
-                                  "polishing on.", type="dict"),
+        "osqp_settings": ParamDoc("Settings passed to OSQP (backend='osqp'); defaults eps_abs=eps_rel=1e-8, "
+                                  "polishing off (with polishing OSQP may print a note on stdout, which would "
+                                  "corrupt a stdio MCP session).", type="dict"),
     },
     inputs=[PortDoc("x", "Measured state x0, (n,)."),
             PortDoc("x_ref", "State reference (only with reference_input=True): (n,) or (N, n).")],
@@ -254,7 +237,7 @@ class LinearDiscreteTimeMPC(LeafSystem):
         self._backend = backend
         self._discretization = discretization
         self._max_iter, self._tol = int(max_iter), float(tol)
-        self._osqp_settings = {"eps_abs": 1e-7, "eps_rel": 1e-7, "polishing": True, "verbose": False,
+        self._osqp_settings = {"eps_abs": 1e-8, "eps_rel": 1e-8, "polishing": False, "verbose": False,
                                "max_iter": 20000, **(osqp_settings or {})}
         self.declare_static_parameters(N=N, dt=float(dt), warm_start=self._warm, backend=backend,
                                        discretization=discretization)
