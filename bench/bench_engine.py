@@ -252,7 +252,7 @@ def bench_grad(repeats: int) -> None:
 
 
 _MEMORY_SCRIPT = r"""
-import resource, sys, jax
+import sys, jax
 jax.config.update("jax_enable_x64", True)
 import jax.numpy as jnp, jaxonomy as jx
 n = 1000
@@ -277,7 +277,8 @@ if sys.argv[1] == "grad":
 else:
     out = jax.jit(final)(1.0)
 jax.block_until_ready(out)
-print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)
+# VmHWM: this process's own peak (ru_maxrss would include the parent's RSS at fork).
+print(next(int(l.split()[1]) for l in open("/proc/self/status") if l.startswith("VmHWM")))
 """
 
 

@@ -355,7 +355,8 @@ class HybridLoop:
 
         lo, hi = jax.lax.fori_loop(0, self.options.zc_bisection_loop_count, bisect,
                                    (jnp.asarray(lo, jnp.float64), jnp.asarray(hi, jnp.float64)))
-        theta = jax.lax.stop_gradient(hi)
+        lo, hi = jax.lax.stop_gradient(self._refine(lo, hi, hit, h, dense, t_a, rest, params, ext, w0, active))
+        theta = hi
         x_b = interp(jax.lax.stop_gradient(dense), theta)
         w_b = self.guards(t_a + theta * h, x_b, rest, params, ext)
         trig = _triggered(self.codes, w0, jax.lax.stop_gradient(w_b)) & active
@@ -374,6 +375,29 @@ class HybridLoop:
         good = ~restep.failed & jnp.all(jnp.isfinite(restep.x1)) & confirms
         x_event = jnp.where(good, restep.x1, x_interp)
         return self._apply_events(c, t_event, x_event, trig, params, ext, x_a)
+
+    def _refine(self, lo, hi, hit, h, dense, t_a, rest, params, ext, w0, active):
+        """Ten Illinois (modified regula falsi) steps on the first event's guard after
+        bisection: the bracket shrinks to rounding level, keeping `hi` on the triggered side."""
+        first = jnp.argmax(_triggered(self.codes, w0, self.guards(
+            t_a + hi * h, self.solver.interpolate(dense, hi), rest, params, ext)) & active)
+
+        def g(th):
+            return self.guards(t_a + th * h, self.solver.interpolate(dense, th), rest, params, ext)[first]
+
+        def step(_, carry):
+            lo, hi, g_lo, g_hi = carry
+            denom = g_hi - g_lo
+            th = jnp.where(denom != 0, hi - g_hi * (hi - lo) / jnp.where(denom != 0, denom, 1.0), 0.5 * (lo + hi))
+            th = jnp.where((th > lo) & (th < hi), th, 0.5 * (lo + hi))
+            found = hit(th)
+            g_th = g(th)
+            # Illinois: halve the value kept on the side that did not move.
+            return (jnp.where(found, lo, th), jnp.where(found, th, hi),
+                    jnp.where(found, 0.5 * g_lo, g_th), jnp.where(found, g_th, 0.5 * g_hi))
+
+        lo, hi, _, _ = jax.lax.fori_loop(0, 10, step, (lo, hi, g(lo), g(hi)))
+        return lo, hi
 
     def _implicit_theta(self, theta, h, dense, t_a, rest, params, ext, trig):
         """Value `theta`; derivative -dg/(dg/dtheta) (implicit function theorem).
