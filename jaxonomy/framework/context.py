@@ -7,7 +7,6 @@ part is the `parameters` dict of a leaf context, so that the idiom
 
 from __future__ import annotations
 
-import dataclasses
 from collections.abc import MutableMapping
 from typing import TYPE_CHECKING, Any, Iterable
 

@@ -6,6 +6,8 @@ and what to do about it.
 
 from __future__ import annotations
 
+from typing import Any, NoReturn
+
 __all__ = [
     "JaxonomyError",
     "BuildError",
@@ -23,6 +25,9 @@ __all__ = [
     "BufferFullError",
     "ZenoError",
     "OptionsError",
+    "block_label",
+    "block_error",
+    "raise_block_error",
 ]
 
 
@@ -88,3 +93,17 @@ class ZenoError(SimulationError):
 
 class OptionsError(JaxonomyError, ValueError):
     """Unknown or conflicting simulator options."""
+
+
+def block_label(block: Any) -> str:
+    """`Gain 'g'`: how messages name a block."""
+    return f"{type(block).__name__} '{block.name}'"
+
+
+def block_error(block: Any, message: str) -> ParameterError:
+    """A `ParameterError` whose message starts with the block's label."""
+    return ParameterError(f"{block_label(block)}: {message}")
+
+
+def raise_block_error(block: Any, message: str) -> NoReturn:
+    raise block_error(block, message)

@@ -4,9 +4,21 @@ from __future__ import annotations
 
 from typing import Any, Callable
 
+import numpy as np
+
+from ..framework.errors import raise_block_error
 from ..framework.leaf_system import LeafSystem
+from ..framework.parameters import resolve
 
 __all__ = ["FeedthroughBlock", "SourceBlock", "ReduceBlock"]
+
+
+def count_argument(block: LeafSystem, name: str, value: Any, minimum: int = 1) -> int:
+    """`value` as an int >= `minimum`, or a ParameterError naming block and argument."""
+    value = resolve(value)
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
+        raise_block_error(block, f"{name}={value!r} must be an integer >= {minimum}")
+    return int(value)
 
 
 class FeedthroughBlock(LeafSystem):

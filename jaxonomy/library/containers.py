@@ -251,8 +251,6 @@ class _GatedSubsystem(LeafSystem):
         return reset
 
 
-
-
 @block_info(
     category="containers",
     summary="Runs a submodel only while its enable input is positive.",

@@ -19,15 +19,12 @@ from ..framework.errors import ParameterError
 from ..framework.leaf_system import LeafSystem
 from ..framework.metadata import ParamDoc, PortDoc, block_info
 from ..framework.parameters import resolve
+from ..framework.errors import block_error as _error
 
 __all__ = ["DataSource", "SimulationResultsSource"]
 
 INTERPOLATIONS = ("zero_order_hold", "linear")
 EXTRAPOLATIONS = ("hold", "zero", "nan")
-
-
-def _error(block: LeafSystem, message: str) -> ParameterError:
-    return ParameterError(f"{type(block).__name__} '{block.name}': {message}")
 
 
 def _read_table(block: LeafSystem, file_name: str, header_as_first_row: bool) -> tuple[np.ndarray, list[str]]:

@@ -27,10 +27,10 @@ from typing import Any, NamedTuple
 import jax.numpy as jnp
 import numpy as np
 
-from ..framework.errors import ParameterError
 from ..framework.leaf_system import LeafSystem
 from ..framework.metadata import ParamDoc, PortDoc, block_info
 from ..framework.parameters import resolve
+from ..framework.errors import block_error as _error
 
 __all__ = [
     "UnitDelay",
@@ -47,10 +47,6 @@ __all__ = [
 
 _DT_DOC = ParamDoc("Sample period.", unit="s")
 _DTYPE_DOC = ParamDoc("Optional dtype of the output (e.g. 'float32'); the input's dtype when omitted.", type="str")
-
-
-def _error(block: LeafSystem, message: str) -> ParameterError:
-    return ParameterError(f"{type(block).__name__} '{block.name}': {message}")
 
 
 def check_period(block: LeafSystem, name: str, value: Any) -> float:

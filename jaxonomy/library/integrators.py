@@ -15,10 +15,10 @@ from typing import Any, NamedTuple
 import jax.numpy as jnp
 import numpy as np
 
-from ..framework.errors import ParameterError
 from ..framework.leaf_system import LeafSystem
 from ..framework.metadata import ParamDoc, PortDoc, block_info
 from ..framework.parameters import resolve
+from ..framework.errors import block_error as _error
 from .discrete import check_period
 
 __all__ = ["Integrator", "IntegratorDiscrete"]
@@ -65,10 +65,6 @@ class DiscreteIntegratorState(NamedTuple):
 
     x: Any
     last_trigger: Any
-
-
-def _error(block: LeafSystem, message: str) -> ParameterError:
-    return ParameterError(f"{type(block).__name__} '{block.name}': {message}")
 
 
 def _truthy(value) -> jnp.ndarray:

@@ -19,6 +19,7 @@ from typing import Any
 import jax.numpy as jnp
 import numpy as np
 
+from ..framework.errors import block_label as _label
 from ..framework.errors import ParameterError
 from ..framework.leaf_system import LeafSystem
 from ..framework.metadata import ParamDoc, PortDoc, block_info
@@ -92,10 +93,6 @@ def state_space_matrices(block: str, A: Any, B: Any, C: Any, D: Any) -> tuple[np
     if D.shape != (p, m):
         raise ParameterError(f"{block}: D has shape {D.shape}; with B ({n}, {m}) and C ({p}, {n}) it must be ({p}, {m})")
     return A, B, C, D
-
-
-def _label(block: LeafSystem) -> str:
-    return f"{type(block).__name__} '{block.name}'"
 
 
 class _LTIShapes:

@@ -19,10 +19,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..framework.errors import ParameterError
 from ..framework.leaf_system import LeafSystem
 from ..framework.metadata import ParamDoc, PortDoc, block_info
 from ..framework.parameters import resolve
+from ..framework.errors import raise_block_error as _fail
 
 __all__ = [
     "Comparator",
@@ -36,10 +36,6 @@ __all__ = [
     "TruthTableBuilder",
     "EdgeDetection",
 ]
-
-
-def _fail(block: LeafSystem, message: str) -> None:
-    raise ParameterError(f"{type(block).__name__} '{block.name}': {message}")
 
 
 def _choice(block: LeafSystem, name: str, value, choices: Sequence[str]) -> str:

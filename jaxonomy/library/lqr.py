@@ -20,6 +20,7 @@ import scipy.linalg
 from ..framework.errors import ParameterError
 from ..framework.leaf_system import LeafSystem
 from ..framework.metadata import ParamDoc, PortDoc, block_info
+from ..framework.errors import block_label as _label
 from .linear_system import state_space_matrices
 
 __all__ = [
@@ -31,10 +32,6 @@ __all__ = [
     "dlqr_gain",
     "kalman_bucy_gain",
 ]
-
-
-def _label(block: LeafSystem) -> str:
-    return f"{type(block).__name__} '{block.name}'"
 
 
 def _weights(block: str, A: np.ndarray, B: np.ndarray, Q, R) -> tuple[np.ndarray, np.ndarray]:

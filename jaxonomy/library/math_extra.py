@@ -11,20 +11,16 @@ from __future__ import annotations
 import jax.numpy as jnp
 import numpy as np
 
-from ..framework.errors import ParameterError
 from ..framework.leaf_system import LeafSystem
 from ..framework.metadata import ParamDoc, PortDoc, block_info
 from ..framework.parameters import resolve
+from ..framework.errors import raise_block_error as _fail
 from .base import FeedthroughBlock
 from .nonlinear import _crossing_guard, _level_guard
 
 __all__ = ["Sign", "Rounding", "Polynomial", "Atan2", "VectorNorm", "WrapToPi", "Modulo", "SumOfSquares"]
 
 _IN = PortDoc("in_0", "Input u.")
-
-
-def _fail(block: LeafSystem, message: str) -> None:
-    raise ParameterError(f"{type(block).__name__} '{block.name}': {message}")
 
 
 @block_info(

@@ -13,11 +13,12 @@ from typing import Callable, Sequence
 import jax.numpy as jnp
 import numpy as np
 
-from ..framework.errors import ParameterError
 from ..framework.leaf_system import LeafSystem
 from ..framework.metadata import ParamDoc, PortDoc, block_info
 from ..framework.parameters import resolve
+from ..framework.errors import raise_block_error as _fail
 from .base import FeedthroughBlock, ReduceBlock
+from .base import count_argument as _count
 
 __all__ = [
     "Gain",
@@ -48,17 +49,6 @@ __all__ = [
 _IN = PortDoc("in_0", "Input u.")
 _OUT = PortDoc("out_0", "Output y.")
 _FAMILY = PortDoc("in_{i}", "Operand i (i = 0 .. n_in-1).")
-
-
-def _fail(block: LeafSystem, message: str) -> None:
-    raise ParameterError(f"{type(block).__name__} '{block.name}': {message}")
-
-
-def _count(block: LeafSystem, name: str, value, minimum: int = 1) -> int:
-    value = resolve(value)
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
-        _fail(block, f"{name}={value!r} must be an integer >= {minimum}")
-    return int(value)
 
 
 def _operators(block: LeafSystem, operators, n_in: int, allowed: str, default: str) -> str:

@@ -33,15 +33,12 @@ from ..framework.errors import ParameterError
 from ..framework.leaf_system import LeafSystem
 from ..framework.metadata import ParamDoc, PortDoc, block_info
 from ..optimization.qp import solve_qp
+from ..framework.errors import block_label as _label
 
 __all__ = ["LinearDiscreteTimeMPC", "LinearDiscreteTimeMPC_OSQP", "condensed_mpc_qp"]
 
 _BACKENDS = ("native", "osqp")
 _DISCRETIZATIONS = ("euler", "zoh", "none")
-
-
-def _label(block: LeafSystem) -> str:
-    return f"{type(block).__name__} '{block.name}'"
 
 
 def _system_matrices(label: str, lin_sys: Any) -> tuple[np.ndarray, np.ndarray, float | None]:

@@ -32,14 +32,11 @@ from ..framework.leaf_system import LeafSystem
 from ..framework.metadata import ParamDoc, PortDoc, block_info
 from ..optimization.plant import plant_functions
 from ..optimization.trajopt import TrajectoryProblem
+from ..framework.errors import block_label as _label
 
 __all__ = ["NonlinearMPCBase", "DirectShootingNMPC", "DirectTranscriptionNMPC", "HermiteSimpsonNMPC"]
 
 _SOLVERS = ("native", "ipopt")
-
-
-def _label(block) -> str:
-    return f"{type(block).__name__} '{block.name}'"
 
 
 def _square(label, name, value, size):

@@ -16,10 +16,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..framework.errors import ParameterError
 from ..framework.leaf_system import LeafSystem
 from ..framework.metadata import ParamDoc, PortDoc, block_info
 from ..framework.parameters import resolve
+from ..framework.errors import block_error as _error
 from .discrete import check_period, held
 
 __all__ = [
@@ -56,10 +56,6 @@ def soft_dead_zone(x, half_range=1.0, sharpness=10.0):
     """A smooth dead zone: about 0 on [-half_range, half_range] and x -/+ half_range outside
     (the smooth counterpart of the shifted dead zone, `x - soft_saturate(x, -h, h)`)."""
     return jnp.asarray(x, float) - soft_saturate(x, -half_range, half_range, sharpness)
-
-
-def _error(block: LeafSystem, message: str) -> ParameterError:
-    return ParameterError(f"{type(block).__name__} '{block.name}': {message}")
 
 
 def _check_choice(block: LeafSystem, name: str, value: Any, choices: tuple) -> None:

@@ -25,6 +25,7 @@ import numpy as np
 from ..framework.errors import ParameterError
 from ..framework.leaf_system import LeafSystem
 from ..framework.metadata import ParamDoc, PortDoc, block_info
+from ..framework.errors import block_label as _label
 
 __all__ = [
     "PIDDiscrete",
@@ -39,10 +40,6 @@ __all__ = [
 
 FILTER_TYPES = ("none", "forward", "backward", "bilinear")
 ANTI_WINDUP_METHODS = ("none", "clamping", "back_calculation")
-
-
-def _label(block: LeafSystem) -> str:
-    return f"{type(block).__name__} '{block.name}'"
 
 
 class PIDState(NamedTuple):

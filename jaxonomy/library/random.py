@@ -22,10 +22,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..framework.errors import ParameterError
 from ..framework.leaf_system import LeafSystem
 from ..framework.metadata import ParamDoc, PortDoc, block_info
 from ..framework.parameters import resolve
+from ..framework.errors import raise_block_error as _fail
 
 __all__ = [
     "RandomNumber",
@@ -92,10 +92,6 @@ def seed_from_key(key) -> jax.Array:
     ```
     """
     return jax.random.bits(key, dtype=jnp.uint32).astype(jnp.int64)
-
-
-def _fail(block: LeafSystem, message: str) -> None:
-    raise ParameterError(f"{type(block).__name__} '{block.name}': {message}")
 
 
 class _RandomBlock(LeafSystem):

@@ -16,11 +16,12 @@ from typing import Any, Sequence
 import jax.numpy as jnp
 import numpy as np
 
-from ..framework.errors import ParameterError, ShapeError
+from ..framework.errors import ShapeError
 from ..framework.leaf_system import LeafSystem
 from ..framework.metadata import ParamDoc, PortDoc, block_info
-from ..framework.parameters import resolve
+from ..framework.errors import raise_block_error as _fail
 from .base import FeedthroughBlock, ReduceBlock
+from .base import count_argument as _count
 
 __all__ = [
     "Mux",
@@ -41,17 +42,6 @@ __all__ = [
     "unflatten_bus",
     "merge_buses",
 ]
-
-
-def _fail(block: LeafSystem, message: str) -> None:
-    raise ParameterError(f"{type(block).__name__} '{block.name}': {message}")
-
-
-def _count(block: LeafSystem, name: str, value, minimum: int = 1) -> int:
-    value = resolve(value)
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
-        _fail(block, f"{name}={value!r} must be an integer >= {minimum}")
-    return int(value)
 
 
 def _split(block: LeafSystem, u, n: int, what: str):

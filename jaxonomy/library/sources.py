@@ -17,17 +17,13 @@ from typing import Any, NamedTuple
 import jax.numpy as jnp
 import numpy as np
 
-from ..framework.errors import ParameterError
 from ..framework.leaf_system import LeafSystem
 from ..framework.metadata import ParamDoc, PortDoc, block_info
 from ..framework.parameters import resolve
+from ..framework.errors import raise_block_error as _fail
 from .base import SourceBlock
 
 __all__ = ["Constant", "Step", "Ramp", "Sine", "Chirp", "Pulse", "Sawtooth", "Clock", "DiscreteClock", "Counter"]
-
-
-def _fail(block: LeafSystem, message: str) -> None:
-    raise ParameterError(f"{type(block).__name__} '{block.name}': {message}")
 
 
 def _static_float(block: LeafSystem, name: str, value) -> float:

@@ -37,6 +37,7 @@ from ..framework.errors import ParameterError
 from ..framework.leaf_system import LeafSystem
 from ..framework.metadata import ParamDoc, PortDoc, block_info
 from ..optimization.plant import linearize_plant
+from ..framework.errors import block_label as _label
 
 __all__ = [
     "KalmanFilterBase",
@@ -52,10 +53,6 @@ __all__ = [
 ]
 
 _DISCRETE_METHODS = ("euler", "zoh")
-
-
-def _label(block) -> str:
-    return f"{type(block).__name__} '{block.name}'"
 
 
 def _matrix(label, name, value, rows=None, cols=None, default=None):

@@ -23,10 +23,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..framework.errors import ParameterError
 from ..framework.leaf_system import LeafSystem
 from ..framework.metadata import ParamDoc, PortDoc, block_info
 from ..framework.parameters import resolve
+from ..framework.errors import block_error as _error
 
 __all__ = [
     "LookupTable1d",
@@ -49,10 +49,6 @@ EXTRAPOLATIONS = ("clip", "linear", "nan")
 _EXTRAPOLATION_DOC = ParamDoc("Outside the breakpoints: hold the end values, continue the end segment "
                               "linearly, or NaN.", choices=EXTRAPOLATIONS)
 _DTYPE_DOC = ParamDoc("Optional dtype of the output.", type="str")
-
-
-def _error(block: LeafSystem, message: str) -> ParameterError:
-    return ParameterError(f"{type(block).__name__} '{block.name}': {message}")
 
 
 # -- kernels -----------------------------------------------------------------------
