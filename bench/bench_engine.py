@@ -70,6 +70,12 @@ def rober(t, y):
     return jnp.array([-0.04 * y1 + 1e4 * y2 * y3, 0.04 * y1 - 1e4 * y2 * y3 - 3e7 * y2**2, 3e7 * y2**2])
 
 
+def rober_np(t, y):
+    """The same right-hand side in plain NumPy, for SciPy (a JAX one would be slow there)."""
+    y1, y2, y3 = y
+    return [-0.04 * y1 + 1e4 * y2 * y3, 0.04 * y1 - 1e4 * y2 * y3 - 3e7 * y2**2, 3e7 * y2**2]
+
+
 class Ball(jx.LeafSystem):
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
@@ -130,7 +136,7 @@ def bench_vdp(repeats: int) -> None:
 def bench_stiff(repeats: int) -> None:
     cases = [
         ("Robertson [0,1e5]", Robertson(), lambda t, y, a: rober(t, y), np.array([1.0, 0.0, 0.0]), 1e5,
-         lambda t, y: np.asarray(rober(t, y)), 1e-6, 1e-10),
+         rober_np, 1e-6, 1e-10),
         ("VdP mu=1000 [0,3000]", VanDerPol(mu=1000.0), lambda t, y, a: jnp.array([y[1], 1000 * (1 - y[0] ** 2) * y[1] - y[0]]),
          np.array([2.0, 0.0]), 3000.0, lambda t, y: [y[1], 1000 * (1 - y[0] ** 2) * y[1] - y[0]], 1e-6, 1e-6),
     ]
@@ -148,7 +154,14 @@ def bench_stiff(repeats: int) -> None:
         ls_res = solve_ivp(f_np, (0, tf), y0, method="LSODA", rtol=rtol, atol=atol)
         err_l = np.max(np.abs(ls_res.y[:, -1] - ref) / (np.abs(ref) + 1e-12))
         ls = median_time(lambda: solve_ivp(f_np, (0, tf), y0, method="LSODA", rtol=rtol, atol=atol), repeats)
+        # The same solver at a tenth of the tolerance, to compare at matched error.
+        tight = jx.SimulatorOptions(ode_solver_method="bdf", rtol=rtol / 10, atol=atol / 10)
+        res_t = jx.simulate(blk, ctx, (0.0, tf), options=tight)
+        err_t = np.max(np.abs(np.asarray(res_t.context.continuous_state) - ref) / (np.abs(ref) + 1e-12))
+        ours_t = median_time(lambda: jx.simulate(blk, ctx, (0.0, tf), options=tight).context.continuous_state
+                             .block_until_ready(), repeats)
         row(f"{name} BDF (ms), max rel err vs Radau 1e-10", f"{ours * 1e3:.2f}  err {err_ours:.1e}")
+        row("  BDF at rtol/10 (ms), err", f"{ours_t * 1e3:.2f}  err {err_t:.1e}")
         row("  diffrax Kvaerno5 + PID (ms), err", f"{kv * 1e3:.2f}  err {err_k:.1e}")
         row("  SciPy LSODA (ms), err", f"{ls * 1e3:.2f}  err {err_l:.1e}")
         row("  ratio BDF / Kvaerno5 (target <= 1.0)", f"{ours / kv:.2f}")
@@ -337,16 +350,16 @@ def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--quick", action="store_true")
     parser.add_argument("--json", help="write the table as JSON to this file")
+    parser.add_argument("--only", help="run one group: vdp, stiff, ball, batch, grad, memory, latency")
     args = parser.parse_args()
     repeats = 5 if args.quick else 21
     print(f"jax {jax.__version__}, diffrax {diffrax.__version__}, cores {os.cpu_count()}")
-    bench_vdp(repeats)
-    bench_stiff(repeats)
-    bench_ball(repeats)
-    bench_batch(repeats)
-    bench_grad(repeats)
-    bench_memory()
-    bench_latency()
+    groups = {"vdp": lambda: bench_vdp(repeats), "stiff": lambda: bench_stiff(repeats),
+              "ball": lambda: bench_ball(repeats), "batch": lambda: bench_batch(repeats),
+              "grad": lambda: bench_grad(repeats), "memory": bench_memory, "latency": bench_latency}
+    for name, run in groups.items():
+        if args.only in (None, name):
+            run()
     if args.json:
         with open(args.json, "w") as fh:
             json.dump(ROWS, fh, indent=1)
