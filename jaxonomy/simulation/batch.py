@@ -157,9 +157,11 @@ def simulate_batch(
             "adjust their parameters or raise SimulatorOptions(max_steps=...)"
         )
     counts = np.asarray(out["idx"])
-    buf_t = np.asarray(out["time"])
+    # Only the filled rows cross to the host (the buffers are sized for the worst case).
+    rows_used = max(int(counts.max()), 1)
+    buf_t = np.asarray(out["time"][:, :rows_used])
     grid = np.asarray(time_grid, dtype=float) if time_grid is not None else buf_t[0, : counts[0]]
-    signals = jax.device_get(out["signals"])
+    signals = jax.device_get(tuple(sig[:, :rows_used] for sig in out["signals"]))
     lo, hi, w = _blend_indices(buf_t, counts, grid)
     outputs = {}
     for j, name in enumerate(names):
