@@ -14,28 +14,7 @@ res = jx.simulate(vdp, vdp.create_context(), (0.0, 10.0), recorded_signals={"x":
 
 from __future__ import annotations
 
-from ..library.plants import (
-    Acrobot,
-    ArenstorfOrbit,
-    BouncingBall,
-    CartPole,
-    FitzHughNagumo,
-    Lorenz,
-    LotkaVolterra,
-    Pendulum,
-    PlanarQuadrotor,
-    VanDerPol,
-)
+from ..library import plants as _plants
+from ..library.plants import *  # noqa: F401,F403  (the names are the plants module's own list)
 
-__all__ = [
-    "Pendulum",
-    "VanDerPol",
-    "BouncingBall",
-    "LotkaVolterra",
-    "FitzHughNagumo",
-    "Lorenz",
-    "CartPole",
-    "PlanarQuadrotor",
-    "Acrobot",
-    "ArenstorfOrbit",
-]
+__all__ = list(_plants.__all__)
