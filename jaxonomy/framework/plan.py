@@ -390,10 +390,6 @@ class Evaluator:
             )
         return jax.tree_util.tree_map(lambda a, b: jnp.asarray(a, dtype=b.dtype), xdot, x)
 
-    def time_derivative_all(self):
-        return tuple(self.time_derivative(i) if self.plan.has_continuous[i] else None
-                     for i in range(len(self.plan.leaves)))
-
 
 # -- plans on systems -----------------------------------------------------------
 def get_plan(system: SystemBase) -> EvaluationPlan:

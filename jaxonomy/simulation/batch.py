@@ -9,7 +9,6 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..framework.errors import BufferFullError, ParameterError, SimulationError
-from ..framework.plan import get_plan
 from .hybrid_loop import Status
 from .options import SimulatorOptions
 from .simulator import _resolve_recorded, get_program, prepare_inputs

@@ -100,6 +100,7 @@ class HybridLoop:
         cont = tuple(s.continuous_state for s in template_states if s.continuous_state is not None)
         _, self._unravel = ravel_pytree(cont)
         self.cont_index = [i for i, s in enumerate(template_states) if s.continuous_state is not None]
+        self.projects = any(leaf._project is not None for leaf in plan.leaves)
         self.schedule = Schedule([(e.update.period, e.update.offset, e.update.absolute) for e in plan.periodic])
         self.entry_group = np.asarray(self.schedule.entry_group, dtype=np.int64)
         self.codes = np.asarray([_DIRECTION_CODES[z.event.direction] for z in plan.zero_crossings], dtype=np.int64)
@@ -302,9 +303,14 @@ class HybridLoop:
                               n_rejected=c.n_rejected + 1)
 
         def take(c):
-            x1_states = self.join(res.x1, c.rest)
+            x1, aux1 = res.x1, res.aux
+            if self.projects:
+                # Manifold retraction declared by a block (`project=`), after every accepted step.
+                x1, _ = self.split(self.plan.project(t1, self.join(x1, c.rest)))
+                aux1 = self.solver.init(f, t1, x1)  # the solver restarts from the projected state
+            x1_states = self.join(x1, c.rest)
             active = self.plan.guards_active(x1_states)
-            w1 = self.guards(t1, res.x1, c.rest, params, ext)
+            w1 = self.guards(t1, x1, c.rest, params, ext)
             c = c._replace(h=h_next, n_accepted=c.n_accepted + 1)
             if not self.codes.size:
                 trig_any, lo, hi, w_ref = jnp.asarray(False), 0.0, 1.0, c.w0
@@ -322,8 +328,8 @@ class HybridLoop:
                 trig_any, lo, hi, w_ref = jnp.any(pair_any), grid[k], grid[k + 1], ws[k]
 
             def plain(c):
-                row = self.record_values(t1, res.x1, c.rest, params, ext)
-                c = c._replace(t=t1, xc=res.x1, aux=res.aux, w0=w1)
+                row = self.record_values(t1, x1, c.rest, params, ext)
+                c = c._replace(t=t1, xc=x1, aux=aux1, w0=w1)
                 return self._write(c, (t1, row), (t1, row), 1)
 
             def event(c):

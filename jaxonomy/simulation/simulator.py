@@ -18,7 +18,6 @@ Two ways to run:
 from __future__ import annotations
 
 from time import monotonic
-from typing import Any
 
 import jax
 import jax.numpy as jnp

@@ -152,3 +152,23 @@ def test_dense_output_locates_events_to_1e9():
     found = t[1:][np.diff(t) == 0]
     expected = np.pi / 4 + np.arange(3) * np.pi / 2  # crossings before t = 5
     np.testing.assert_allclose(found, expected, atol=1e-9, rtol=0)
+
+
+@pytest.mark.parametrize("method", ["dopri5", "bdf"])
+def test_projection_keeps_the_state_on_its_manifold(method):
+    """x' = (-y, x) on the unit circle, with a retraction after every step."""
+
+    class Circle(jx.LeafSystem):
+        def __init__(self, **kwargs):
+            super().__init__(**kwargs)
+            self.declare_continuous_state(default_value=jnp.array([1.0, 0.0]),
+                                          ode=lambda t, s: jnp.array([-s.continuous_state[1], s.continuous_state[0]]),
+                                          project=lambda x: x / jnp.linalg.norm(x))
+            self.declare_continuous_state_output()
+
+    blk = Circle()
+    opts = jx.SimulatorOptions(ode_solver_method=method, rtol=1e-3, atol=1e-6)
+    res = jx.simulate(blk, blk.create_context(), (0.0, 20.0), options=opts, recorded_signals={"x": blk.output_ports[0]})
+    norms = np.linalg.norm(res.outputs["x"], axis=1)
+    np.testing.assert_allclose(norms, 1.0, atol=1e-14)
+    np.testing.assert_allclose(res.context.continuous_state, [np.cos(20.0), np.sin(20.0)], atol=0.05)

@@ -13,7 +13,7 @@ from typing import Any, Callable, NamedTuple
 import jax
 import jax.numpy as jnp
 
-__all__ = ["Tolerances", "StepResult", "error_norm", "initial_step", "next_step_size"]
+__all__ = ["Tolerances", "StepResult", "error_norm", "initial_step"]
 
 
 class Tolerances(NamedTuple):
@@ -38,14 +38,6 @@ def error_norm(err, x0, x1, tol: Tolerances):
         return jnp.asarray(0.0)
     scale = tol.atol + tol.rtol * jnp.maximum(jnp.abs(x0), jnp.abs(x1))
     return jnp.sqrt(jnp.mean((err / scale) ** 2))
-
-
-def next_step_size(h, err_norm, order: int, safety=0.9, fac_min=0.2, fac_max=10.0):
-    """Integral step-size controller: h * safety * err^(-1/(order+1)), clipped."""
-    factor = jnp.where(
-        err_norm == 0.0, fac_max, safety * jnp.power(jnp.maximum(err_norm, 1e-16), -1.0 / (order + 1))
-    )
-    return h * jnp.clip(factor, fac_min, fac_max)
 
 
 def initial_step(rhs: Callable, t0, x0, f0, order: int, tol: Tolerances):
