@@ -139,7 +139,7 @@ def simulate_batch(
 
     rows = options.buffer_length or 1024
     for _ in range(8):
-        program = get_program(diagram, plan, states, params, options.replace(buffer_length=rows), ports, "forward")
+        program = get_program(diagram, plan, states, params, options.replace(buffer_length=rows), ports, "batch")
         runner = _runner(program, tuple(param_slots), tuple(state_slots))
         out = runner(t0, tf, states, params, ext, tuple(batched_params), tuple(batched_states))
         status = np.asarray(out["status"])
@@ -178,10 +178,10 @@ def _runner(program, param_slots: tuple, state_slots: tuple):
 
     Not `vmap` of the whole loop: a batched while loop selects between old and new
     carry for every member on every iteration, which copies the recording buffers
-    each time. Here the loop runs while any member runs; each iteration applies the
-    vmapped body and keeps finished members' small state with a select, while the
-    buffers take the new value directly (a finished member's stray write lands past
-    its own end and is never read).
+    each time. Here an inner loop applies the vmapped body to the small state
+    (members that cannot go on keep theirs by a select) until some member's stage
+    is full; the outer loop then copies every member's stage to its buffer rows
+    (a finished member's stray rows land past its own end and are never read).
     """
     key = ("batch_runner", param_slots, state_slots)
     fn = program.__dict__.get(key)
@@ -203,28 +203,36 @@ def _runner(program, param_slots: tuple, state_slots: tuple):
         per_member = jax.vmap(member_inputs, in_axes=(None, None, 0, 0))
         b_states, b_params = per_member(states, params, pvals, svals)
         carry = jax.vmap(lambda s, p: loop.init(t0, tf, s, p, ext))(b_states, b_params)
-        running_of = jax.vmap(lambda c: loop.cond(c, tf))
+        outer_of = jax.vmap(lambda c: loop.cond(c, tf))
+        inner_of = jax.vmap(lambda c: loop.cond_inner(c, tf))
+        step = jax.vmap(lambda ci, p: loop.body(ci, t0, tf, p, ext))
 
-        def body(c):
-            running = running_of(c)
-            new = jax.vmap(lambda ci, p: loop.body(ci, t0, tf, p, ext))(c, b_params)
-
+        def keep_where(active, new, old):
             def keep(a, b):
-                mask = running.reshape(running.shape + (1,) * (a.ndim - 1))
-                return jnp.where(mask, a, b)
+                return jnp.where(active.reshape(active.shape + (1,) * (a.ndim - 1)), a, b)
 
-            small_new = new._replace(buf_t=None, buf_y=None)
-            small_old = c._replace(buf_t=None, buf_y=None)
-            merged = jax.tree_util.tree_map(keep, small_new, small_old)
-            return merged._replace(buf_t=new.buf_t, buf_y=new.buf_y)
+            return jax.tree_util.tree_map(keep, new, old)
 
-        carry = jax.lax.while_loop(lambda c: jnp.any(running_of(c)), body, carry)
+        def inner_body(c):
+            return keep_where(inner_of(c), step(c, b_params), c)
+
+        def inner_cond(c):
+            # Iterate while some member can go on and no running member has a full stage.
+            go, outer = inner_of(c), outer_of(c)
+            return jnp.any(go) & jnp.all(go | ~outer)
+
+        def outer_body(c):
+            # The stage loop sees no buffers: a select over them would copy every buffer.
+            small = jax.lax.while_loop(inner_cond, inner_body, c._replace(buf_t=None, buf_y=None))
+            return jax.vmap(loop.flush)(small._replace(buf_t=c.buf_t, buf_y=c.buf_y))
+
+        carry = jax.lax.while_loop(lambda c: jnp.any(outer_of(c)), outer_body, carry)
         full = loop.recording & (carry.idx + 2 > loop.B)
         status = jnp.where(carry.status == Status.RUNNING, jnp.where(full, Status.BUFFER_FULL, Status.MAX_STEPS),
                            carry.status)
         buf_t = carry.buf_t[:, : loop.B]
         signals = tuple(b[:, : loop.B] for b in carry.buf_y)
-        return {"time": buf_t, "signals": signals, 
+        return {"time": buf_t, "signals": signals,
                 "idx": carry.idx, "status": status, "t": carry.t,
                 "states": jax.vmap(loop.join)(carry.xc, carry.rest)}
 

@@ -59,9 +59,9 @@ class Carry(NamedTuple):
     buf_t: jax.Array
     buf_y: tuple
     idx: jax.Array
-    pend_t: jax.Array  # rows produced by this iteration, flushed into the buffers at its end
+    pend_t: jax.Array  # the stage: rows not yet copied to the buffers (`HybridLoop.flush`)
     pend_y: tuple
-    pend_n: jax.Array
+    pend_n: jax.Array  # rows in the stage
     iter_stop: jax.Array  # a host chunk ends here, so long runs return to the host now and then
 
 
@@ -89,8 +89,13 @@ class HybridLoop:
     """Everything static about one simulation program."""
 
     def __init__(self, plan: EvaluationPlan, template_states: tuple, solver, options, record_ports, buffer_rows: int,
-                 differentiable_events: bool):
+                 differentiable_events: bool, staged: bool = True):
         self.plan = plan
+        # Rows are staged in small arrays and copied to the buffers every few
+        # iterations (`run`): see `_stage_rows`. A reverse-mode loop cannot nest
+        # loops, so it writes every iteration (`staged=False`).
+        self.staged = staged
+        self.K = 2  # stage rows; set from the recorded shapes by `init`
         self.solver = solver
         self.options = options
         self.record_ports = list(record_ports)
@@ -202,44 +207,88 @@ class HybridLoop:
         ticks = self.first_ticks(t0)
         w0 = self._guards_leaving(t0, xc, rest, params, ext)
         shapes = self.record_shapes(t0, states, params, ext)
-        buf_y = tuple(jnp.zeros((self.B + 2,) + s.shape, s.dtype) for s in shapes)
+        self.K = self._stage_rows(shapes)
+        K = self.K
+        buf_y = tuple(jnp.zeros((self.B + K,) + s.shape, s.dtype) for s in shapes)
         carry = Carry(
             t=jnp.asarray(t0, jnp.float64), xc=xc, rest=rest, aux=aux, h=h, ticks=ticks, den=jnp.asarray(float(self.schedule.denominator)), w0=w0,
             status=jnp.asarray(Status.RUNNING), n_iter=jnp.asarray(0), n_accepted=jnp.asarray(0),
             n_rejected=jnp.asarray(0), n_major=jnp.asarray(0),
             event_counts=jnp.zeros((len(self.codes),), jnp.int64), zeno_count=jnp.asarray(0),
-            t_last_event=jnp.asarray(-jnp.inf), buf_t=jnp.zeros((self.B + 2,)), buf_y=buf_y,
-            idx=jnp.asarray(0), pend_t=jnp.zeros((2,)),
-            pend_y=tuple(jnp.zeros((2,) + s.shape, s.dtype) for s in shapes), pend_n=jnp.asarray(0),
+            t_last_event=jnp.asarray(-jnp.inf), buf_t=jnp.zeros((self.B + K,)), buf_y=buf_y,
+            idx=jnp.asarray(0), pend_t=jnp.zeros((K,)),
+            pend_y=tuple(jnp.zeros((K,) + s.shape, s.dtype) for s in shapes), pend_n=jnp.asarray(0),
             iter_stop=jnp.asarray(np.iinfo(np.int64).max),
         )
         row = self.record_values(t0, xc, rest, params, ext)
-        return self._flush(self._write(carry, (t0, row), (t0, row), 1))
+        return self.flush(self._write(carry, (t0, row), (t0, row), 1))
+
+    def _stage_rows(self, shapes) -> int:
+        """Rows of the stage. XLA's CPU runtime runs a loop body on its cheap
+        sequential path only while every buffer the body touches is at most 512
+        bytes; writing into the recording buffers on every iteration costs
+        several microseconds per step. So the inner loop writes into a stage of
+        at most 512 bytes per array, and the outer loop copies it out when full."""
+        if not self.staged or not self.recording:
+            return 2
+        row_bytes = max([8] + [int(np.prod(s.shape)) * np.dtype(s.dtype).itemsize for s in shapes])
+        return int(min(64, max(2, 512 // row_bytes)))
 
     def _write(self, c: Carry, first, second, n_new) -> Carry:
-        """Stage up to two rows; `_flush` copies them into the buffers once per iteration."""
+        """Stage up to two rows at `pend_n`; `flush` copies the stage into the buffers."""
         if not self.recording:
             return c
         t_rows = jnp.stack([jnp.asarray(first[0], jnp.float64), jnp.asarray(second[0], jnp.float64)])
         y_rows = tuple(jnp.stack([a1, a2]).astype(p.dtype) for p, a1, a2 in zip(c.pend_y, first[1], second[1]))
-        return c._replace(pend_t=t_rows, pend_y=y_rows, pend_n=jnp.asarray(n_new))
+        at = c.pend_n
+        pend_t = jax.lax.dynamic_update_slice(c.pend_t, t_rows, (at,))
+        pend_y = tuple(jax.lax.dynamic_update_slice(p, r, (at,) + (0,) * (p.ndim - 1)) for p, r in zip(c.pend_y, y_rows))
+        return c._replace(pend_t=pend_t, pend_y=pend_y, pend_n=at + n_new)
 
-    def _flush(self, c: Carry) -> Carry:
+    def flush(self, c: Carry) -> Carry:
+        """Copy the whole stage to the buffers at `idx` (rows past `pend_n` are
+        overwritten later or never read) and advance `idx`."""
         if not self.recording:
             return c
         buf_t = jax.lax.dynamic_update_slice(c.buf_t, c.pend_t, (c.idx,))
         buf_y = tuple(jax.lax.dynamic_update_slice(b, p, (c.idx,) + (0,) * (b.ndim - 1))
                       for b, p in zip(c.buf_y, c.pend_y))
-        return c._replace(buf_t=buf_t, buf_y=buf_y, idx=c.idx + c.pend_n, pend_n=jnp.asarray(0))
+        return c._replace(buf_t=buf_t, buf_y=buf_y, idx=c.idx + c.pend_n, pend_n=jnp.zeros_like(c.pend_n))
 
     # -- loop -----------------------------------------------------------------------
     def cond(self, c: Carry, tf) -> jax.Array:
+        """Keep going (outer loop): running, within the chunk, room for two more rows."""
         running = (c.status == Status.RUNNING) & (c.n_iter < c.iter_stop)
         if not self.recording:
             return running
-        return running & (c.idx + 2 <= self.B)
+        return running & (c.idx + c.pend_n + 2 <= self.B)
+
+    def cond_inner(self, c: Carry, tf) -> jax.Array:
+        """Keep going without a flush: as `cond`, and the stage has room for two rows."""
+        if not self.recording:
+            return self.cond(c, tf)
+        return self.cond(c, tf) & (c.pend_n + 2 <= self.K)
+
+    def body_flat(self, c: Carry, t0, tf, params, ext) -> Carry:
+        """One iteration and its flush (reverse mode, and stages of two rows)."""
+        return self.flush(self.body(c, t0, tf, params, ext))
+
+    def run(self, c: Carry, t0, tf, params, ext) -> Carry:
+        """Iterate until `cond` fails: an inner loop fills the stage, the outer one flushes it."""
+        if not self.recording or self.K <= 2:
+            return jax.lax.while_loop(lambda c: self.cond(c, tf), lambda c: self.body_flat(c, t0, tf, params, ext), c)
+
+        def outer(c):
+            buffers = (c.buf_t, c.buf_y)  # kept out of the inner loop, so its buffers stay small
+            inner = jax.lax.while_loop(lambda c: self.cond_inner(c, tf),
+                                       lambda c: self.body(c, t0, tf, params, ext),
+                                       c._replace(buf_t=None, buf_y=None))
+            return self.flush(inner._replace(buf_t=buffers[0], buf_y=buffers[1]))
+
+        return jax.lax.while_loop(lambda c: self.cond(c, tf), outer, c)
 
     def body(self, c: Carry, t0, tf, params, ext) -> Carry:
+        """One iteration, a tick or a step attempt; its rows go to the stage."""
         # The buffers stay out of the branches: under vmap a branch becomes a select,
         # which would copy every buffer on every iteration.
         buffers = (c.buf_t, c.buf_y)
@@ -251,8 +300,7 @@ class HybridLoop:
                              lambda c: self._step(c, t_tick, tf, params, ext, t0), c)
         else:
             c = self._step(c, jnp.asarray(jnp.inf), tf, params, ext, t0)
-        c = self._flush(c._replace(buf_t=buffers[0], buf_y=buffers[1]))
-        c = c._replace(n_iter=c.n_iter + 1)
+        c = c._replace(n_iter=c.n_iter + 1, buf_t=buffers[0], buf_y=buffers[1])
         c = c._replace(status=jnp.where(c.status != Status.RUNNING, c.status,
                                         jnp.where(c.t >= tf, Status.DONE,
                                                   jnp.where(c.n_iter >= self.max_steps, Status.MAX_STEPS,

@@ -94,6 +94,11 @@ class SimulatorOptions:
         for field in dataclasses.fields(self):
             object.__setattr__(self, field.name, kwargs.get(field.name, field.default))
         self._validate()
+        # Options key the compile cache; hash them once, not on every simulate.
+        object.__setattr__(self, "_hash", hash(tuple(getattr(self, f.name) for f in dataclasses.fields(self))))
+
+    def __hash__(self) -> int:
+        return self._hash
 
     def _validate(self) -> None:
         if self.math_backend != "jax":

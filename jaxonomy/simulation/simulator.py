@@ -33,7 +33,7 @@ from ..framework.errors import (
 from ..framework.leaf_system import LeafSystem
 from ..framework.plan import context_arrays, context_from_arrays, flat_mass_matrix, get_plan
 from ..framework.ports import OutputPort
-from .hybrid_loop import HybridLoop, Status
+from .hybrid_loop import Carry, HybridLoop, Status
 from .options import SimulatorOptions, resolve_solver_name
 from .results import SimulationResults, SimulationStats
 
@@ -43,6 +43,7 @@ _DEFAULT_CHUNK_ROWS = 2048
 _DEFAULT_TRACED_ROWS = 2048
 _DEFAULT_REVERSE_STEPS = 4096
 _CHUNK_ITERATIONS = 50_000  # host runs return between chunks (progress, wall-time limit)
+_DEFAULT_OPTIONS = SimulatorOptions()
 
 
 def _is_traced(tree) -> bool:
@@ -63,13 +64,50 @@ def _make_solver(name: str, options: SimulatorOptions, mass_matrix):
     return BDF(mass_matrix)
 
 
+class CarryPack:
+    """The loop carry, recording buffers aside, as one flat array per dtype.
+
+    Each output array of a compiled call costs the host about 1.5 us; the carry
+    has some 25 leaves, so host chunks hand it over in two or three arrays.
+    Works on device arrays inside `jit` and on NumPy arrays on the host."""
+
+    def __init__(self, carry: Carry):
+        leaves, self.treedef = jax.tree_util.tree_flatten(carry._replace(buf_t=None, buf_y=None))
+        self.dtypes = sorted({np.dtype(leaf.dtype) for leaf in leaves}, key=str)
+        self.slots = []  # per leaf: (group, start, size, shape)
+        used = [0] * len(self.dtypes)
+        for leaf in leaves:
+            g, n = self.dtypes.index(np.dtype(leaf.dtype)), int(np.prod(leaf.shape))
+            self.slots.append((g, used[g], n, tuple(leaf.shape)))
+            used[g] += n
+        self.index = jax.tree_util.tree_unflatten(self.treedef, list(range(len(leaves))))
+
+    def pack(self, carry: Carry) -> tuple:
+        leaves = jax.tree_util.tree_leaves(carry._replace(buf_t=None, buf_y=None))
+        groups = [[] for _ in self.dtypes]
+        for leaf, (g, _, _, _) in zip(leaves, self.slots):
+            groups[g].append(jnp.ravel(leaf))
+        return tuple(jnp.concatenate(parts) for parts in groups)
+
+    def unpack(self, packs, buffers=(None, None)) -> Carry:
+        leaves = [packs[g][start:start + n].reshape(shape) for g, start, n, shape in self.slots]
+        carry = jax.tree_util.tree_unflatten(self.treedef, leaves)
+        return carry._replace(buf_t=buffers[0], buf_y=buffers[1])
+
+    def field(self, packs, name: str):
+        """One top-level field of the carry, read from (host) packs."""
+        g, start, n, shape = self.slots[getattr(self.index, name)]
+        return packs[g][start:start + n].reshape(shape)
+
+
 class Program:
     """The compiled functions for one structure and one set of static options."""
 
     def __init__(self, plan, states, options: SimulatorOptions, record_ports, mode: str):
         self.plan = plan
         self.options = options
-        self.mode = mode  # "host", "forward" (traced, lax loop) or "reverse" (checkpointed loop)
+        # "host", "forward" (traced, lax loop), "reverse" (checkpointed loop) or "batch" (`simulate_batch`)
+        self.mode = mode
         mass = flat_mass_matrix(plan, states)
         self.solver_name = resolve_solver_name(options.ode_solver_method, mass is not None)
         solver = _make_solver(self.solver_name, options, mass)
@@ -80,28 +118,33 @@ class Program:
         if mode == "reverse" and not options.max_steps:
             options = options.replace(max_steps=max(_DEFAULT_REVERSE_STEPS, 20 * (options.max_major_steps or 0)))
         self.loop = HybridLoop(plan, states, solver, options, record_ports, rows,
-                               differentiable_events=(mode != "host"))
+                               differentiable_events=(mode != "host"), staged=mode in ("host", "forward"))
         self.trace_count = 0
+        self.pack = None  # set by `get_program` for host programs, from the carry's shapes
         self._first = jax.jit(self._first_impl)
         self._advance = jax.jit(self._advance_impl)
 
     def _loop(self, carry, t0, tf, params, ext):
-        loop = self.loop
-        return jax.lax.while_loop(lambda c: loop.cond(c, tf), lambda c: loop.body(c, t0, tf, params, ext), carry)
+        return self.loop.run(carry, t0, tf, params, ext)
+
+    def _host_out(self, carry):
+        buffers = (carry.buf_t, carry.buf_y)
+        final = (carry.t, self.loop.join(carry.xc, carry.rest))
+        return self.pack.pack(carry), buffers, final
 
     def _first_impl(self, t0, tf, states, params, ext):
         """Init and the first chunk in one call (one dispatch for most runs)."""
         self.trace_count += 1
         carry = self.loop.init(t0, tf, states, params, ext)
         carry = carry._replace(iter_stop=jnp.asarray(_CHUNK_ITERATIONS))
-        carry = self._loop(carry, t0, tf, params, ext)
-        return carry, self.loop.join(carry.xc, carry.rest)
+        self.pack = CarryPack(carry)
+        return self._host_out(self._loop(carry, t0, tf, params, ext))
 
-    def _advance_impl(self, carry, t0, tf, params, ext):
+    def _advance_impl(self, packs, buffers, t0, tf, params, ext):
         self.trace_count += 1
+        carry = self.pack.unpack(packs, buffers)
         carry = carry._replace(idx=jnp.zeros_like(carry.idx), iter_stop=carry.n_iter + _CHUNK_ITERATIONS)
-        carry = self._loop(carry, t0, tf, params, ext)
-        return carry, self.loop.join(carry.xc, carry.rest)
+        return self._host_out(self._loop(carry, t0, tf, params, ext))
 
     def run_traced(self, t0, tf, states, params, ext):
         loop = self.loop
@@ -109,12 +152,11 @@ class Program:
         if self.mode == "reverse":
             import equinox.internal as eqxi
 
-            carry = eqxi.while_loop(lambda c: loop.cond(c, tf), lambda c: loop.body(c, t0, tf, params, ext), carry,
-                                    max_steps=loop.max_steps, kind="checkpointed",
+            carry = eqxi.while_loop(lambda c: loop.cond(c, tf), lambda c: loop.body_flat(c, t0, tf, params, ext),
+                                    carry, max_steps=loop.max_steps, kind="checkpointed",
                                     checkpoints=self.options.max_checkpoints)
         else:
-            carry = jax.lax.while_loop(lambda c: loop.cond(c, tf), lambda c: loop.body(c, t0, tf, params, ext),
-                                       carry)
+            carry = loop.run(carry, t0, tf, params, ext)
         # Still running means the buffer filled up (or the reverse-mode loop hit max_steps).
         status = jnp.where((carry.status == Status.RUNNING) & loop.recording & (carry.idx + 2 > loop.B),
                            Status.BUFFER_FULL,
@@ -123,9 +165,10 @@ class Program:
 
 
 def get_program(system, plan, states, params, options, record_ports, mode) -> Program:
-    shapes = jax.tree_util.tree_map(lambda a: (jnp.shape(a), jnp.result_type(a)), (states, params))
-    key = ("program", options, tuple(record_ports), mode, jax.tree_util.tree_structure((states, params)),
-           tuple(jax.tree_util.tree_leaves(shapes)))
+    leaves, treedef = jax.tree_util.tree_flatten((states, params))
+    # Leaves are arrays here (`prepare_inputs`); tracers have shape and dtype too.
+    shapes = tuple((np.shape(a), a.dtype) for a in leaves)
+    key = ("program", options, tuple(record_ports), mode, treedef, shapes)
     cache = system._plan_cache
     program = cache.get(key)
     if program is None:
@@ -231,7 +274,7 @@ def simulate(
     """
     if t_span is None:
         t_span = tspan
-    options = options or SimulatorOptions()
+    options = options or _DEFAULT_OPTIONS
     plan, t0, tf, states, params, ext = prepare_inputs(system, context, t_span)
     names, ports = _resolve_recorded(plan, recorded_signals)
     traced = _is_traced((t0, tf, states, params, ext))
@@ -248,49 +291,53 @@ def simulate(
 def _run_host(program: Program, plan, context, names, t0, tf, states, params, ext) -> SimulationResults:
     limit = program.options.wall_time_limit
     deadline = None if limit is None else monotonic() + limit
-    carry, final_states = program._first(t0, tf, states, params, ext)
+    packs, buffers, final = program._first(t0, tf, states, params, ext)
+    pack = program.pack
     recording = program.loop.recording
     times, rows = [], []
     while True:
-        # One transfer per chunk: status, counters and the filled part of the buffers.
-        status, idx, buf_t, buf_y = jax.device_get((carry.status, carry.idx, carry.buf_t, carry.buf_y)) \
-            if recording else (jax.device_get(carry.status), 0, None, ())
-        status = int(status)
+        # The packed counters and the recording buffers. `np.asarray` per array is
+        # several times faster than `jax.device_get` on CPU (about 1 us against 10 us).
+        host_packs = tuple(np.asarray(p) for p in packs)
+        status = int(pack.field(host_packs, "status"))
         if recording:
-            times.append(buf_t[:idx])
-            rows.append([b[:idx] for b in buf_y])
+            idx = int(pack.field(host_packs, "idx"))
+            times.append(np.asarray(buffers[0])[:idx])
+            rows.append([np.asarray(b)[:idx] for b in buffers[1]])
         if status != Status.RUNNING:
             break
         if deadline is not None and monotonic() > deadline:
             raise SimulationError(
-                f"simulation stopped at t={float(carry.t):.6g} of t_end={float(tf):.6g}: the wall-time limit of "
-                f"{limit:g} s was reached; shorten the run, loosen rtol/atol, or raise wall_time_limit"
+                f"simulation stopped at t={float(pack.field(host_packs, 't')):.6g} of t_end={float(tf):.6g}: the "
+                f"wall-time limit of {limit:g} s was reached; shorten the run, loosen rtol/atol, or raise "
+                "wall_time_limit"
             )
-        carry, final_states = program._advance(carry, t0, tf, params, ext)
+        packs, buffers, final = program._advance(packs, buffers, t0, tf, params, ext)
     if status not in (Status.DONE, Status.TERMINAL):
-        _raise_for_status(program, plan, status, carry, float(tf), final_states, params, ext)
+        _raise_for_status(program, plan, status, pack.unpack(packs, buffers), float(tf), final[1], params, ext)
     time = outputs = None
     if recording:
         time = times[0] if len(times) == 1 else np.concatenate(times)
         outputs = {name: rows[0][j] if len(rows) == 1 else np.concatenate([r[j] for r in rows])
                    for j, name in enumerate(names)}
-    final = None
+    final_context = None
     if program.options.return_context:
-        final = context_from_arrays(plan, context, carry.t, final_states, params)
-    return SimulationResults(context=final, time=time, outputs=outputs, parameters=None,
-                             stats=_LazyStats(plan, carry), num_samples=None if time is None else len(time))
+        final_context = context_from_arrays(plan, context, final[0], final[1], params)
+    return SimulationResults(context=final_context, time=time, outputs=outputs, parameters=None,
+                             stats=_LazyStats(plan, pack, host_packs), num_samples=None if time is None else len(time))
 
 
 class _LazyStats:
     """`SimulationStats`, read from the device only when asked for."""
 
-    def __init__(self, plan, carry):
-        self._plan, self._carry, self._value = plan, carry, None
+    def __init__(self, plan, pack: CarryPack, host_packs):
+        self._plan, self._pack, self._packs, self._value = plan, pack, host_packs, None
 
     def _get(self) -> SimulationStats:
         if self._value is None:
-            c, plan = self._carry, self._plan
-            acc, rej, major, counts = jax.device_get((c.n_accepted, c.n_rejected, c.n_major, c.event_counts))
+            plan = self._plan
+            acc, rej, major, counts = (self._pack.field(self._packs, name)
+                                       for name in ("n_accepted", "n_rejected", "n_major", "event_counts"))
             self._value = SimulationStats(
                 accepted_steps=int(acc), rejected_steps=int(rej), major_steps=int(major),
                 events=int(np.sum(counts)),
