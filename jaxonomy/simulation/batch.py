@@ -58,24 +58,36 @@ def _batch_size(param_batches: dict, initial_states: dict) -> int:
     return next(iter(sizes.values()))
 
 
-def _blend_indices(times: np.ndarray, counts: np.ndarray, grid: np.ndarray):
-    """Bracketing rows and weights to resample every member (rows of `times`,
-    each valid up to its count) onto `grid`, in one vectorised search: members
-    are shifted apart in time so all their samples form one sorted array."""
-    n, b = times.shape
-    rows = np.arange(b)
-    last = times[np.arange(n), np.maximum(counts - 1, 0)]
-    padded = np.where(rows[None, :] < counts[:, None], times, last[:, None])
-    shift = (np.max(padded) - np.min(padded) + max(1.0, np.max(np.abs(grid)))) * np.arange(n)
-    flat = (padded + shift[:, None]).ravel()
-    pos = np.searchsorted(flat, grid[None, :] + shift[:, None], side="right") - (np.arange(n) * b)[:, None]
+def _resample(times: np.ndarray, counts: np.ndarray, grid: np.ndarray, signals: tuple) -> list:
+    """Every member's signals (rows of `times`, valid up to its count), linearly
+    resampled onto `grid`.
+
+    The bracketing rows come from one search of every sample into the (short,
+    common) grid, then a histogram per member and a cumulative sum: `pos[m, j]`
+    is the number of member m's samples at or before `grid[j]`. Rows are gathered
+    by flat index from the contiguous buffers."""
+    n, width = times.shape
+    used, g = max(int(counts.max()), 1), grid.size
+    valid = np.arange(used)[None, :] < counts[:, None]
+    bins = np.searchsorted(grid, times[:, :used].ravel(), side="left").reshape(n, used)
+    bins = np.where(valid, bins, g)  # samples past a member's end count nowhere
+    hist = np.bincount((np.arange(n)[:, None] * (g + 1) + bins).ravel(), minlength=n * (g + 1))
+    pos = np.cumsum(hist.reshape(n, g + 1), axis=1)[:, :g]
     hi = np.clip(pos, 1, np.maximum(counts - 1, 1)[:, None])
     lo = hi - 1
-    t_lo = np.take_along_axis(padded, lo, axis=1)
-    t_hi = np.take_along_axis(padded, hi, axis=1)
+    base = (np.arange(n) * width)[:, None]
+    i_lo, i_hi = base + lo, base + hi
+    flat_t = times.reshape(-1)
+    t_lo, t_hi = np.take(flat_t, i_lo), np.take(flat_t, i_hi)
     span = t_hi - t_lo
     w = np.where(span > 0, (grid[None, :] - t_lo) / np.where(span > 0, span, 1.0), 0.0).clip(0.0, 1.0)
-    return lo, hi, w
+    out = []
+    for y in signals:
+        rows_y = y.reshape((n * width,) + y.shape[2:])
+        wk = w.reshape(w.shape + (1,) * (y.ndim - 2))
+        y_lo, y_hi = np.take(rows_y, i_lo, axis=0), np.take(rows_y, i_hi, axis=0)
+        out.append(y_lo + wk * (y_hi - y_lo))
+    return out
 
 
 def simulate_batch(
@@ -137,7 +149,9 @@ def simulate_batch(
         state_slots.append(i)
         batched_states.append(arr)
 
-    rows = options.buffer_length or 1024
+    rows = options.buffer_length or _pilot_rows(diagram, plan, t0, tf, states, params, ext, options, ports,
+                                                 tuple(param_slots), tuple(state_slots), batched_params,
+                                                 batched_states)
     for _ in range(8):
         program = get_program(diagram, plan, states, params, options.replace(buffer_length=rows), ports, "batch")
         runner = _runner(program, tuple(param_slots), tuple(state_slots))
@@ -156,21 +170,42 @@ def simulate_batch(
             "adjust their parameters or raise SimulatorOptions(max_steps=...)"
         )
     counts = np.asarray(out["idx"])
-    # Only the filled rows cross to the host (the buffers are sized for the worst case).
-    rows_used = max(int(counts.max()), 1)
-    buf_t = np.asarray(out["time"][:, :rows_used])
-    grid = np.asarray(time_grid, dtype=float) if time_grid is not None else buf_t[0, : counts[0]]
-    signals = jax.device_get(tuple(sig[:, :rows_used] for sig in out["signals"]))
-    lo, hi, w = _blend_indices(buf_t, counts, grid)
-    outputs = {}
-    for j, name in enumerate(names):
-        y = signals[j]
-        ylo = np.take_along_axis(y, lo.reshape(lo.shape + (1,) * (y.ndim - 2)), axis=1)
-        yhi = np.take_along_axis(y, hi.reshape(hi.shape + (1,) * (y.ndim - 2)), axis=1)
-        wk = w.reshape(w.shape + (1,) * (y.ndim - 2))
-        outputs[name] = (1 - wk) * ylo + wk * yhi
+    # On CPU `np.asarray` shares the device buffers: no copy of the unused rows.
+    buf_t = np.asarray(out["time"])
+    grid = np.asarray(time_grid, dtype=float) if time_grid is not None else buf_t[0, : counts[0]].copy()
+    resampled = _resample(buf_t, counts, grid, tuple(np.asarray(sig) for sig in out["signals"]))
+    outputs = dict(zip(names, resampled))
     return BatchSimulationResults(time=grid, outputs=outputs, final_time=np.asarray(out["t"]),
                                   final_states=out["states"], num_samples=counts)
+
+
+def _member_inputs(param_slots, state_slots, states, params, pvals, svals):
+    """One member's (states, params): the template with its batched values put in."""
+    params = list(dict(p) for p in params)
+    for (i, name), value in zip(param_slots, pvals):
+        params[i][name] = value
+    states = list(states)
+    for i, value in zip(state_slots, svals):
+        states[i] = states[i].with_continuous_state(value)
+    return tuple(states), tuple(params)
+
+
+def _pilot_rows(diagram, plan, t0, tf, states, params, ext, options, ports, param_slots, state_slots,
+                batched_params, batched_states) -> int:
+    """Buffer rows for the batch, from a host run of member 0 (about 0.1 ms once
+    compiled). Every member's buffer is allocated and filled on each call, so
+    sizing them to the run saves more than the pilot costs; a member that needs
+    more rows makes the batch run again with 4x the rows."""
+    states0, params0 = _member_inputs(param_slots, state_slots, states, params,
+                                      tuple(np.asarray(v)[0] for v in batched_params),
+                                      tuple(np.asarray(v)[0] for v in batched_states))
+    program = get_program(diagram, plan, states0, params0, options, ports, "host")
+    packs, _, _ = program._first(t0, tf, states0, params0, ext)
+    host = tuple(np.asarray(p) for p in packs)
+    if int(program.pack.field(host, "status")) == Status.RUNNING:  # more rows than one host chunk
+        return 4 * program.loop.B
+    needed = int(1.5 * int(program.pack.field(host, "idx"))) + 16
+    return max(64, 1 << (needed - 1).bit_length())  # a power of two: few distinct programs
 
 
 def _runner(program, param_slots: tuple, state_slots: tuple):
@@ -189,18 +224,10 @@ def _runner(program, param_slots: tuple, state_slots: tuple):
         return fn
     loop = program.loop
 
-    def member_inputs(states, params, pvals, svals):
-        params = list(dict(p) for p in params)
-        for (i, name), value in zip(param_slots, pvals):
-            params[i][name] = value
-        states = list(states)
-        for i, value in zip(state_slots, svals):
-            states[i] = states[i].with_continuous_state(value)
-        return tuple(states), tuple(params)
-
     def batched(t0, tf, states, params, ext, pvals, svals):
         program.trace_count += 1
-        per_member = jax.vmap(member_inputs, in_axes=(None, None, 0, 0))
+        per_member = jax.vmap(lambda s, p, pv, sv: _member_inputs(param_slots, state_slots, s, p, pv, sv),
+                              in_axes=(None, None, 0, 0))
         b_states, b_params = per_member(states, params, pvals, svals)
         carry = jax.vmap(lambda s, p: loop.init(t0, tf, s, p, ext))(b_states, b_params)
         outer_of = jax.vmap(lambda c: loop.cond(c, tf))
@@ -230,9 +257,8 @@ def _runner(program, param_slots: tuple, state_slots: tuple):
         full = loop.recording & (carry.idx + 2 > loop.B)
         status = jnp.where(carry.status == Status.RUNNING, jnp.where(full, Status.BUFFER_FULL, Status.MAX_STEPS),
                            carry.status)
-        buf_t = carry.buf_t[:, : loop.B]
-        signals = tuple(b[:, : loop.B] for b in carry.buf_y)
-        return {"time": buf_t, "signals": signals,
+        # The whole buffers (no slicing copy here); the host reads the filled rows.
+        return {"time": carry.buf_t, "signals": carry.buf_y,
                 "idx": carry.idx, "status": status, "t": carry.t,
                 "states": jax.vmap(loop.join)(carry.xc, carry.rest)}
 
