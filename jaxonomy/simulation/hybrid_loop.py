@@ -195,7 +195,26 @@ class HybridLoop:
             return self.solver.initial_h(f, t0, xc, aux, self.tol)
         return initial_step(f, t0, xc, aux, self.solver.order, self.tol)
 
-    def init(self, t0, tf, states, params, ext) -> Carry:
+    def init(self, t0, tf, states, params, ext, isolate: bool = False) -> Carry:
+        """The carry at t0. With `isolate`, everything but the zeroed buffers is
+        computed inside a conditional that always runs: XLA's CPU runtime then
+        sees a top level of a few operations and runs it on the calling thread,
+        instead of handing the program to its thread pool (a fixed 30-70 us)."""
+        shapes = self.record_shapes(t0, states, params, ext)
+        self.K = self._stage_rows(shapes)
+        if isolate:
+            small = jax.lax.cond(t0 == t0, self._init_small, self._init_small, t0, tf, states, params, ext)
+        else:
+            small = self._init_small(t0, tf, states, params, ext)
+        K = self.K
+        carry = small._replace(buf_t=jnp.zeros((self.B + K,)),
+                               buf_y=tuple(jnp.zeros((self.B + K,) + s.shape, s.dtype) for s in shapes))
+        # The first row waits in the stage (the loop's first flush writes it) unless
+        # the stage is too small to take two more.
+        return carry if self.K > 2 else self.flush(carry)
+
+    def _init_small(self, t0, tf, states, params, ext) -> Carry:
+        """The carry at t0 without the recording buffers; the first row is staged."""
         xc, rest = self.split(states)
         f = self.rhs(params, ext, rest)
         aux = self.solver.init(f, t0, xc)
@@ -204,35 +223,34 @@ class HybridLoop:
         else:
             h = jnp.asarray(self.solver.step_size, jnp.float64)
         h = jax.lax.stop_gradient(jnp.minimum(h, jnp.maximum(tf - t0, 1e-300)))
-        ticks = self.first_ticks(t0)
-        w0 = self._guards_leaving(t0, xc, rest, params, ext)
         shapes = self.record_shapes(t0, states, params, ext)
-        self.K = self._stage_rows(shapes)
         K = self.K
-        buf_y = tuple(jnp.zeros((self.B + K,) + s.shape, s.dtype) for s in shapes)
         carry = Carry(
-            t=jnp.asarray(t0, jnp.float64), xc=xc, rest=rest, aux=aux, h=h, ticks=ticks, den=jnp.asarray(float(self.schedule.denominator)), w0=w0,
+            t=jnp.asarray(t0, jnp.float64), xc=xc, rest=rest, aux=aux, h=h, ticks=self.first_ticks(t0),
+            den=jnp.asarray(float(self.schedule.denominator)), w0=self._guards_leaving(t0, xc, rest, params, ext),
             status=jnp.asarray(Status.RUNNING), n_iter=jnp.asarray(0), n_accepted=jnp.asarray(0),
             n_rejected=jnp.asarray(0), n_major=jnp.asarray(0),
             event_counts=jnp.zeros((len(self.codes),), jnp.int64), zeno_count=jnp.asarray(0),
-            t_last_event=jnp.asarray(-jnp.inf), buf_t=jnp.zeros((self.B + K,)), buf_y=buf_y,
+            t_last_event=jnp.asarray(-jnp.inf), buf_t=None, buf_y=None,
             idx=jnp.asarray(0), pend_t=jnp.zeros((K,)),
             pend_y=tuple(jnp.zeros((K,) + s.shape, s.dtype) for s in shapes), pend_n=jnp.asarray(0),
             iter_stop=jnp.asarray(np.iinfo(np.int64).max),
         )
         row = self.record_values(t0, xc, rest, params, ext)
-        return self.flush(self._write(carry, (t0, row), (t0, row), 1))
+        return self._write(carry, (t0, row), (t0, row), 1)
 
     def _stage_rows(self, shapes) -> int:
         """Rows of the stage. XLA's CPU runtime runs a loop body on its cheap
         sequential path only while every buffer the body touches is at most 512
         bytes; writing into the recording buffers on every iteration costs
         several microseconds per step. So the inner loop writes into a stage of
-        at most 512 bytes per array, and the outer loop copies it out when full."""
+        at most 512 bytes per array, and the outer loop copies it out when full.
+        Two rows (a flush every iteration) where staging cannot work."""
         if not self.staged or not self.recording:
             return 2
         row_bytes = max([8] + [int(np.prod(s.shape)) * np.dtype(s.dtype).itemsize for s in shapes])
-        return int(min(64, max(2, 512 // row_bytes)))
+        rows = min(64, 512 // row_bytes)
+        return int(rows) if rows >= 4 else 2
 
     def _write(self, c: Carry, first, second, n_new) -> Carry:
         """Stage up to two rows at `pend_n`; `flush` copies the stage into the buffers."""

@@ -135,7 +135,7 @@ class Program:
     def _first_impl(self, t0, tf, states, params, ext):
         """Init and the first chunk in one call (one dispatch for most runs)."""
         self.trace_count += 1
-        carry = self.loop.init(t0, tf, states, params, ext)
+        carry = self.loop.init(t0, tf, states, params, ext, isolate=True)
         carry = carry._replace(iter_stop=jnp.asarray(_CHUNK_ITERATIONS))
         self.pack = CarryPack(carry)
         return self._host_out(self._loop(carry, t0, tf, params, ext))
