@@ -85,6 +85,70 @@ def _triggered(codes: np.ndarray, w0, w1):
     return table[jnp.asarray(codes), jnp.arange(codes.size)]
 
 
+class CarryPack:
+    """The loop carry as one flat array per dtype, the arrays of `SIDE` apart.
+
+    XLA's CPU runtime pays per kernel (some 15-20 ns each) and gives every
+    scalar of a loop carry a kernel of its own at the end of the body; a packed
+    carry is written by one kernel per dtype. The recording buffers and the
+    stage stay separate arrays: packing them in would make the packed array
+    larger than 512 bytes, which moves the loop onto the slow threaded path.
+    Host chunks hand the carry over packed too: each output array of a compiled
+    call costs about 1.5 us. Works on device arrays inside `jit` and on NumPy
+    arrays on the host."""
+
+    SIDE = ("buf_t", "buf_y", "pend_t", "pend_y")
+
+    def __init__(self, carry: Carry):
+        leaves, self.treedef = jax.tree_util.tree_flatten(self._core(carry))
+        self.dtypes = sorted({np.dtype(leaf.dtype) for leaf in leaves}, key=str)
+        self.slots = []  # per leaf: (group, start, size, shape)
+        used = [0] * len(self.dtypes)
+        for leaf in leaves:
+            g, n = self.dtypes.index(np.dtype(leaf.dtype)), int(np.prod(leaf.shape))
+            self.slots.append((g, used[g], n, tuple(leaf.shape)))
+            used[g] += n
+        self.index = jax.tree_util.tree_unflatten(self.treedef, list(range(len(leaves))))
+
+    def _core(self, carry: Carry) -> Carry:
+        return carry._replace(**{name: None for name in self.SIDE})
+
+    def side(self, carry: Carry) -> tuple:
+        return tuple(getattr(carry, name) for name in self.SIDE)
+
+    def pack(self, carry: Carry) -> tuple:
+        leaves = jax.tree_util.tree_leaves(self._core(carry))
+        groups = [[] for _ in self.dtypes]
+        for leaf, (g, _, _, _) in zip(leaves, self.slots):
+            groups[g].append(jnp.ravel(leaf).astype(self.dtypes[g]))
+        return tuple(jnp.concatenate(parts) for parts in groups)
+
+    def unpack(self, packs, side) -> Carry:
+        leaves = [packs[g][start:start + n].reshape(shape) for g, start, n, shape in self.slots]
+        carry = jax.tree_util.tree_unflatten(self.treedef, leaves)
+        return carry._replace(**dict(zip(self.SIDE, side)))
+
+    def field(self, packs, name: str):
+        """One top-level field of the carry, read from (host) packs."""
+        g, start, n, shape = self.slots[getattr(self.index, name)]
+        return packs[g][start:start + n].reshape(shape)
+
+
+def _packed_while(cond, body, c: Carry) -> Carry:
+    """`lax.while_loop` over the carry packed one array per dtype (`CarryPack`)."""
+    pack = CarryPack(c)
+
+    def unpack(state):
+        return pack.unpack(*state)
+
+    def step(state):
+        new = body(unpack(state))
+        return pack.pack(new), pack.side(new)
+
+    packs, side = jax.lax.while_loop(lambda state: cond(unpack(state)), step, (pack.pack(c), pack.side(c)))
+    return pack.unpack(packs, side)
+
+
 class HybridLoop:
     """Everything static about one simulation program."""
 
@@ -292,18 +356,32 @@ class HybridLoop:
         return self.flush(self.body(c, t0, tf, params, ext))
 
     def run(self, c: Carry, t0, tf, params, ext) -> Carry:
-        """Iterate until `cond` fails: an inner loop fills the stage, the outer one flushes it."""
+        """Iterate until `cond` fails: an inner loop fills the stage, the outer one
+        flushes it. Both loops carry the state packed (`CarryPack`); the outer body is
+        the inner loop and the flush, few enough kernels for XLA's sequential path."""
         if not self.recording or self.K <= 2:
-            return jax.lax.while_loop(lambda c: self.cond(c, tf), lambda c: self.body_flat(c, t0, tf, params, ext), c)
+            return _packed_while(lambda c: self.cond(c, tf), lambda c: self.body_flat(c, t0, tf, params, ext), c)
+        pack = CarryPack(c)
+        no_buffers = (None, None)
 
-        def outer(c):
-            buffers = (c.buf_t, c.buf_y)  # kept out of the inner loop, so its buffers stay small
-            inner = jax.lax.while_loop(lambda c: self.cond_inner(c, tf),
-                                       lambda c: self.body(c, t0, tf, params, ext),
-                                       c._replace(buf_t=None, buf_y=None))
-            return self.flush(inner._replace(buf_t=buffers[0], buf_y=buffers[1]))
+        def inner_cond(state):
+            return self.cond_inner(pack.unpack(state[0], no_buffers + state[1]), tf)
 
-        return jax.lax.while_loop(lambda c: self.cond(c, tf), outer, c)
+        def inner_step(state):
+            new = self.body(pack.unpack(state[0], no_buffers + state[1]), t0, tf, params, ext)
+            return pack.pack(new), (new.pend_t, new.pend_y)
+
+        def outer_cond(state):
+            return self.cond(pack.unpack(state[0], state[1] + state[2]), tf)
+
+        def outer_step(state):
+            packs, stage = jax.lax.while_loop(inner_cond, inner_step, (state[0], state[2]))
+            new = self.flush(pack.unpack(packs, state[1] + stage))
+            return pack.pack(new), (new.buf_t, new.buf_y), (new.pend_t, new.pend_y)
+
+        packs, buffers, stage = jax.lax.while_loop(
+            outer_cond, outer_step, (pack.pack(c), (c.buf_t, c.buf_y), (c.pend_t, c.pend_y)))
+        return pack.unpack(packs, buffers + stage)
 
     def body(self, c: Carry, t0, tf, params, ext) -> Carry:
         """One iteration, a tick or a step attempt; its rows go to the stage."""

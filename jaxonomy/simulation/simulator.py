@@ -33,7 +33,7 @@ from ..framework.errors import (
 from ..framework.leaf_system import LeafSystem
 from ..framework.plan import context_arrays, context_from_arrays, flat_mass_matrix, get_plan
 from ..framework.ports import OutputPort
-from .hybrid_loop import Carry, HybridLoop, Status
+from .hybrid_loop import CarryPack, HybridLoop, Status
 from .options import SimulatorOptions, resolve_solver_name
 from .results import SimulationResults, SimulationStats
 
@@ -64,42 +64,6 @@ def _make_solver(name: str, options: SimulatorOptions, mass_matrix):
     return BDF(mass_matrix)
 
 
-class CarryPack:
-    """The loop carry, recording buffers aside, as one flat array per dtype.
-
-    Each output array of a compiled call costs the host about 1.5 us; the carry
-    has some 25 leaves, so host chunks hand it over in two or three arrays.
-    Works on device arrays inside `jit` and on NumPy arrays on the host."""
-
-    def __init__(self, carry: Carry):
-        leaves, self.treedef = jax.tree_util.tree_flatten(carry._replace(buf_t=None, buf_y=None))
-        self.dtypes = sorted({np.dtype(leaf.dtype) for leaf in leaves}, key=str)
-        self.slots = []  # per leaf: (group, start, size, shape)
-        used = [0] * len(self.dtypes)
-        for leaf in leaves:
-            g, n = self.dtypes.index(np.dtype(leaf.dtype)), int(np.prod(leaf.shape))
-            self.slots.append((g, used[g], n, tuple(leaf.shape)))
-            used[g] += n
-        self.index = jax.tree_util.tree_unflatten(self.treedef, list(range(len(leaves))))
-
-    def pack(self, carry: Carry) -> tuple:
-        leaves = jax.tree_util.tree_leaves(carry._replace(buf_t=None, buf_y=None))
-        groups = [[] for _ in self.dtypes]
-        for leaf, (g, _, _, _) in zip(leaves, self.slots):
-            groups[g].append(jnp.ravel(leaf))
-        return tuple(jnp.concatenate(parts) for parts in groups)
-
-    def unpack(self, packs, buffers=(None, None)) -> Carry:
-        leaves = [packs[g][start:start + n].reshape(shape) for g, start, n, shape in self.slots]
-        carry = jax.tree_util.tree_unflatten(self.treedef, leaves)
-        return carry._replace(buf_t=buffers[0], buf_y=buffers[1])
-
-    def field(self, packs, name: str):
-        """One top-level field of the carry, read from (host) packs."""
-        g, start, n, shape = self.slots[getattr(self.index, name)]
-        return packs[g][start:start + n].reshape(shape)
-
-
 class Program:
     """The compiled functions for one structure and one set of static options."""
 
@@ -128,9 +92,8 @@ class Program:
         return self.loop.run(carry, t0, tf, params, ext)
 
     def _host_out(self, carry):
-        buffers = (carry.buf_t, carry.buf_y)
         final = (carry.t, self.loop.join(carry.xc, carry.rest))
-        return self.pack.pack(carry), buffers, final
+        return self.pack.pack(carry), self.pack.side(carry), final
 
     def _first_impl(self, t0, tf, states, params, ext):
         """Init and the first chunk in one call (one dispatch for most runs)."""
@@ -140,9 +103,9 @@ class Program:
         self.pack = CarryPack(carry)
         return self._host_out(self._loop(carry, t0, tf, params, ext))
 
-    def _advance_impl(self, packs, buffers, t0, tf, params, ext):
+    def _advance_impl(self, packs, side, t0, tf, params, ext):
         self.trace_count += 1
-        carry = self.pack.unpack(packs, buffers)
+        carry = self.pack.unpack(packs, side)
         carry = carry._replace(idx=jnp.zeros_like(carry.idx), iter_stop=carry.n_iter + _CHUNK_ITERATIONS)
         return self._host_out(self._loop(carry, t0, tf, params, ext))
 
@@ -291,7 +254,7 @@ def simulate(
 def _run_host(program: Program, plan, context, names, t0, tf, states, params, ext) -> SimulationResults:
     limit = program.options.wall_time_limit
     deadline = None if limit is None else monotonic() + limit
-    packs, buffers, final = program._first(t0, tf, states, params, ext)
+    packs, side, final = program._first(t0, tf, states, params, ext)
     pack = program.pack
     recording = program.loop.recording
     times, rows = [], []
@@ -302,8 +265,8 @@ def _run_host(program: Program, plan, context, names, t0, tf, states, params, ex
         status = int(pack.field(host_packs, "status"))
         if recording:
             idx = int(pack.field(host_packs, "idx"))
-            times.append(np.asarray(buffers[0])[:idx])
-            rows.append([np.asarray(b)[:idx] for b in buffers[1]])
+            times.append(np.asarray(side[0])[:idx])
+            rows.append([np.asarray(b)[:idx] for b in side[1]])
         if status != Status.RUNNING:
             break
         if deadline is not None and monotonic() > deadline:
@@ -312,9 +275,9 @@ def _run_host(program: Program, plan, context, names, t0, tf, states, params, ex
                 f"wall-time limit of {limit:g} s was reached; shorten the run, loosen rtol/atol, or raise "
                 "wall_time_limit"
             )
-        packs, buffers, final = program._advance(packs, buffers, t0, tf, params, ext)
+        packs, side, final = program._advance(packs, side, t0, tf, params, ext)
     if status not in (Status.DONE, Status.TERMINAL):
-        _raise_for_status(program, plan, status, pack.unpack(packs, buffers), float(tf), final[1], params, ext)
+        _raise_for_status(program, plan, status, pack.unpack(packs, side), float(tf), final[1], params, ext)
     time = outputs = None
     if recording:
         time = times[0] if len(times) == 1 else np.concatenate(times)
