@@ -115,9 +115,15 @@ class Program:
         if self.mode == "reverse":
             import equinox.internal as eqxi
 
-            carry = eqxi.while_loop(lambda c: loop.cond(c, tf), lambda c: loop.body_flat(c, t0, tf, params, ext),
-                                    carry, max_steps=loop.max_steps, kind="checkpointed",
-                                    checkpoints=self.options.max_checkpoints)
+            # Packed as in `HybridLoop.run`: fewer arrays to checkpoint and fewer kernels.
+            pack = CarryPack(carry)
+            state = eqxi.while_loop(
+                lambda st: loop.cond(pack.unpack(*st), tf),
+                lambda st: (lambda c: (pack.pack(c), pack.side(c)))(loop.body_flat(pack.unpack(*st), t0, tf, params,
+                                                                                  ext)),
+                (pack.pack(carry), pack.side(carry)), max_steps=loop.max_steps, kind="checkpointed",
+                checkpoints=self.options.max_checkpoints)
+            carry = pack.unpack(*state)
         else:
             carry = loop.run(carry, t0, tf, params, ext)
         # Still running means the buffer filled up (or the reverse-mode loop hit max_steps).
