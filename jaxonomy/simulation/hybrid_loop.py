@@ -427,11 +427,13 @@ class HybridLoop:
     def _step(self, c: Carry, t_tick, tf, params, ext, t0=None) -> Carry:
         t_end = jnp.minimum(tf, t_tick)
         span = t_end - c.t
-        h = jnp.minimum(c.h, span)
+        h = c.h
         if not self.cont_index and self.codes.size and t0 is not None:
             # No state to control the step: guards of time alone (a sine into a
             # comparator) are sampled on a fine grid so no crossing is skipped.
             h = jnp.minimum(h, (tf - t0) / _STATELESS_STEPS)
+        # Land exactly on t_end when the step would reach it (or nearly): the same as
+        # min(h, span) with a snap, written with one comparison less for XLA.
         snap = h >= span * (1 - 1e-12)
         h = jnp.where(snap, span, h)
         f = self.rhs(params, ext, c.rest)

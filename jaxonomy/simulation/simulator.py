@@ -133,8 +133,8 @@ class Program:
         return carry._replace(status=status)
 
 
-def get_program(system, plan, states, params, options, record_ports, mode) -> Program:
-    leaves, treedef = jax.tree_util.tree_flatten((states, params))
+def get_program(system, plan, states, params, options, record_ports, mode, flat=None) -> Program:
+    leaves, treedef = flat if flat is not None else jax.tree_util.tree_flatten((states, params))
     # Leaves are arrays here (`prepare_inputs`); tracers have shape and dtype too.
     shapes = tuple((np.shape(a), a.dtype) for a in leaves)
     key = ("program", options, tuple(record_ports), mode, treedef, shapes)
@@ -197,6 +197,19 @@ def _conv_param(value, dtypes):
         return jax.tree_util.tree_map(_conv, value)
 
 
+def _conv_states(plan, states: tuple) -> tuple:
+    """`_conv` on every state leaf. States are frozen; when the same state objects
+    come back (a context reused, or `with_parameters` views of it) and converting
+    them changed nothing, the previous result is reused without a tree walk."""
+    seen = getattr(plan, "_states_seen", None)
+    if seen is not None and len(seen) == len(states) and all(a is b for a, b in zip(seen, states)):
+        return states
+    converted = jax.tree_util.tree_map(_conv, states)
+    same = all(a is b for a, b in zip(jax.tree_util.tree_leaves(converted), jax.tree_util.tree_leaves(states)))
+    plan._states_seen = states if same else None
+    return converted
+
+
 def prepare_inputs(system, context, t_span):
     """Plan and normalised (t0, tf, states, params, ext) of one run."""
     if context is None:
@@ -213,7 +226,7 @@ def prepare_inputs(system, context, t_span):
     _, states, params = context_arrays(plan, context)
     dtypes = _param_dtypes(plan)
     params = tuple({k: _conv_param(v, dtypes[i].get(k)) for k, v in p.items()} for i, p in enumerate(params))
-    states = jax.tree_util.tree_map(_conv, states)
+    states = _conv_states(plan, states)
     t0, tf = (_conv(t, np.float64) for t in t_span)
     ext = tuple(None if v is None else _conv(v) for v in plan.fixed_external_inputs())
     return plan, t0, tf, states, params, ext
@@ -246,12 +259,13 @@ def simulate(
     options = options or _DEFAULT_OPTIONS
     plan, t0, tf, states, params, ext = prepare_inputs(system, context, t_span)
     names, ports = _resolve_recorded(plan, recorded_signals)
-    traced = _is_traced((t0, tf, states, params, ext))
+    flat = jax.tree_util.tree_flatten((states, params))
+    traced = _is_traced((t0, tf, ext)) or any(isinstance(leaf, jax.core.Tracer) for leaf in flat[0])
     if traced:
         mode = "reverse" if options.reverse_mode else "forward"
     else:
         mode = "host"
-    program = get_program(system, plan, states, params, options, ports, mode)
+    program = get_program(system, plan, states, params, options, ports, mode, flat)
     if traced:
         return _finish_traced(program, plan, context, names, t0, tf, states, params, ext)
     return _run_host(program, plan, context, names, t0, tf, states, params, ext)

@@ -7,7 +7,6 @@ Hairer, Norsett & Wanner, Solving ODEs I (DOPRI5's CONTD5).
 from __future__ import annotations
 
 import jax.numpy as jnp
-import numpy as np
 
 from .base import StepResult, Tolerances, error_norm, initial_step
 
@@ -37,14 +36,14 @@ class Dopri5:
     fsal = True
 
     def init(self, rhs, t0, x0):
-        # (FSAL derivative, log of the last accepted error norm)
-        return (rhs(t0, x0), jnp.asarray(np.log(1e-4)))
+        # (FSAL derivative, last accepted error norm)
+        return (rhs(t0, x0), jnp.asarray(1e-4))
 
     def initial_h(self, rhs, t0, x0, aux, tol: Tolerances):
         return initial_step(rhs, t0, x0, aux[0], self.order, tol)
 
     def attempt(self, rhs, t, x, h, aux, tol: Tolerances) -> StepResult:
-        k1, log_err_prev = aux
+        k1, err_prev = aux
         ks = [k1]
         for s in range(1, 7):
             xs = x + h * sum(a * k for a, k in zip(_A[s], ks) if a != 0.0)
@@ -56,15 +55,17 @@ class Dopri5:
         accepted = (en <= 1.0) & ~failed
         # PI step-size control (Hairer's DOPRI5: beta = 0.04), fewer rejections than pure I
         # control: factor = 0.9 en^(-0.2 + 0.75 beta) en_prev^beta after an accepted step,
-        # 0.9 en^-0.2 after a rejected one. One log and one exp (a batch pays per element).
-        log_en = jnp.log(jnp.maximum(en, 1e-10))
-        exponent = jnp.where(accepted, (-0.2 + 0.75 * 0.04) * log_en + 0.04 * log_err_prev, -0.2 * log_en)
+        # 0.9 en^-0.2 after a rejected one. Two logs and one exp, in one kernel: a batch
+        # pays per element for each power, a single run per kernel.
+        en_safe = jnp.maximum(en, 1e-10)
+        log_en = jnp.log(en_safe)
+        exponent = jnp.where(accepted, (-0.2 + 0.75 * 0.04) * log_en + 0.04 * jnp.log(err_prev), -0.2 * log_en)
         factor = jnp.clip(0.9 * jnp.exp(exponent), 0.2, jnp.where(accepted, 10.0, 1.0))
         h_next = jnp.where(failed, h * 0.25, h * factor)
         ydiff = x1 - x
         bspl = h * ks[0] - ydiff
         dense = (x, ydiff, bspl, ydiff - h * ks[6] - bspl, h * sum(d * k for d, k in zip(_D, ks) if d != 0.0))
-        aux_next = (jnp.where(accepted, ks[6], k1), jnp.where(accepted, log_en, log_err_prev))
+        aux_next = (jnp.where(accepted, ks[6], k1), jnp.where(accepted, en_safe, err_prev))
         return StepResult(accepted, x1, h_next, dense, aux_next, failed)
 
     @staticmethod
