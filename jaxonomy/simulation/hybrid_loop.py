@@ -128,6 +128,11 @@ class CarryPack:
         carry = jax.tree_util.tree_unflatten(self.treedef, leaves)
         return carry._replace(**dict(zip(self.SIDE, side)))
 
+    def host_counters(self, packs) -> tuple:
+        """Packs on the host, reading only the groups that hold no float64 (the
+        counters and the status); the float64 group stays on the device."""
+        return tuple(None if d == np.float64 else np.asarray(p) for d, p in zip(self.dtypes, packs))
+
     def field(self, packs, name: str):
         """One top-level field of the carry, read from (host) packs."""
         g, start, n, shape = self.slots[getattr(self.index, name)]

@@ -136,7 +136,7 @@ class Program:
 def get_program(system, plan, states, params, options, record_ports, mode, flat=None) -> Program:
     leaves, treedef = flat if flat is not None else jax.tree_util.tree_flatten((states, params))
     # Leaves are arrays here (`prepare_inputs`); tracers have shape and dtype too.
-    shapes = tuple((np.shape(a), a.dtype) for a in leaves)
+    shapes = tuple((a.shape, a.dtype) for a in leaves)
     key = ("program", options, tuple(record_ports), mode, treedef, shapes)
     cache = system._plan_cache
     program = cache.get(key)
@@ -197,6 +197,21 @@ def _conv_param(value, dtypes):
         return jax.tree_util.tree_map(_conv, value)
 
 
+_TIME_VALUES: dict = {}  # Python float -> device scalar (t_span values recur; a jit input on the
+# device costs no host-to-device copy per call)
+
+
+def _time_value(t):
+    if isinstance(t, (float, int)) and not isinstance(t, bool):
+        value = _TIME_VALUES.get(float(t))
+        if value is None:
+            if len(_TIME_VALUES) >= 256:
+                _TIME_VALUES.clear()
+            value = _TIME_VALUES[float(t)] = jnp.asarray(float(t), dtype=jnp.float64)
+        return value
+    return _conv(t, np.float64)
+
+
 def _conv_states(plan, states: tuple) -> tuple:
     """`_conv` on every state leaf. States are frozen; when the same state objects
     come back (a context reused, or `with_parameters` views of it) and converting
@@ -227,7 +242,7 @@ def prepare_inputs(system, context, t_span):
     dtypes = _param_dtypes(plan)
     params = tuple({k: _conv_param(v, dtypes[i].get(k)) for k, v in p.items()} for i, p in enumerate(params))
     states = _conv_states(plan, states)
-    t0, tf = (_conv(t, np.float64) for t in t_span)
+    t0, tf = (_time_value(t) for t in t_span)
     ext = tuple(None if v is None else _conv(v) for v in plan.fixed_external_inputs())
     return plan, t0, tf, states, params, ext
 
@@ -260,7 +275,7 @@ def simulate(
     plan, t0, tf, states, params, ext = prepare_inputs(system, context, t_span)
     names, ports = _resolve_recorded(plan, recorded_signals)
     flat = jax.tree_util.tree_flatten((states, params))
-    traced = _is_traced((t0, tf, ext)) or any(isinstance(leaf, jax.core.Tracer) for leaf in flat[0])
+    traced = any(isinstance(leaf, jax.core.Tracer) for leaf in (t0, tf, *flat[0])) or _is_traced(ext)
     if traced:
         mode = "reverse" if options.reverse_mode else "forward"
     else:
@@ -281,7 +296,7 @@ def _run_host(program: Program, plan, context, names, t0, tf, states, params, ex
     while True:
         # The packed counters and the recording buffers. `np.asarray` per array is
         # several times faster than `jax.device_get` on CPU (about 1 us against 10 us).
-        host_packs = tuple(np.asarray(p) for p in packs)
+        host_packs = pack.host_counters(packs)
         status = int(pack.field(host_packs, "status"))
         if recording:
             idx = int(pack.field(host_packs, "idx"))
@@ -291,7 +306,7 @@ def _run_host(program: Program, plan, context, names, t0, tf, states, params, ex
             break
         if deadline is not None and monotonic() > deadline:
             raise SimulationError(
-                f"simulation stopped at t={float(pack.field(host_packs, 't')):.6g} of t_end={float(tf):.6g}: the "
+                f"simulation stopped at t={float(pack.field(tuple(np.asarray(p) for p in packs), 't')):.6g} of t_end={float(tf):.6g}: the "
                 f"wall-time limit of {limit:g} s was reached; shorten the run, loosen rtol/atol, or raise "
                 "wall_time_limit"
             )
