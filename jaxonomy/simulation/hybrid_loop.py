@@ -237,10 +237,12 @@ class HybridLoop:
         """Time of each group's next update. Relative groups count ticks from t0,
         absolute ones from 0. `den` is traced (it rides in the carry): XLA would turn
         a division by a constant into a multiplication, one ulp off the grid."""
-        rel = t0 + ticks.astype(jnp.float64) / den
-        absolute = ticks.astype(jnp.float64) / den
-        times = jnp.where(jnp.asarray(self.schedule.absolute), absolute, rel)
-        return jnp.where(ticks >= NEVER, jnp.inf, times)
+        # Ticks that never come are zeroed before dividing, so no derivative sees
+        # NEVER / den**2 (reverse mode would multiply its overflow by zero: NaN).
+        never = ticks >= NEVER
+        base = jnp.where(never, 0, ticks).astype(jnp.float64) / den
+        times = jnp.where(jnp.asarray(self.schedule.absolute), base, t0 + base)
+        return jnp.where(never, jnp.inf, times)
 
     def first_ticks(self, t0):
         """Each group's first tick: offset for relative groups; for absolute ones the
@@ -464,7 +466,7 @@ class HybridLoop:
             w1 = self.guards(t1, x1, c.rest, params, ext)
             c = c._replace(h=h_next, n_accepted=c.n_accepted + 1)
             if not self.codes.size:
-                trig_any, lo, hi, w_ref = jnp.asarray(False), 0.0, 1.0, c.w0
+                trig_any = jnp.asarray(False)
             else:
                 # Probe the dense output inside the step too, so a guard that changes
                 # sign twice within one long step is not missed.
@@ -474,9 +476,7 @@ class HybridLoop:
                 ws = jnp.concatenate([c.w0[None], w_in, w1[None]])
                 pair = jax.vmap(lambda a, b: _triggered(self.codes, a, b) & active)(ws[:-1], ws[1:])
                 pair_any = jnp.any(pair, axis=1)
-                k = jnp.argmax(pair_any)
-                grid = jnp.concatenate([jnp.zeros(1), thetas, jnp.ones(1)])
-                trig_any, lo, hi, w_ref = jnp.any(pair_any), grid[k], grid[k + 1], ws[k]
+                trig_any = jnp.any(pair_any)
 
             def plain(c):
                 row = self.record_values(t1, x1, c.rest, params, ext)
@@ -484,7 +484,11 @@ class HybridLoop:
                 return self._write(c, (t1, row), (t1, row), 1)
 
             def event(c):
-                return self._locate_and_apply(c, h, res.dense, params, ext, lo, hi, w_ref)
+                # The first probe interval with a crossing brackets the event (computed
+                # here: a step without events should not pay for it).
+                k = jnp.argmax(pair_any)
+                grid = jnp.concatenate([jnp.zeros(1), thetas, jnp.ones(1)])
+                return self._locate_and_apply(c, h, res.dense, params, ext, grid[k], grid[k + 1], ws[k])
 
             if not self.codes.size:
                 return plain(c)

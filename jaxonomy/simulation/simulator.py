@@ -115,15 +115,11 @@ class Program:
         if self.mode == "reverse":
             import equinox.internal as eqxi
 
-            # Packed as in `HybridLoop.run`: fewer arrays to checkpoint and fewer kernels.
-            pack = CarryPack(carry)
-            state = eqxi.while_loop(
-                lambda st: loop.cond(pack.unpack(*st), tf),
-                lambda st: (lambda c: (pack.pack(c), pack.side(c)))(loop.body_flat(pack.unpack(*st), t0, tf, params,
-                                                                                  ext)),
-                (pack.pack(carry), pack.side(carry)), max_steps=loop.max_steps, kind="checkpointed",
-                checkpoints=self.options.max_checkpoints)
-            carry = pack.unpack(*state)
+            # Not packed: equinox tracks which carry leaves are perturbed, and a packed
+            # carry (one array) changed the reverse derivative through events.
+            carry = eqxi.while_loop(lambda c: loop.cond(c, tf), lambda c: loop.body_flat(c, t0, tf, params, ext),
+                                    carry, max_steps=loop.max_steps, kind="checkpointed",
+                                    checkpoints=self.options.max_checkpoints)
         else:
             carry = loop.run(carry, t0, tf, params, ext)
         # Still running means the buffer filled up (or the reverse-mode loop hit max_steps).
@@ -205,9 +201,12 @@ def _time_value(t):
     if isinstance(t, (float, int)) and not isinstance(t, bool):
         value = _TIME_VALUES.get(float(t))
         if value is None:
+            value = jnp.asarray(float(t), dtype=jnp.float64)
+            if isinstance(value, jax.core.Tracer):  # inside the user's jit: staged, never cached
+                return np.asarray(float(t), dtype=np.float64)
             if len(_TIME_VALUES) >= 256:
                 _TIME_VALUES.clear()
-            value = _TIME_VALUES[float(t)] = jnp.asarray(float(t), dtype=jnp.float64)
+            _TIME_VALUES[float(t)] = value
         return value
     return _conv(t, np.float64)
 

@@ -60,3 +60,41 @@ def test_new_structure_or_options_compile_once_each():
     assert n1 == n0 + 1
     jx.simulate(diagram, ctx, (0.0, 1.0), options=jx.SimulatorOptions(rtol=1e-9))
     assert compile_count(diagram) == n1
+
+
+def test_a_run_inside_jit_with_a_new_t_span_value_then_on_the_host():
+    """t_span values are kept as device scalars between host runs; a value first
+    seen inside the user's `jit` is staged there and must not be kept (a leaked
+    tracer would break the later host run)."""
+    import jax
+
+    diagram, blk = _diagram()
+    ctx = diagram.create_context()
+    t_end = 1.2345678  # a value no other test uses
+
+    def final(k):
+        c = ctx.with_parameters({"d.k": k})
+        return jx.simulate(diagram, c, (0.0, t_end)).context[blk.system_id].continuous_state[0]
+
+    np.testing.assert_allclose(jax.jit(final)(2.0), np.exp(-2.0 * t_end), rtol=1e-5)
+    res = jx.simulate(diagram, ctx, (0.0, t_end), recorded_signals={"x": blk.output_ports[0]})
+    np.testing.assert_allclose(res.outputs["x"][-1], np.exp(-t_end), rtol=1e-5)
+
+
+def test_staged_recording_keeps_every_row_across_stage_and_chunk_boundaries():
+    """Rows are staged in small arrays and flushed to the buffers every few steps
+    (and the host drains the buffers in chunks): a long recording with a small
+    buffer must equal the one with a large buffer, row for row."""
+    diagram, blk = _diagram()
+    ctx = diagram.create_context()
+    rec = {"x": blk.output_ports[0]}
+    opts = dict(rtol=1e-10, atol=1e-12, max_minor_step_size=0.01)
+    small = jx.simulate(diagram, ctx, (0.0, 5.0), recorded_signals=rec,
+                        options=jx.SimulatorOptions(buffer_length=37, **opts))
+    large = jx.simulate(diagram, ctx, (0.0, 5.0), recorded_signals=rec,
+                        options=jx.SimulatorOptions(buffer_length=100_000, **opts))
+    assert len(large.time) > 500
+    np.testing.assert_array_equal(small.time, large.time)
+    np.testing.assert_array_equal(small.outputs["x"], large.outputs["x"])
+    assert np.all(np.diff(small.time) > 0)
+    np.testing.assert_allclose(small.outputs["x"][:, 0], np.exp(-small.time), rtol=1e-8)

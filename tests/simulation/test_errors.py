@@ -174,3 +174,30 @@ def test_wall_time_limit_stops_a_host_run():
     opts = jx.SimulatorOptions(ode_solver_method="rk4", max_minor_step_size=1e-5, wall_time_limit=1e-6)
     with pytest.raises(errors.SimulationError, match="wall-time limit of 1e-06 s was reached"):
         jx.simulate(blk, blk.create_context(), (0.0, 2.0), options=opts)
+
+
+def test_recording_under_jit_fills_its_buffer_then_raises():
+    """Inside `jit` the recording buffer has a fixed size: a run that fits returns
+    every row (the staged rows included); one that does not raises, naming the fix."""
+    blk = Integrator(name="i")
+    blk.input_ports[0].fix_value(1.0)
+    rec = {"x": blk.output_ports[0]}
+
+    def run(rows):
+        opts = jx.SimulatorOptions(max_minor_step_size=0.01, buffer_length=rows)
+
+        @jax.jit
+        def go(x0):
+            ctx = blk.create_context().with_continuous_state(x0)
+            res = jx.simulate(blk, ctx, (0.0, 1.0), options=opts, recorded_signals=rec)
+            return res.time, res.outputs["x"], res.num_samples
+
+        return go(0.0)
+
+    time, x, n = run(400)
+    n = int(n)
+    assert 101 <= n <= 120  # steps of at most 0.01 from t = 0 to 1
+    assert bool(jnp.all(jnp.diff(time[:n]) > 0)) and float(time[n - 1]) == pytest.approx(1.0)
+    assert jnp.allclose(x[:n], time[:n])  # x = t
+    with pytest.raises(Exception, match=r"recording buffer is full; raise SimulatorOptions\(buffer_length"):
+        jax.block_until_ready(run(50))

@@ -33,9 +33,14 @@ class StepResult(NamedTuple):
 
 
 def error_norm(err, x0, x1, tol: Tolerances):
-    """RMS norm of the error, scaled by atol + rtol*max(|x0|, |x1|) (Hairer & Wanner)."""
+    """RMS norm of the error, scaled by atol + rtol*max(|x0|, |x1|) (Hairer & Wanner).
+
+    Only step-size control reads it, and step sizes are constants to autodiff; it is
+    cut from the derivative here, which also keeps sqrt'(0) = inf (a zero error, e.g.
+    a state at rest) from turning a zero cotangent into NaN."""
     if err.size == 0:
         return jnp.asarray(0.0)
+    err, x0, x1 = jax.lax.stop_gradient((err, x0, x1))
     scale = tol.atol + tol.rtol * jnp.maximum(jnp.abs(x0), jnp.abs(x1))
     return jnp.sqrt(jnp.mean((err / scale) ** 2))
 
