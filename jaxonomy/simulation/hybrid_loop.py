@@ -139,6 +139,37 @@ class CarryPack:
         return packs[g][start:start + n].reshape(shape)
 
 
+class IntegerPack:
+    """The carry with its integer and boolean leaves (counters, status, ticks,
+    modes: nothing autodiff sees) packed into one int64 array; float leaves stay
+    leaves of their own, so a checkpointed loop still tracks which are perturbed."""
+
+    def __init__(self, carry: Carry):
+        leaves, self.treedef = jax.tree_util.tree_flatten(carry)
+        self.ints = [i for i, leaf in enumerate(leaves) if not jnp.issubdtype(leaf.dtype, jnp.inexact)]
+        self.meta = [(np.dtype(leaves[i].dtype), tuple(leaves[i].shape), int(np.prod(leaves[i].shape)))
+                     for i in self.ints]
+
+    def split(self, carry: Carry) -> tuple:
+        leaves = jax.tree_util.tree_leaves(carry)
+        ints = set(self.ints)
+        packed = jnp.concatenate([jnp.ravel(leaves[i]).astype(jnp.int64) for i in self.ints]) if self.ints \
+            else jnp.zeros((0,), jnp.int64)
+        return packed, tuple(leaf for i, leaf in enumerate(leaves) if i not in ints)
+
+    def join(self, state) -> Carry:
+        packed, floats = state
+        leaves, floats, start = [], list(floats), 0
+        parts = {}
+        for i, (dtype, shape, n) in zip(self.ints, self.meta):
+            parts[i] = packed[start:start + n].reshape(shape).astype(dtype)
+            start += n
+        total = len(self.ints) + len(floats)
+        it = iter(floats)
+        leaves = [parts[i] if i in parts else next(it) for i in range(total)]
+        return jax.tree_util.tree_unflatten(self.treedef, leaves)
+
+
 def _packed_while(cond, body, c: Carry) -> Carry:
     """`lax.while_loop` over the carry packed one array per dtype (`CarryPack`)."""
     pack = CarryPack(c)

@@ -33,7 +33,7 @@ from ..framework.errors import (
 from ..framework.leaf_system import LeafSystem
 from ..framework.plan import context_arrays, context_from_arrays, flat_mass_matrix, get_plan
 from ..framework.ports import OutputPort
-from .hybrid_loop import CarryPack, HybridLoop, Status
+from .hybrid_loop import CarryPack, HybridLoop, IntegerPack, Status
 from .options import SimulatorOptions, resolve_solver_name
 from .results import SimulationResults, SimulationStats
 
@@ -115,11 +115,15 @@ class Program:
         if self.mode == "reverse":
             import equinox.internal as eqxi
 
-            # Not packed: equinox tracks which carry leaves are perturbed, and a packed
-            # carry (one array) changed the reverse derivative through events.
-            carry = eqxi.while_loop(lambda c: loop.cond(c, tf), lambda c: loop.body_flat(c, t0, tf, params, ext),
-                                    carry, max_steps=loop.max_steps, kind="checkpointed",
-                                    checkpoints=self.options.max_checkpoints)
+            # Only the integer leaves are packed: equinox tracks which float leaves are
+            # perturbed, and packing them with the state changed the derivative.
+            split = IntegerPack(carry)
+            state = eqxi.while_loop(
+                lambda st: loop.cond(split.join(st), tf),
+                lambda st: split.split(loop.body_flat(split.join(st), t0, tf, params, ext)),
+                split.split(carry), max_steps=loop.max_steps, kind="checkpointed",
+                checkpoints=self.options.max_checkpoints)
+            carry = split.join(state)
         else:
             carry = loop.run(carry, t0, tf, params, ext)
         # Still running means the buffer filled up (or the reverse-mode loop hit max_steps).
