@@ -305,7 +305,14 @@ class HybridLoop:
         shapes = self.record_shapes(t0, states, params, ext)
         self.K = self._stage_rows(shapes)
         if isolate:
-            small = jax.lax.cond(t0 == t0, self._init_small, self._init_small, t0, tf, states, params, ext)
+            # The other branch (a NaN t0) is a carry of zeros that stops at once: cheap to compile.
+            carry_shapes = jax.eval_shape(self._init_small, t0, tf, states, params, ext)
+
+            def invalid(*_):
+                zeros = jax.tree_util.tree_map(lambda s: jnp.zeros(s.shape, s.dtype), carry_shapes)
+                return zeros._replace(status=jnp.asarray(Status.NONFINITE, zeros.status.dtype))
+
+            small = jax.lax.cond(t0 == t0, self._init_small, invalid, t0, tf, states, params, ext)
         else:
             small = self._init_small(t0, tf, states, params, ext)
         K = self.K
