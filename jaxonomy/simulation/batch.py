@@ -68,25 +68,35 @@ def _resample(times: np.ndarray, counts: np.ndarray, grid: np.ndarray, signals: 
     by flat index from the contiguous buffers."""
     n, width = times.shape
     used, g = max(int(counts.max()), 1), grid.size
-    valid = np.arange(used)[None, :] < counts[:, None]
+    # In-place where possible: each temporary is about N*G*8 bytes of fresh pages.
     bins = np.searchsorted(grid, times[:, :used].ravel(), side="left").reshape(n, used)
-    bins = np.where(valid, bins, g)  # samples past a member's end count nowhere
-    hist = np.bincount((np.arange(n)[:, None] * (g + 1) + bins).ravel(), minlength=n * (g + 1))
-    pos = np.cumsum(hist.reshape(n, g + 1), axis=1)[:, :g]
-    hi = np.clip(pos, 1, np.maximum(counts - 1, 1)[:, None])
-    lo = hi - 1
-    base = (np.arange(n) * width)[:, None]
-    i_lo, i_hi = base + lo, base + hi
+    bins[np.arange(used)[None, :] >= counts[:, None]] = g  # samples past a member's end count nowhere
+    bins += (np.arange(n) * (g + 1))[:, None]
+    hist = np.bincount(bins.ravel(), minlength=n * (g + 1)).reshape(n, g + 1)
+    pos = np.cumsum(hist, axis=1)[:, :g]
+    np.clip(pos, 1, np.maximum(counts - 1, 1)[:, None], out=pos)
+    pos += (np.arange(n) * width)[:, None]  # flat index of the row after each grid point
+    i_hi = pos
+    i_lo = pos - 1
     flat_t = times.reshape(-1)
-    t_lo, t_hi = np.take(flat_t, i_lo), np.take(flat_t, i_hi)
-    span = t_hi - t_lo
-    w = np.where(span > 0, (grid[None, :] - t_lo) / np.where(span > 0, span, 1.0), 0.0).clip(0.0, 1.0)
+    t_lo = np.take(flat_t, i_lo)
+    span = np.take(flat_t, i_hi)
+    span -= t_lo
+    w = np.subtract(grid[None, :], t_lo, out=t_lo)
+    positive = span > 0
+    np.divide(w, span, out=w, where=positive)
+    w[~positive] = 0.0
+    np.clip(w, 0.0, 1.0, out=w)
     out = []
     for y in signals:
         rows_y = y.reshape((n * width,) + y.shape[2:])
         wk = w.reshape(w.shape + (1,) * (y.ndim - 2))
-        y_lo, y_hi = np.take(rows_y, i_lo, axis=0), np.take(rows_y, i_hi, axis=0)
-        out.append(y_lo + wk * (y_hi - y_lo))
+        y_lo = np.take(rows_y, i_lo, axis=0)
+        y_hi = np.take(rows_y, i_hi, axis=0)
+        y_hi -= y_lo
+        y_hi *= wk
+        y_hi += y_lo
+        out.append(y_hi)
     return out
 
 
