@@ -38,6 +38,20 @@ def median_time(fn, repeats: int) -> float:
     return statistics.median(times)
 
 
+def median_times(fns, repeats: int) -> list[float]:
+    """Medians of several functions timed in alternation (one call of each per
+    round), so a slow phase of a noisy machine hits all of them alike."""
+    for fn in fns:
+        fn()
+    times = [[] for _ in fns]
+    for _ in range(repeats):
+        for k, fn in enumerate(fns):
+            t = time.perf_counter()
+            fn()
+            times[k].append(time.perf_counter() - t)
+    return [statistics.median(ts) for ts in times]
+
+
 def row(name: str, value: str) -> None:
     ROWS.append((name, value))
     print(f"{name:<62} {value}", flush=True)
@@ -119,11 +133,12 @@ def bench_vdp(repeats: int) -> None:
     blk = VanDerPol(mu=1.0)
     ctx = blk.create_context()
     opts = jx.SimulatorOptions(rtol=1e-6, atol=1e-8)
-    ours = median_time(lambda: jx.simulate(blk, ctx, (0.0, 20.0), options=opts).context.continuous_state.block_until_ready(), repeats)
     f = jax.jit(lambda y0, mu: diffrax_solve(lambda t, y, a: jnp.array([y[1], a * (1 - y[0] ** 2) * y[1] - y[0]]),
                                              y0, 20.0, diffrax.Dopri5(), 1e-6, 1e-8, args=mu).ys)
     y0 = jnp.array([2.0, 0.0])
-    dfx = median_time(lambda: f(y0, 1.0).block_until_ready(), repeats)
+    ours, dfx = median_times(
+        [lambda: jx.simulate(blk, ctx, (0.0, 20.0), options=opts).context.continuous_state.block_until_ready(),
+         lambda: f(y0, 1.0).block_until_ready()], 5 * repeats)
     sp = median_time(lambda: solve_ivp(lambda t, y: [y[1], (1 - y[0] ** 2) * y[1] - y[0]], (0, 20), [2.0, 0.0],
                                        method="RK45", rtol=1e-6, atol=1e-8), max(3, repeats // 5))
     row("VdP mu=1 [0,20] simulate (ms)", f"{ours * 1e3:.2f}")
@@ -248,7 +263,6 @@ def bench_grad(repeats: int) -> None:
 
     g = jax.jit(jax.grad(loss))
     theta = jnp.array([4.0, 0.5])
-    ours = median_time(lambda: g(theta).block_until_ready(), repeats)
 
     def dloss(theta):
         sol = diffrax_solve(lambda t, y, a: jnp.array([y[1], -(a[0] * y[0] + a[1] * y[1])]), jnp.array([1.0, 0.0]),
@@ -257,7 +271,8 @@ def bench_grad(repeats: int) -> None:
         return jnp.sum(sol.ys[-1] ** 2)
 
     gd = jax.jit(jax.grad(dloss))
-    dfx = median_time(lambda: gd(theta).block_until_ready(), repeats)
+    ours, dfx = median_times([lambda: g(theta).block_until_ready(), lambda: gd(theta).block_until_ready()],
+                             5 * repeats)
     np.testing.assert_allclose(g(theta), gd(theta), rtol=1e-4)
     row("Reverse-mode grad, spring-damper 1.5 s, w.r.t. (k, c) (ms)", f"{ours * 1e3:.2f}")
     row("  diffrax jax.grad, RecursiveCheckpointAdjoint (ms)", f"{dfx * 1e3:.2f}")

@@ -92,8 +92,10 @@ class Program:
         return self.loop.run(carry, t0, tf, params, ext)
 
     def _host_out(self, carry):
+        """(packed carry, recording buffers, (t, final states)). The stage is not
+        handed over: a chunk ends flushed, and `_advance` starts a fresh one."""
         final = (carry.t, self.loop.join(carry.xc, carry.rest))
-        return self.pack.pack(carry), self.pack.side(carry), final
+        return self.pack.pack(carry), (carry.buf_t, carry.buf_y), final
 
     def _first_impl(self, t0, tf, states, params, ext):
         """Init and the first chunk in one call (one dispatch for most runs)."""
@@ -101,11 +103,14 @@ class Program:
         carry = self.loop.init(t0, tf, states, params, ext, isolate=True)
         carry = carry._replace(iter_stop=jnp.asarray(_CHUNK_ITERATIONS))
         self.pack = CarryPack(carry)
+        self._stage_shapes = jax.tree_util.tree_map(lambda a: jax.ShapeDtypeStruct(a.shape, a.dtype),
+                                                    (carry.pend_t, carry.pend_y))
         return self._host_out(self._loop(carry, t0, tf, params, ext))
 
-    def _advance_impl(self, packs, side, t0, tf, params, ext):
+    def _advance_impl(self, packs, buffers, t0, tf, params, ext):
         self.trace_count += 1
-        carry = self.pack.unpack(packs, side)
+        stage_t, stage_y = jax.tree_util.tree_map(lambda s: jnp.zeros(s.shape, s.dtype), self._stage_shapes)
+        carry = self.pack.unpack(packs, buffers + (stage_t, stage_y))
         carry = carry._replace(idx=jnp.zeros_like(carry.idx), iter_stop=carry.n_iter + _CHUNK_ITERATIONS)
         return self._host_out(self._loop(carry, t0, tf, params, ext))
 
@@ -315,7 +320,8 @@ def _run_host(program: Program, plan, context, names, t0, tf, states, params, ex
             )
         packs, side, final = program._advance(packs, side, t0, tf, params, ext)
     if status not in (Status.DONE, Status.TERMINAL):
-        _raise_for_status(program, plan, status, pack.unpack(packs, side), float(tf), final[1], params, ext)
+        _raise_for_status(program, plan, status, pack.unpack(packs, side + (None, ())), float(tf), final[1], params,
+                          ext)
     time = outputs = None
     if recording:
         time = times[0] if len(times) == 1 else np.concatenate(times)
