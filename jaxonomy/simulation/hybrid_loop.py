@@ -70,6 +70,7 @@ _DIRECTION_CODES = {"crosses_zero": 0, "positive_then_non_positive": 1, "negativ
 
 
 _PROBES = (0.25, 0.5, 0.75)
+_SECTIONS = 9  # event location: sections per round of the multisection search
 _STATELESS_STEPS = 1000
 _TINY = 1e-300
 
@@ -546,15 +547,33 @@ class HybridLoop:
             x = interp(dense, theta)
             return jnp.any(_triggered(self.codes, w0, self.guards(t_a + theta * h, x, rest, params, ext)) & active)
 
-        def bisect(_, bracket):
-            lo, hi = bracket
-            mid = 0.5 * (lo + hi)
-            found = hit(mid)
-            return jnp.where(found, lo, mid), jnp.where(found, mid, hi)
+        # Multisection: each round tests _SECTIONS - 1 points of the bracket at once and
+        # keeps the section before the first point that has crossed. A round costs about
+        # one bisection step (one set of kernels) and shrinks the bracket _SECTIONS-fold;
+        # the rounds are as many as `zc_bisection_loop_count` bisections need.
+        fractions = jnp.arange(1, _SECTIONS) / _SECTIONS
 
-        lo, hi = jax.lax.fori_loop(0, self.options.zc_bisection_loop_count, bisect,
-                                   (jnp.asarray(lo, jnp.float64), jnp.asarray(hi, jnp.float64)))
+        def section(_, bracket):
+            lo, hi = bracket
+            points = lo + (hi - lo) * fractions
+            found = jax.vmap(hit)(points)
+            first = jnp.where(jnp.any(found), jnp.argmax(found), _SECTIONS - 1)
+            grid = jnp.concatenate([lo[None], points, hi[None]])
+            return grid[first], grid[first + 1]
+
+        rounds = int(np.ceil(self.options.zc_bisection_loop_count / np.log2(_SECTIONS)))
+        lo, hi = jax.lax.fori_loop(0, rounds, section, (jnp.asarray(lo, jnp.float64), jnp.asarray(hi, jnp.float64)))
         lo, hi = jax.lax.stop_gradient(self._refine(lo, hi, hit, h, dense, t_a, rest, params, ext, w0, active))
+        # An edge (a guard that jumps, `edge_detection`) is located to the rounding of
+        # time itself; the event time then sits a few ulps into the triggered side, so
+        # every later evaluation there (computed again, maybe fused differently by XLA)
+        # sees the jump. Sign crossings are smooth and need no margin.
+        if np.any(self.codes == 3):
+            at_hi = _triggered(self.codes, w0, jax.lax.stop_gradient(
+                self.guards(t_a + hi * h, interp(dense, hi), rest, params, ext))) & active
+            edge = jnp.any(at_hi & jnp.asarray(self.codes == 3))
+            margin = 4 * np.finfo(np.float64).eps * jnp.abs(t_a + hi * h) / jnp.maximum(jnp.abs(h), _TINY)
+            hi = jax.lax.stop_gradient(jnp.where(edge, jnp.minimum(hi + margin, 1.0), hi))
         theta = hi
         x_b = interp(jax.lax.stop_gradient(dense), theta)
         w_b = self.guards(t_a + theta * h, x_b, rest, params, ext)

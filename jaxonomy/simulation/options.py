@@ -55,7 +55,8 @@ class SimulatorOptions:
       under `jax.jit` it is the fixed size, and overflow raises).
     - `ode_solver_method`, `rtol`, `atol`, `min_minor_step_size`,
       `max_minor_step_size`, `max_major_step_length`.
-    - `zc_bisection_loop_count`: bisection iterations to locate an event.
+    - `zc_bisection_loop_count`: location accuracy, as a count of bisections (the search
+      takes 8 points per round, so it runs about a third as many rounds).
     - `max_checkpoints`: checkpoints of the reverse-mode loop.
     - `wall_time_limit`: seconds; a host run checks it between chunks and raises
       `SimulationError` when exceeded (for servers that must stay responsive).
