@@ -3,12 +3,14 @@
 One loop iteration is either a periodic tick (discrete updates of every due
 block, all reading the pre-update state, then any event the update itself
 triggers) or one solver step attempt. An accepted step whose guards change
-sign is cut at the crossing, located by bisection on the solver's dense
-output; the reset maps then run. Each iteration writes at most two rows of
-the recording buffer (before and after a jump).
+sign is cut at the crossing, located by a multisection search on the solver's
+dense output; the reset maps then run. Each iteration stages at most two
+recording rows (before and after a jump); an outer loop copies the stage into
+the recording buffers.
 
 The loop is a pure function of arrays, compiled once per structure by
-`simulator.Program`.
+`simulator.Program`. How it is laid out for XLA's CPU runtime (staging, packed
+carries) is explained in docs/architecture.md.
 """
 
 from __future__ import annotations
@@ -160,14 +162,12 @@ class IntegerPack:
 
     def join(self, state) -> Carry:
         packed, floats = state
-        leaves, floats, start = [], list(floats), 0
-        parts = {}
+        parts, start = {}, 0
         for i, (dtype, shape, n) in zip(self.ints, self.meta):
             parts[i] = packed[start:start + n].reshape(shape).astype(dtype)
             start += n
-        total = len(self.ints) + len(floats)
-        it = iter(floats)
-        leaves = [parts[i] if i in parts else next(it) for i in range(total)]
+        rest = iter(floats)
+        leaves = [parts[i] if i in parts else next(rest) for i in range(len(self.ints) + len(floats))]
         return jax.tree_util.tree_unflatten(self.treedef, leaves)
 
 
@@ -370,7 +370,8 @@ class HybridLoop:
         y_rows = tuple(jnp.stack([a1, a2]).astype(p.dtype) for p, a1, a2 in zip(c.pend_y, first[1], second[1]))
         at = c.pend_n
         pend_t = jax.lax.dynamic_update_slice(c.pend_t, t_rows, (at,))
-        pend_y = tuple(jax.lax.dynamic_update_slice(p, r, (at,) + (0,) * (p.ndim - 1)) for p, r in zip(c.pend_y, y_rows))
+        pend_y = tuple(jax.lax.dynamic_update_slice(p, r, (at,) + (0,) * (p.ndim - 1))
+                       for p, r in zip(c.pend_y, y_rows))
         return c._replace(pend_t=pend_t, pend_y=pend_y, pend_n=at + n_new)
 
     def flush(self, c: Carry) -> Carry:

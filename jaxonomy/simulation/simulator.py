@@ -84,7 +84,7 @@ class Program:
         self.loop = HybridLoop(plan, states, solver, options, record_ports, rows,
                                differentiable_events=(mode != "host"), staged=mode in ("host", "forward"))
         self.trace_count = 0
-        self.pack = None  # set by `get_program` for host programs, from the carry's shapes
+        self.pack = None  # the `CarryPack` of host programs, set when `_first` is traced
         self._first = jax.jit(self._first_impl)
         self._advance = jax.jit(self._advance_impl)
 
@@ -297,7 +297,7 @@ def simulate(
 def _run_host(program: Program, plan, context, names, t0, tf, states, params, ext) -> SimulationResults:
     limit = program.options.wall_time_limit
     deadline = None if limit is None else monotonic() + limit
-    packs, side, final = program._first(t0, tf, states, params, ext)
+    packs, buffers, final = program._first(t0, tf, states, params, ext)
     pack = program.pack
     recording = program.loop.recording
     times, rows = [], []
@@ -308,20 +308,20 @@ def _run_host(program: Program, plan, context, names, t0, tf, states, params, ex
         status = int(pack.field(host_packs, "status"))
         if recording:
             idx = int(pack.field(host_packs, "idx"))
-            times.append(np.asarray(side[0])[:idx])
-            rows.append([np.asarray(b)[:idx] for b in side[1]])
+            times.append(np.asarray(buffers[0])[:idx])
+            rows.append([np.asarray(b)[:idx] for b in buffers[1]])
         if status != Status.RUNNING:
             break
         if deadline is not None and monotonic() > deadline:
+            t_now = float(pack.field(tuple(np.asarray(p) for p in packs), "t"))
             raise SimulationError(
-                f"simulation stopped at t={float(pack.field(tuple(np.asarray(p) for p in packs), 't')):.6g} of t_end={float(tf):.6g}: the "
-                f"wall-time limit of {limit:g} s was reached; shorten the run, loosen rtol/atol, or raise "
-                "wall_time_limit"
+                f"simulation stopped at t={t_now:.6g} of t_end={float(tf):.6g}: the wall-time limit of {limit:g} s "
+                "was reached; shorten the run, loosen rtol/atol, or raise wall_time_limit"
             )
-        packs, side, final = program._advance(packs, side, t0, tf, params, ext)
+        packs, buffers, final = program._advance(packs, buffers, t0, tf, params, ext)
     if status not in (Status.DONE, Status.TERMINAL):
-        _raise_for_status(program, plan, status, pack.unpack(packs, side + (None, ())), float(tf), final[1], params,
-                          ext)
+        _raise_for_status(program, plan, status, pack.unpack(packs, buffers + (None, ())), float(tf), final[1],
+                          params, ext)
     time = outputs = None
     if recording:
         time = times[0] if len(times) == 1 else np.concatenate(times)
@@ -335,7 +335,7 @@ def _run_host(program: Program, plan, context, names, t0, tf, states, params, ex
 
 
 class _LazyStats:
-    """`SimulationStats`, read from the device only when asked for."""
+    """`SimulationStats`, built from the host's counters only when asked for."""
 
     def __init__(self, plan, pack: CarryPack, host_packs):
         self._plan, self._pack, self._packs, self._value = plan, pack, host_packs, None
