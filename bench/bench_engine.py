@@ -9,10 +9,8 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import statistics
 import subprocess
 import sys
-import time
 
 import jax
 
@@ -24,32 +22,9 @@ import numpy as np  # noqa: E402
 from scipy.integrate import solve_ivp  # noqa: E402
 
 import jaxonomy as jx  # noqa: E402
+from timing import median_time, median_times  # noqa: E402
 
 ROWS: list[tuple[str, str]] = []
-
-
-def median_time(fn, repeats: int) -> float:
-    fn()
-    times = []
-    for _ in range(repeats):
-        t = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t)
-    return statistics.median(times)
-
-
-def median_times(fns, repeats: int) -> list[float]:
-    """Medians of several functions timed in alternation (one call of each per
-    round), so a slow phase of a noisy machine hits all of them alike."""
-    for fn in fns:
-        fn()
-    times = [[] for _ in fns]
-    for _ in range(repeats):
-        for k, fn in enumerate(fns):
-            t = time.perf_counter()
-            fn()
-            times[k].append(time.perf_counter() - t)
-    return [statistics.median(ts) for ts in times]
 
 
 def row(name: str, value: str) -> None:

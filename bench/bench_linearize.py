@@ -14,7 +14,6 @@ Run: `.venv/bin/python bench/bench_linearize.py` (add `--quick` for fewer repeat
 from __future__ import annotations
 
 import argparse
-import statistics
 import time
 
 import jax
@@ -27,6 +26,7 @@ import numpy as np  # noqa: E402
 
 import jaxonomy as jx  # noqa: E402
 from jaxonomy.analysis import linearize, open_loop  # noqa: E402
+from timing import median_time  # noqa: E402
 
 N_BODIES = 10  # 20 states; `--bodies N` for another size
 G_L, DAMP, K_COUPLE = 9.81, 0.1, 2.0
@@ -79,16 +79,6 @@ def numpy_rhs(t, x, u, params):
     return out
 
 
-def median(fn, repeats):
-    fn()
-    times = []
-    for _ in range(repeats):
-        t = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t)
-    return statistics.median(times)
-
-
 def main() -> None:
     global N_BODIES
     parser = argparse.ArgumentParser()
@@ -105,7 +95,7 @@ def main() -> None:
     t = time.perf_counter()
     lin = linearize(diagram, ctx, u0=u0)
     cold = time.perf_counter() - t
-    warm = median(lambda: linearize(diagram, ctx, u0=u0), repeats)
+    warm = median_time(lambda: linearize(diagram, ctx, u0=u0), repeats)
 
     model = open_loop(diagram, ctx, u0=u0)
     x0 = np.asarray(model.x0)
@@ -120,8 +110,8 @@ def main() -> None:
                            outputs=1)
     sys_jx = control.nlsys(jax_rhs, lambda t, x, u, p: x[[2 * N_BODIES - 2]], states=2 * N_BODIES, inputs=1,
                            outputs=1)
-    t_np = median(lambda: control.linearize(sys_np, x0, [u0]), repeats)
-    t_jx = median(lambda: control.linearize(sys_jx, x0, [u0]), repeats)
+    t_np = median_time(lambda: control.linearize(sys_np, x0, [u0]), repeats)
+    t_jx = median_time(lambda: control.linearize(sys_jx, x0, [u0]), repeats)
     fd = control.linearize(sys_np, x0, [u0])
     err = float(np.max(np.abs(np.asarray(fd.A) - lin.A)))
 
