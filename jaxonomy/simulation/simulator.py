@@ -202,20 +202,20 @@ def _conv_param(value, dtypes):
         return jax.tree_util.tree_map(_conv, value)
 
 
-_TIME_VALUES: dict = {}  # Python float -> device scalar (t_span values recur; a jit input on the
-# device costs no host-to-device copy per call)
-
-
-def _time_value(t):
+def _time_value(plan, t):
+    """t0 or tf as an array. Python numbers become device scalars kept on the plan
+    (t_span values recur, and a jit input already on the device needs no copy);
+    a value first seen inside the user's `jit` is staged there and never kept."""
     if isinstance(t, (float, int)) and not isinstance(t, bool):
-        value = _TIME_VALUES.get(float(t))
+        cache = plan.__dict__.setdefault("_time_values", {})
+        value = cache.get(float(t))
         if value is None:
             value = jnp.asarray(float(t), dtype=jnp.float64)
-            if isinstance(value, jax.core.Tracer):  # inside the user's jit: staged, never cached
+            if isinstance(value, jax.core.Tracer):
                 return np.asarray(float(t), dtype=np.float64)
-            if len(_TIME_VALUES) >= 256:
-                _TIME_VALUES.clear()
-            _TIME_VALUES[float(t)] = value
+            if len(cache) >= 256:
+                cache.clear()
+            cache[float(t)] = value
         return value
     return _conv(t, np.float64)
 
@@ -250,7 +250,7 @@ def prepare_inputs(system, context, t_span):
     dtypes = _param_dtypes(plan)
     params = tuple({k: _conv_param(v, dtypes[i].get(k)) for k, v in p.items()} for i, p in enumerate(params))
     states = _conv_states(plan, states)
-    t0, tf = (_time_value(t) for t in t_span)
+    t0, tf = (_time_value(plan, t) for t in t_span)
     ext = tuple(None if v is None else _conv(v) for v in plan.fixed_external_inputs())
     return plan, t0, tf, states, params, ext
 
