@@ -33,21 +33,11 @@ from ..framework.metadata import ParamDoc, PortDoc, block_info
 from ..optimization.plant import plant_functions
 from ..optimization.trajopt import TrajectoryProblem
 from ..framework.errors import block_label as _label
+from .mpc import _square
 
 __all__ = ["NonlinearMPCBase", "DirectShootingNMPC", "DirectTranscriptionNMPC", "HermiteSimpsonNMPC"]
 
 _SOLVERS = ("native", "ipopt")
-
-
-def _square(label, name, value, size):
-    M = np.asarray(value, dtype=float)
-    if M.ndim == 0:
-        M = M * np.eye(size)
-    elif M.ndim == 1 and M.size == size:
-        M = np.diag(M)
-    if M.shape != (size, size):
-        raise ParameterError(f"{label}: {name} has shape {M.shape}; it must be ({size}, {size}) or its diagonal")
-    return M
 
 
 def _bounds(label, name, value, size, default):
