@@ -362,7 +362,8 @@ class Evaluator:
         leaf = self.plan.leaves[i]
         port = leaf.output_ports[p]
         if port.callback is None:
-            raise BuildError(f"{_label(leaf)}: output '{port.name}' has no callback; configure_output_port first")
+            raise BuildError(f"{_label(leaf)}: output {p} ('{port.name}') has no callback; "
+                             f"give it one with configure_output_port({p}, callback)")
         if port.cache_index is not None and (i, port.cache_index) in self.due_caches:
             return self.tick_cache(i, port.cache_index)
         inputs = self.inputs(i, self.plan.feedthrough(i, p))
