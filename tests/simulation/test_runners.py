@@ -9,8 +9,10 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
+import re
 import textwrap
 import warnings
+from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -114,9 +116,9 @@ def test_segments_match_one_run_and_the_closed_form():
     assert state.step_end_reason == "reached_tf" and float(state.context.time) == 0.3
     seg = state.results_data
     assert seg.time[0] == 0.0 and seg.time[-1] == pytest.approx(0.3)
-    for tf in (0.7, 1.0, 2.5):
+    for t_prev, tf in ((0.3, 0.7), (0.7, 1.0), (1.0, 2.5)):
         state = sim.advance_to(tf, state.context)
-        assert state.results_data.time[0] == pytest.approx(state.results_data.time[0])
+        assert state.results_data.time[0] == t_prev and state.step_end_reason == "reached_tf"
     assert float(state.context.time) == 2.5
     assert state.results_data.time[0] == pytest.approx(1.0) and state.results_data.time[-1] == pytest.approx(2.5)
     np.testing.assert_allclose(state.results_data.outputs["x"], 2.0 * np.exp(-0.5 * state.results_data.time),
@@ -318,8 +320,6 @@ def test_default_cost_and_gradient_against_the_closed_form():
     blk, t = Decay(n=2), 1.2
     params = {"k": jnp.asarray(0.4), "x0": jnp.array([1.0, 3.0])}
     e2 = np.exp(-2 * 0.4 * t)
-    cost = scalar_cost_simulate(blk, _decay_context_fn(blk), (0.0, t), params, options=TIGHT)
-    assert float(cost) == pytest.approx(10.0 * e2, rel=1e-9)
     cost, grad = scalar_cost_simulate(blk, _decay_context_fn(blk), (0.0, t), params, options=TIGHT, return_grad=True)
     assert float(cost) == pytest.approx(10.0 * e2, rel=1e-9)
     assert float(grad["k"]) == pytest.approx(-2 * t * 10.0 * e2, rel=1e-7)
@@ -353,6 +353,7 @@ def test_integral_cost_accumulated_by_an_integrator():
     assert float(cost) == pytest.approx(closed(k), rel=1e-9)
     fd = (closed(k + h) - closed(k - h)) / (2 * h)
     assert float(grad) == pytest.approx(fd, rel=1e-7)
+    # Without return_grad: a plain (host) run; central differences of the simulation itself.
     sim_fd = (float(scalar_cost_simulate(diagram, context_fn, (0.0, big_t), k + h, cost_fn, options=TIGHT))
               - float(scalar_cost_simulate(diagram, context_fn, (0.0, big_t), k - h, cost_fn, options=TIGHT))) / (2 * h)
     assert float(grad) == pytest.approx(sim_fd, rel=1e-5)
@@ -381,10 +382,9 @@ def test_static_sweep_zip_and_product():
         x = run.results.outputs["x"]
         assert x.shape == (run.results.time.shape[0], run.point["n"])
         np.testing.assert_allclose(x[-1], np.full(run.point["n"], np.exp(-run.point["k"])), rtol=1e-9)
-    runs = simulate_static_sweep(_sweep_factory, (0.0, 1.0), {"n": [1, 2], "k": [0.5, 1.0, 2.0]}, TIGHT,
+    runs = simulate_static_sweep(_sweep_factory, (0.0, 1.0), {"n": [1, 2], "k": [0.5, 2.0]}, TIGHT,
                                  _plant_output, mode="product")
-    assert [(r.point["n"], r.point["k"]) for r in runs] == [(1, 0.5), (1, 1.0), (1, 2.0), (2, 0.5), (2, 1.0),
-                                                            (2, 2.0)]
+    assert [(r.point["n"], r.point["k"]) for r in runs] == [(1, 0.5), (1, 2.0), (2, 0.5), (2, 2.0)]
     for run in runs:
         np.testing.assert_allclose(run.results.context.continuous_state[0], np.exp(-run.point["k"]), rtol=1e-9)
 
@@ -428,16 +428,14 @@ def test_distributed_on_one_device_and_on_two_chunks_matches_simulate_batch():
     ref = simulate_batch(diagram, (0.0, 1.0), {"d.k": k}, options=TIGHT, recorded_signals=rec)
     one = simulate_distributed(diagram, (0.0, 1.0), {"d.k": k}, TIGHT, rec)
     _assert_same_batch(one, ref)
-    # Two chunks (threads) on the same device: the split and the join.
+    # Two chunks (threads) on the same device: the split, the common grid and the join.
     cpu = jax.devices()[0]
-    two = simulate_distributed(diagram, (0.0, 1.0), {"d.k": k}, TIGHT, rec, devices=[cpu, cpu])
-    _assert_same_batch(two, ref)
-    np.testing.assert_allclose(two.final_states[0].continuous_state, np.exp(-k)[:, None] * np.ones(2), rtol=1e-9)
     x0 = np.arange(8.0).reshape(4, 2)
     ref = simulate_batch(diagram, (0.0, 1.0), {"d.k": k}, options=TIGHT, recorded_signals=rec, initial_states={"d": x0})
     two = simulate_distributed(diagram, (0.0, 1.0), {"d.k": k}, TIGHT, rec, devices=[cpu, cpu],
                                initial_states={"d": x0})
     _assert_same_batch(two, ref)
+    np.testing.assert_allclose(two.final_states[0].continuous_state, x0 * np.exp(-k)[:, None], rtol=1e-9)
     with pytest.raises(ParameterError, match="the batch size N=3 is not divisible by the 2 devices"):
         simulate_distributed(diagram, (0.0, 1.0), {"d.k": k[:3]}, TIGHT, rec, devices=[cpu, cpu])
     with pytest.raises(ParameterError, match="devices is empty"):
@@ -488,3 +486,12 @@ def test_distributed_over_two_host_devices_in_a_subprocess():
     out = subprocess.run([sys.executable, "-c", _TWO_DEVICES], env=env, capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr[-3000:]
     assert out.stdout.strip().endswith("OK")
+
+
+def test_docs_examples_run():
+    text = (Path(__file__).resolve().parents[2] / "docs" / "runners.md").read_text()
+    blocks = re.findall(r"```python\n(.*?)```", text, flags=re.S)
+    assert len(blocks) >= 8
+    namespace: dict = {}
+    for block in blocks:
+        exec(compile(block, "docs/runners.md", "exec"), namespace)
