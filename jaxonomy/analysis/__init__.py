@@ -28,11 +28,13 @@ from .frequency import (
     pole_zero_map,
 )
 from .linearize import LinearizedSystem, OperatingPoint, linearize, linearize_model, linearize_to_lti
+from .observer import with_observer
 from .open_loop import OpenLoopModel, open_loop
 from .state_space import StateSpaceData, as_state_space
 from .time_response import TimeResponse, impulse_response, step_response
 
 __all__ = [
+    "with_observer",
     "BodeData",
     "DISCRETIZATION_METHODS",
     "FrequencyResponse",
