@@ -15,7 +15,8 @@ from typing import Any, Callable, NamedTuple, Sequence
 import jax
 import numpy as np
 
-from ..framework.errors import OptionsError, ParameterError
+from ..framework.diagram import Diagram
+from ..framework.errors import OptionsError, ParameterError, SimulationError
 from .batch import BatchSimulationResults, simulate_batch
 from .options import SimulatorOptions
 from .results import SimulationResults
@@ -146,9 +147,13 @@ def simulate_distributed(
 
     Arguments are those of `simulate_batch`. Raises `ParameterError` when N is
     not divisible by the number of devices, when batch sizes differ, or when
-    `devices` is empty; otherwise what `simulate_batch` raises (member indices
-    in its messages count within a chunk).
+    `devices` is empty, `TypeError` when `diagram` is not a `Diagram`, and
+    `SimulationError` naming the chunk whose runs failed (with `simulate_batch`'s
+    message, which numbers members within the chunk).
     """
+    if not isinstance(diagram, Diagram):
+        raise TypeError(f"simulate_distributed needs a Diagram, got {type(diagram).__name__}; "
+                        "add the block to a DiagramBuilder and build it")
     param_batches = dict(param_batches or {})
     initial_states = dict(initial_states or {})
     devices = list(jax.devices() if devices is None else devices)
@@ -162,11 +167,16 @@ def simulate_distributed(
 
     def chunk(k: int, grid) -> BatchSimulationResults:
         part = slice(k * size, (k + 1) * size)
-        with jax.default_device(devices[k]):
-            return simulate_batch(diagram, t_span, {p: np.asarray(v)[part] for p, v in param_batches.items()},
-                                  options=options, recorded_signals=recorded_signals,
-                                  initial_states={b: np.asarray(v)[part] for b, v in initial_states.items()},
-                                  time_grid=grid, results_options=results_options)
+        try:
+            with jax.default_device(devices[k]):
+                return simulate_batch(diagram, t_span, {p: np.asarray(v)[part] for p, v in param_batches.items()},
+                                      options=options, recorded_signals=recorded_signals,
+                                      initial_states={b: np.asarray(v)[part] for b, v in initial_states.items()},
+                                      time_grid=grid, results_options=results_options)
+        except SimulationError as error:
+            # simulate_batch numbers members within the chunk; say where the chunk starts.
+            raise SimulationError(f"simulate_distributed: in the chunk of members {part.start} to {part.stop - 1} "
+                                  f"on {devices[k]} (member i there is member {part.start} + i): {error}") from error
 
     if time_grid is None:
         with jax.default_device(devices[0]):

@@ -177,6 +177,22 @@ def test_an_update_that_fires_once_warns_when_a_later_segment_starts():
     assert float(state.context.discrete_state) == 2.0
 
 
+def test_advance_to_under_jit():
+    blk = Decay(n=2, k=0.5)
+    sim = Simulator(blk, options=TIGHT)
+    reasons = []
+
+    @jax.jit
+    def run(x0):
+        state = sim.advance_to(1.0, blk.create_context().with_continuous_state(x0))
+        reasons.append(state.step_end_reason)
+        return state.context.continuous_state, state.context.time
+
+    x, t = run(jnp.array([1.0, 2.0]))
+    np.testing.assert_allclose(x, np.array([1.0, 2.0]) * np.exp(-0.5), rtol=1e-9)
+    assert float(t) == 1.0 and reasons == [None]
+
+
 def test_a_terminal_event_ends_the_segment_early():
     class Fall(jx.LeafSystem):
         """x' = -1 from 1, terminal at x = 0.25 (t = 0.75)."""
@@ -438,6 +454,12 @@ def test_distributed_on_one_device_and_on_two_chunks_matches_simulate_batch():
     np.testing.assert_allclose(two.final_states[0].continuous_state, x0 * np.exp(-k)[:, None], rtol=1e-9)
     with pytest.raises(ParameterError, match="the batch size N=3 is not divisible by the 2 devices"):
         simulate_distributed(diagram, (0.0, 1.0), {"d.k": k[:3]}, TIGHT, rec, devices=[cpu, cpu])
+    with pytest.raises(SimulationError, match=r"in the chunk of members 2 to 3 on .*: simulate_batch: 1 of 2 runs "
+                                              r"did not reach t_end \(member 1: step budget"):
+        simulate_distributed(diagram, (0.0, 1.0), {"d.k": np.array([1.0, 1.0, 1.0, 5000.0])},
+                             jx.SimulatorOptions(max_steps=300), rec, devices=[cpu, cpu])
+    with pytest.raises(TypeError, match="simulate_distributed needs a Diagram, got Decay"):
+        simulate_distributed(blk, (0.0, 1.0), {"d.k": k}, TIGHT, rec)
     with pytest.raises(ParameterError, match="devices is empty"):
         simulate_distributed(diagram, (0.0, 1.0), {"d.k": k}, TIGHT, rec, devices=[])
     with pytest.raises(ParameterError, match="leading batch sizes differ"):
