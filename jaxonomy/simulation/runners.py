@@ -218,6 +218,7 @@ class Simulator:
       bounds replace those in `options`;
     - `options`: `SimulatorOptions` for every segment (default `SimulatorOptions()`).
       The step budget is not estimated (use `estimate_max_major_steps`);
+      `return_context` is always on;
     - `recorded_signals`: `{name: port}` recorded in each segment's `results_data`;
     - `start_time`: the t0 of the equivalent single run. Periodic updates declared
       relative to the start (the default, `absolute_time=False`) tick at
@@ -252,7 +253,8 @@ class Simulator:
                 f"Simulator: ode_solver must be an ODESolver or a method name, got {type(ode_solver).__name__}"
             )
         self.system = system
-        self.options = options
+        # The next segment starts from the returned context, so it is always returned.
+        self.options = options if options.return_context else options.replace(return_context=True)
         self.recorded_signals = dict(recorded_signals) if recorded_signals else None
         self.start_time = float(start_time)
 

@@ -219,6 +219,7 @@ def test_solver_choice_and_option_errors():
             sim.options.max_major_steps) == ("bdf", 1e-9, 0.1, 50)
     state = sim.advance_to(1.0, diagram.create_context())
     assert float(state.context.continuous_state[0]) == pytest.approx(2.0 * np.exp(-0.5), rel=1e-7)
+    assert Simulator(diagram, options=jx.SimulatorOptions(return_context=False)).options.return_context
     with pytest.raises(OptionsError, match="ode_solver must be an ODESolver or a method name, got int"):
         Simulator(diagram, ode_solver=3)
     with pytest.raises(OptionsError, match="options must be SimulatorOptions, got dict"):
