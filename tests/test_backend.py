@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib
 import re
 
 import jax
@@ -9,9 +10,11 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxonomy import backend as backend_module
 from jaxonomy.backend import backend, set_backend
 from jaxonomy.framework.errors import OptionsError
+
+# `jaxonomy.backend` is the proxy at the top level; the module is reached by name.
+backend_module = importlib.import_module("jaxonomy.backend")
 
 
 def test_docstring_example_runs():

@@ -67,6 +67,14 @@ class CacheSpec:
     callback: Callable | None
 
 
+def _strong_array(value: Any) -> Any:
+    """`value` as a strongly typed array. A Python number would give a weakly typed
+    one, which `simulate` would have to convert (a copy off the device) on every call."""
+    if not isinstance(value, jax.Array) or not value.weak_type:
+        return value
+    return jnp.asarray(value, dtype=value.dtype)
+
+
 def _array_default(name: str, block: "LeafSystem", value: Any, shape=None, dtype=None, as_array=True) -> Any:
     value = resolve(value)
     if value is None:
@@ -119,7 +127,7 @@ class LeafSystem(SystemBase):
             raise StaticParameterError(
                 f"{type(self).__name__} '{self.name}': parameter '{name}' is already static; it cannot also be dynamic"
             )
-        value = _array_default(name, self, default_value, shape, dtype, as_array)
+        value = jax.tree_util.tree_map(_strong_array, _array_default(name, self, default_value, shape, dtype, as_array))
         if value is None:
             raise ParameterError(f"{type(self).__name__} '{self.name}': dynamic parameter '{name}' needs a value")
         self._dynamic_parameters[name] = value

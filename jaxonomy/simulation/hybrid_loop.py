@@ -136,6 +136,10 @@ class CarryPack:
         counters and the status); the float64 group stays on the device."""
         return tuple(None if d == np.float64 else np.asarray(p) for d, p in zip(self.dtypes, packs))
 
+    def host_floats(self, packs) -> tuple:
+        """Packs on the host, reading only the float64 group (the times and states)."""
+        return tuple(np.asarray(p) if d == np.float64 else None for d, p in zip(self.dtypes, packs))
+
     def field(self, packs, name: str):
         """One top-level field of the carry, read from (host) packs."""
         g, start, n, shape = self.slots[getattr(self.index, name)]

@@ -47,6 +47,8 @@ _DEFAULT_OPTIONS = SimulatorOptions()
 
 
 def _is_traced(tree) -> bool:
+    if isinstance(tree, tuple) and all(v is None for v in tree):  # no external inputs: the usual case
+        return False
     return any(isinstance(leaf, jax.core.Tracer) for leaf in jax.tree_util.tree_leaves(tree))
 
 
@@ -92,10 +94,12 @@ class Program:
         return self.loop.run(carry, t0, tf, params, ext)
 
     def _host_out(self, carry):
-        """(packed carry, recording buffers, (t, final states)). The stage is not
-        handed over: a chunk ends flushed, and `_advance` starts a fresh one."""
-        final = (carry.t, self.loop.join(carry.xc, carry.rest))
-        return self.pack.pack(carry), (carry.buf_t, carry.buf_y), final
+        """(packed carry, recording buffers or None, final states). Every output array
+        costs the host about 1.5 us, so the time stays in the pack (the host reads it
+        there) and an unrecorded run returns no buffers. The stage is not handed
+        over: a chunk ends flushed, and `_advance` starts a fresh one."""
+        buffers = (carry.buf_t, carry.buf_y) if self.loop.recording else None
+        return self.pack.pack(carry), buffers, self.loop.join(carry.xc, carry.rest)
 
     def _first_impl(self, t0, tf, states, params, ext):
         """Init and the first chunk in one call (one dispatch for most runs)."""
@@ -103,19 +107,26 @@ class Program:
         carry = self.loop.init(t0, tf, states, params, ext, isolate=True)
         carry = carry._replace(iter_stop=jnp.asarray(_CHUNK_ITERATIONS))
         self.pack = CarryPack(carry)
-        self._stage_shapes = jax.tree_util.tree_map(lambda a: jax.ShapeDtypeStruct(a.shape, a.dtype),
-                                                    (carry.pend_t, carry.pend_y))
+        self._side_shapes = jax.tree_util.tree_map(lambda a: jax.ShapeDtypeStruct(a.shape, a.dtype),
+                                                   self.pack.side(carry))
         return self._host_out(self._loop(carry, t0, tf, params, ext))
 
     def _advance_impl(self, packs, buffers, t0, tf, params, ext):
         self.trace_count += 1
-        stage_t, stage_y = jax.tree_util.tree_map(lambda s: jnp.zeros(s.shape, s.dtype), self._stage_shapes)
-        carry = self.pack.unpack(packs, buffers + (stage_t, stage_y))
+        side = jax.tree_util.tree_map(lambda s: jnp.zeros(s.shape, s.dtype), self._side_shapes)
+        carry = self.pack.unpack(packs, (side if buffers is None else buffers + side[2:]))
         carry = carry._replace(idx=jnp.zeros_like(carry.idx), iter_stop=carry.n_iter + _CHUNK_ITERATIONS)
         return self._host_out(self._loop(carry, t0, tf, params, ext))
 
     def run_traced(self, t0, tf, states, params, ext):
         loop = self.loop
+        if self.mode == "reverse":
+            # Concrete device arrays enter the checkpointed loop as NumPy constants. Closed
+            # over as device arrays, a strongly typed parameter made the gradient through an
+            # enabled subsystem 3e-4 off (depending on where the checkpoints fell), while
+            # forward mode and finite differences agreed; NumPy constants give the right one
+            # (tests/simulation/test_autodiff_constants.py).
+            states, params, ext = jax.tree_util.tree_map(_as_constant, (states, params, ext))
         carry = loop.init(t0, tf, states, params, ext)
         if self.mode == "reverse":
             import equinox.internal as eqxi
@@ -136,6 +147,11 @@ class Program:
                            Status.BUFFER_FULL,
                            jnp.where(carry.status == Status.RUNNING, Status.MAX_STEPS, carry.status))
         return carry._replace(status=status)
+
+
+def _as_constant(a):
+    """A concrete JAX array as a NumPy array; tracers and everything else as they are."""
+    return np.asarray(a) if isinstance(a, jax.Array) and not isinstance(a, jax.core.Tracer) else a
 
 
 def get_program(system, plan, states, params, options, record_ports, mode, flat=None) -> Program:
@@ -170,9 +186,26 @@ def _resolve_recorded(plan, recorded_signals) -> tuple[list[str], list[tuple[int
     return names, ports
 
 
+_F64 = np.dtype(np.float64)
+_ARRAY_TYPE = type(jnp.zeros(()))  # the concrete `jax.Array` class
+_CONCRETE = frozenset({_ARRAY_TYPE, np.ndarray, np.float64})  # leaf types `_conv` returns for concrete values
+
+
 def _conv(a, dtype=None):
     """A concrete leaf as a strongly typed array of `dtype` (a Python float never
-    retraces); tracers pass through. NumPy arrays are handed to jit as they are."""
+    retraces); tracers pass through. NumPy arrays are handed to jit as they are.
+    The common types are tested by exact type first: this runs for every leaf of
+    every plain `simulate` call, and an `isinstance` against `jax.Array` (an
+    abstract class) costs more than the conversion."""
+    kind = type(a)
+    if kind is float and (dtype is None or dtype == _F64):
+        return np.float64(a)
+    if kind is np.ndarray:
+        if dtype is None:
+            return a.astype(np.float64) if a.dtype == np.float32 else a
+        return a if a.dtype == dtype else a.astype(dtype)
+    if kind is _ARRAY_TYPE and (dtype is None or a.dtype == dtype) and not a.weak_type:
+        return a
     if isinstance(a, jax.Array):
         if isinstance(a, jax.core.Tracer) or ((dtype is None or a.dtype == dtype) and not a.weak_type):
             return a
@@ -283,7 +316,9 @@ def simulate(
     plan, t0, tf, states, params, ext = prepare_inputs(system, context, t_span)
     names, ports = _resolve_recorded(plan, recorded_signals)
     flat = jax.tree_util.tree_flatten((states, params))
-    traced = any(isinstance(leaf, jax.core.Tracer) for leaf in (t0, tf, *flat[0])) or _is_traced(ext)
+    traced = not all(type(leaf) in _CONCRETE for leaf in flat[0]) and any(
+        isinstance(leaf, jax.core.Tracer) for leaf in flat[0])
+    traced = traced or isinstance(t0, jax.core.Tracer) or isinstance(tf, jax.core.Tracer) or _is_traced(ext)
     if traced:
         mode = "reverse" if options.reverse_mode else "forward"
     else:
@@ -320,7 +355,8 @@ def _run_host(program: Program, plan, context, names, t0, tf, states, params, ex
             )
         packs, buffers, final = program._advance(packs, buffers, t0, tf, params, ext)
     if status not in (Status.DONE, Status.TERMINAL):
-        _raise_for_status(program, plan, status, pack.unpack(packs, buffers + (None, ())), float(tf), final[1],
+        side = (None, None) if buffers is None else buffers
+        _raise_for_status(program, plan, status, pack.unpack(packs, side + (None, ())), float(tf), final,
                           params, ext)
     time = outputs = None
     if recording:
@@ -329,7 +365,8 @@ def _run_host(program: Program, plan, context, names, t0, tf, states, params, ex
                    for j, name in enumerate(names)}
     final_context = None
     if program.options.return_context:
-        final_context = context_from_arrays(plan, context, final[0], final[1], params)
+        t_end = pack.field(pack.host_floats(packs), "t")
+        final_context = context_from_arrays(plan, context, t_end, final, params)
     return SimulationResults(context=final_context, time=time, outputs=outputs, parameters=None,
                              stats=_LazyStats(plan, pack, host_packs), num_samples=None if time is None else len(time))
 
