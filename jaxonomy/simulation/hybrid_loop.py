@@ -112,6 +112,7 @@ class CarryPack:
             self.slots.append((g, used[g], n, tuple(leaf.shape)))
             used[g] += n
         self.index = jax.tree_util.tree_unflatten(self.treedef, list(range(len(leaves))))
+        self._is_f64 = tuple(d == np.float64 for d in self.dtypes)
 
     def _core(self, carry: Carry) -> Carry:
         return carry._replace(**{name: None for name in self.SIDE})
@@ -134,11 +135,11 @@ class CarryPack:
     def host_counters(self, packs) -> tuple:
         """Packs on the host, reading only the groups that hold no float64 (the
         counters and the status); the float64 group stays on the device."""
-        return tuple(None if d == np.float64 else np.asarray(p) for d, p in zip(self.dtypes, packs))
+        return tuple(None if f else np.asarray(p) for f, p in zip(self._is_f64, packs))
 
     def host_floats(self, packs) -> tuple:
         """Packs on the host, reading only the float64 group (the times and states)."""
-        return tuple(np.asarray(p) if d == np.float64 else None for d, p in zip(self.dtypes, packs))
+        return tuple(np.asarray(p) if f else None for f, p in zip(self._is_f64, packs))
 
     def field(self, packs, name: str):
         """One top-level field of the carry, read from (host) packs."""

@@ -365,7 +365,9 @@ def _run_host(program: Program, plan, context, names, t0, tf, states, params, ex
                    for j, name in enumerate(names)}
     final_context = None
     if program.options.return_context:
-        t_end = pack.field(pack.host_floats(packs), "t")
+        # A finished run lands exactly on tf (the last step is cut to end there); only a
+        # terminal event stops it earlier, and then the pack has the time.
+        t_end = tf if status == Status.DONE else pack.field(pack.host_floats(packs), "t")
         final_context = context_from_arrays(plan, context, t_end, final, params)
     return SimulationResults(context=final_context, time=time, outputs=outputs, parameters=None,
                              stats=_LazyStats(plan, pack, host_packs), num_samples=None if time is None else len(time))
