@@ -281,21 +281,23 @@ class HybridLoop:
         times = jnp.where(jnp.asarray(self.schedule.absolute), base, t0 + base)
         return jnp.where(never, jnp.inf, times)
 
-    def first_ticks(self, t0):
-        """Each group's first tick: offset for relative groups; for absolute ones the
-        first offset + k*period at or after t0 (a one-shot in the past never fires)."""
+    def first_ticks(self, t0, origin=None):
+        """Each group's first tick at or after t0. Ticks count from `origin` (the run's
+        t0 unless a segmented run says otherwise) for relative groups, from 0 for
+        absolute ones: the first offset + k*period at or after t0, and a one-shot
+        update in the past never fires."""
         sch = self.schedule
         ticks = jnp.asarray(sch.offset_ticks, dtype=jnp.int64)
-        if not np.any(sch.absolute):
+        if origin is None and not np.any(sch.absolute):
             return ticks
+        origin = t0 if origin is None else origin
         period = jnp.asarray(sch.period_ticks)
         finite = period < NEVER
-        t0_ticks = t0 * float(sch.denominator)
-        late = t0_ticks > ticks.astype(jnp.float64) + 1e-9
-        k = jnp.ceil((t0_ticks - ticks) / jnp.where(finite, period, 1).astype(jnp.float64) - 1e-9)
+        elapsed = (t0 - jnp.where(jnp.asarray(sch.absolute), 0.0, origin)) * float(sch.denominator)
+        late = elapsed > ticks.astype(jnp.float64) + 1e-9
+        k = jnp.ceil((elapsed - ticks) / jnp.where(finite, period, 1).astype(jnp.float64) - 1e-9)
         first = jnp.where(finite & late, ticks + k.astype(jnp.int64) * jnp.where(finite, period, 0), ticks)
-        first = jnp.where(~finite & late, NEVER, first)
-        return jnp.where(jnp.asarray(sch.absolute), first, ticks)
+        return jnp.where(~finite & late, NEVER, first)
 
     # -- init -----------------------------------------------------------------------
     def _initial_h(self, f, t0, xc, aux):
@@ -303,7 +305,7 @@ class HybridLoop:
             return self.solver.initial_h(f, t0, xc, aux, self.tol)
         return initial_step(f, t0, xc, aux, self.solver.order, self.tol)
 
-    def init(self, t0, tf, states, params, ext, isolate: bool = False) -> Carry:
+    def init(self, t0, tf, states, params, ext, isolate: bool = False, origin=None) -> Carry:
         """The carry at t0. With `isolate`, everything but the zeroed buffers is
         computed inside a conditional that always runs: XLA's CPU runtime then
         sees a top level of a few operations and runs it on the calling thread,
@@ -312,15 +314,15 @@ class HybridLoop:
         self.K = self._stage_rows(shapes)
         if isolate:
             # The other branch (a NaN t0) is a carry of zeros that stops at once: cheap to compile.
-            carry_shapes = jax.eval_shape(self._init_small, t0, tf, states, params, ext)
+            carry_shapes = jax.eval_shape(self._init_small, t0, tf, states, params, ext, origin)
 
             def invalid(*_):
                 zeros = jax.tree_util.tree_map(lambda s: jnp.zeros(s.shape, s.dtype), carry_shapes)
                 return zeros._replace(status=jnp.asarray(Status.NONFINITE, zeros.status.dtype))
 
-            small = jax.lax.cond(t0 == t0, self._init_small, invalid, t0, tf, states, params, ext)
+            small = jax.lax.cond(t0 == t0, self._init_small, invalid, t0, tf, states, params, ext, origin)
         else:
-            small = self._init_small(t0, tf, states, params, ext)
+            small = self._init_small(t0, tf, states, params, ext, origin)
         K = self.K
         carry = small._replace(buf_t=jnp.zeros((self.B + K,)),
                                buf_y=tuple(jnp.zeros((self.B + K,) + s.shape, s.dtype) for s in shapes))
@@ -328,7 +330,7 @@ class HybridLoop:
         # the stage is too small to take two more.
         return carry if self.K > 2 else self.flush(carry)
 
-    def _init_small(self, t0, tf, states, params, ext) -> Carry:
+    def _init_small(self, t0, tf, states, params, ext, origin=None) -> Carry:
         """The carry at t0 without the recording buffers; the first row is staged."""
         xc, rest = self.split(states)
         f = self.rhs(params, ext, rest)
@@ -341,7 +343,7 @@ class HybridLoop:
         shapes = self.record_shapes(t0, states, params, ext)
         K = self.K
         carry = Carry(
-            t=jnp.asarray(t0, jnp.float64), xc=xc, rest=rest, aux=aux, h=h, ticks=self.first_ticks(t0),
+            t=jnp.asarray(t0, jnp.float64), xc=xc, rest=rest, aux=aux, h=h, ticks=self.first_ticks(t0, origin),
             den=jnp.asarray(float(self.schedule.denominator)), w0=self._guards_leaving(t0, xc, rest, params, ext),
             status=jnp.asarray(Status.RUNNING), n_iter=jnp.asarray(0), n_accepted=jnp.asarray(0),
             n_rejected=jnp.asarray(0), n_major=jnp.asarray(0),

@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import warnings
 from typing import Any, Callable, NamedTuple
 
 import jax
@@ -27,7 +26,7 @@ from ..framework.errors import OptionsError, SimulationError
 from ..framework.plan import get_plan
 from .options import SOLVER_ALIASES, SimulatorOptions, resolve_solver_name
 from .results import SimulationResults
-from .simulator import simulate
+from .simulator import simulate, simulate_segment
 
 __all__ = [
     "estimate_max_major_steps",
@@ -222,15 +221,12 @@ class Simulator:
     - `recorded_signals`: `{name: port}` recorded in each segment's `results_data`;
     - `start_time`: the t0 of the equivalent single run. Periodic updates declared
       relative to the start (the default, `absolute_time=False`) tick at
-      `start_time + offset + k * period`.
+      `start_time + offset + k * period` in every segment, and an update that
+      fires once at the start (an infinite period) fires in the first segment only.
 
-    Segments give the same final state as one `simulate` over the whole span,
-    up to the solver tolerance (each segment restarts the step-size control),
-    as long as every segment starts on a tick of each relative periodic update:
-    `advance_to` raises `SimulationError` otherwise, because `simulate` counts
-    those ticks from its own t0. Updates that fire once at the start (an infinite
-    period, e.g. an Integrator with limits setting its flags) fire again at the
-    start of each later segment; a `UserWarning` says so.
+    Segments may end anywhere. They give the same final state as one `simulate`
+    over the whole span, up to the solver tolerance (each segment restarts the
+    step-size control).
 
     ```python
     sim = Simulator(diagram, ode_solver="dopri5", options=SimulatorOptions(rtol=1e-8))
@@ -261,9 +257,8 @@ class Simulator:
     def advance_to(self, tf: float, context) -> SimulatorState:
         """Simulate from `context.time` to `tf` and return the `SimulatorState` there.
 
-        Raises `SimulationError` when `tf` is before `context.time` or when the
-        segment would shift a relative periodic update (see the class docstring),
-        and whatever `simulate` raises.
+        Raises `SimulationError` when `tf` is before `context.time`, and whatever
+        `simulate` raises.
         """
         t_start = context.time
         if _is_concrete(t_start) and _is_concrete(tf):
@@ -271,44 +266,16 @@ class Simulator:
             if tf_value < t_start:
                 raise SimulationError(f"Simulator.advance_to: tf={tf_value:g} is before the context's time "
                                       f"{t_start:g}; advance to a later time")
-            self._check_schedule(t_start)
             if tf_value == t_start:
                 return SimulatorState(context, None, "reached_tf")
-        results = simulate(self.system, context, (t_start, tf), options=self.options,
-                           recorded_signals=self.recorded_signals)
+        results = simulate_segment(self.system, context, (t_start, tf), self.start_time, options=self.options,
+                                   recorded_signals=self.recorded_signals)
         final = results.context
         reason = None
         if final is not None and _is_concrete(final.time) and _is_concrete(tf):
             reached = float(final.time) >= float(tf) - _REACHED_RTOL * max(1.0, abs(float(tf)))
             reason = "reached_tf" if reached else "terminal_event"
         return SimulatorState(final, results if self.recorded_signals else None, reason)
-
-    def _check_schedule(self, t_start: float) -> None:
-        if t_start == self.start_time:
-            return
-        plan = get_plan(self.system)
-        for entry in plan.periodic:
-            update = entry.update
-            if update.absolute:
-                continue
-            block = f"{type(plan.leaves[entry.leaf]).__name__} '{plan.paths[entry.leaf]}'"
-            period, offset = float(update.period), float(update.offset)
-            if not math.isfinite(period):
-                warnings.warn(f"Simulator.advance_to: {block} has an update that fires once at the start of a run; "
-                              f"it fires again at t={t_start:g}, the start of this segment", stacklevel=3)
-                continue
-            if offset >= period:
-                raise SimulationError(
-                    f"Simulator.advance_to: {block} updates every {period:g} s with offset {offset:g} >= its period; "
-                    f"a segment starting at t={t_start:g} would drop ticks. Run one simulate over the whole span"
-                )
-            ratio = (t_start - self.start_time) / period
-            if abs(ratio - round(ratio)) > 1e-9 * max(1.0, abs(ratio)):
-                raise SimulationError(
-                    f"Simulator.advance_to: {block} updates every {period:g} s from start_time="
-                    f"{self.start_time:g}; a segment starting at t={t_start:g} would shift its ticks. "
-                    f"Advance to start_time + k*{period:g}, or run one simulate over the whole span"
-                )
 
 
 # -- derivatives --------------------------------------------------------------------

@@ -37,7 +37,7 @@ from .hybrid_loop import CarryPack, HybridLoop, IntegerPack, Status
 from .options import SimulatorOptions, resolve_solver_name
 from .results import SimulationResults, SimulationStats
 
-__all__ = ["simulate", "Program", "compile_count", "get_program", "prepare_inputs"]
+__all__ = ["simulate", "simulate_segment", "Program", "compile_count", "get_program", "prepare_inputs"]
 
 _DEFAULT_CHUNK_ROWS = 2048
 _DEFAULT_TRACED_ROWS = 2048
@@ -101,24 +101,27 @@ class Program:
         buffers = (carry.buf_t, carry.buf_y) if self.loop.recording else None
         return self.pack.pack(carry), buffers, self.loop.join(carry.xc, carry.rest)
 
-    def _first_impl(self, t0, tf, states, params, ext):
-        """Init and the first chunk in one call (one dispatch for most runs)."""
+    def _first_impl(self, t0, tf, states, params, ext, origin):
+        """Init and the first chunk in one call (one dispatch for most runs). The loop
+        counts periodic ticks from `origin`, or from t0 when it is None (a plain run:
+        None is no input at all, so the common program has one argument less)."""
         self.trace_count += 1
-        carry = self.loop.init(t0, tf, states, params, ext, isolate=True)
+        carry = self.loop.init(t0, tf, states, params, ext, isolate=True, origin=origin)
+        t0 = t0 if origin is None else origin
         carry = carry._replace(iter_stop=jnp.asarray(_CHUNK_ITERATIONS))
         self.pack = CarryPack(carry)
         self._side_shapes = jax.tree_util.tree_map(lambda a: jax.ShapeDtypeStruct(a.shape, a.dtype),
                                                    self.pack.side(carry))
         return self._host_out(self._loop(carry, t0, tf, params, ext))
 
-    def _advance_impl(self, packs, buffers, t0, tf, params, ext):
+    def _advance_impl(self, packs, buffers, origin, tf, params, ext):
         self.trace_count += 1
         side = jax.tree_util.tree_map(lambda s: jnp.zeros(s.shape, s.dtype), self._side_shapes)
         carry = self.pack.unpack(packs, (side if buffers is None else buffers + side[2:]))
         carry = carry._replace(idx=jnp.zeros_like(carry.idx), iter_stop=carry.n_iter + _CHUNK_ITERATIONS)
-        return self._host_out(self._loop(carry, t0, tf, params, ext))
+        return self._host_out(self._loop(carry, origin, tf, params, ext))
 
-    def run_traced(self, t0, tf, states, params, ext):
+    def run_traced(self, t0, tf, states, params, ext, origin=None):
         loop = self.loop
         if self.mode == "reverse":
             # Concrete device arrays enter the checkpointed loop as NumPy constants. Closed
@@ -127,7 +130,8 @@ class Program:
             # forward mode and finite differences agreed; NumPy constants give the right one
             # (tests/simulation/test_autodiff_constants.py).
             states, params, ext = jax.tree_util.tree_map(_as_constant, (states, params, ext))
-        carry = loop.init(t0, tf, states, params, ext)
+        carry = loop.init(t0, tf, states, params, ext, origin=origin)
+        t0 = t0 if origin is None else origin  # the loop's time base from here on
         if self.mode == "reverse":
             import equinox.internal as eqxi
 
@@ -312,27 +316,41 @@ def simulate(
     """
     if t_span is None:
         t_span = tspan
+    return _simulate(system, context, t_span, options, recorded_signals, None)
+
+
+def simulate_segment(system, context, t_span, tick_origin, options: SimulatorOptions | None = None,
+                     recorded_signals: dict | None = None) -> SimulationResults:
+    """`simulate` over `t_span` as a segment of a run that started at `tick_origin`:
+    periodic updates declared relative to the start tick at tick_origin + offset +
+    k*period, and one-shot updates before `t_span[0]` do not fire again. Chaining
+    segments gives the run that one `simulate` from `tick_origin` would."""
+    return _simulate(system, context, t_span, options, recorded_signals, tick_origin)
+
+
+def _simulate(system, context, t_span, options, recorded_signals, tick_origin) -> SimulationResults:
     options = options or _DEFAULT_OPTIONS
     plan, t0, tf, states, params, ext = prepare_inputs(system, context, t_span)
+    origin = None if tick_origin is None else _time_value(plan, tick_origin)
     names, ports = _resolve_recorded(plan, recorded_signals)
     flat = jax.tree_util.tree_flatten((states, params))
     traced = not all(type(leaf) in _CONCRETE for leaf in flat[0]) and any(
         isinstance(leaf, jax.core.Tracer) for leaf in flat[0])
-    traced = traced or isinstance(t0, jax.core.Tracer) or isinstance(tf, jax.core.Tracer) or _is_traced(ext)
+    traced = traced or any(isinstance(t, jax.core.Tracer) for t in (t0, tf, origin)) or _is_traced(ext)
     if traced:
         mode = "reverse" if options.reverse_mode else "forward"
     else:
         mode = "host"
     program = get_program(system, plan, states, params, options, ports, mode, flat)
     if traced:
-        return _finish_traced(program, plan, context, names, t0, tf, states, params, ext)
-    return _run_host(program, plan, context, names, t0, tf, states, params, ext)
+        return _finish_traced(program, plan, context, names, t0, tf, states, params, ext, origin=origin)
+    return _run_host(program, plan, context, names, t0, tf, states, params, ext, origin)
 
 
-def _run_host(program: Program, plan, context, names, t0, tf, states, params, ext) -> SimulationResults:
+def _run_host(program: Program, plan, context, names, t0, tf, states, params, ext, origin) -> SimulationResults:
     limit = program.options.wall_time_limit
     deadline = None if limit is None else monotonic() + limit
-    packs, buffers, final = program._first(t0, tf, states, params, ext)
+    packs, buffers, final = program._first(t0, tf, states, params, ext, origin)
     pack = program.pack
     recording = program.loop.recording
     times, rows = [], []
@@ -353,7 +371,7 @@ def _run_host(program: Program, plan, context, names, t0, tf, states, params, ex
                 f"simulation stopped at t={t_now:.6g} of t_end={float(tf):.6g}: the wall-time limit of {limit:g} s "
                 "was reached; shorten the run, loosen rtol/atol, or raise wall_time_limit"
             )
-        packs, buffers, final = program._advance(packs, buffers, t0, tf, params, ext)
+        packs, buffers, final = program._advance(packs, buffers, t0 if origin is None else origin, tf, params, ext)
     if status not in (Status.DONE, Status.TERMINAL):
         side = (None, None) if buffers is None else buffers
         _raise_for_status(program, plan, status, pack.unpack(packs, side + (None, ())), float(tf), final,
@@ -405,8 +423,8 @@ class _LazyStats:
 
 
 def _finish_traced(program: Program, plan, context, names, t0, tf, states, params, ext,
-                   raise_errors: bool = True) -> SimulationResults:
-    carry = program.run_traced(t0, tf, states, params, ext)
+                   raise_errors: bool = True, origin=None) -> SimulationResults:
+    carry = program.run_traced(t0, tf, states, params, ext, origin)
     if raise_errors:
         carry = _error_if_failed(program, carry)
     loop = program.loop

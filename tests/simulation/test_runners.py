@@ -147,19 +147,27 @@ def test_segments_on_the_ticks_of_a_periodic_update_match_the_closed_form():
     assert float(one.context.continuous_state) == pytest.approx(5.5, rel=1e-12)
 
 
-def test_a_segment_off_the_tick_grid_is_refused():
+def test_segments_off_the_tick_grid_match_one_run():
+    """Segments ending between ticks keep the ticks on start_time + k*period: the
+    counter and the integral match one simulate over the whole span."""
     blk = Ticker(period=0.1)
-    sim = Simulator(blk)
-    state = sim.advance_to(0.25, blk.create_context())
-    with pytest.raises(SimulationError, match=r"Ticker 'Ticker.*' updates every 0.1 s from start_time=0; "
-                                              r"a segment starting at t=0.25 would shift its ticks"):
-        sim.advance_to(0.5, state.context)
-    # With the start time moved onto the grid of this context, the segment is allowed.
-    shifted = Simulator(blk, start_time=0.05).advance_to(0.5, state.context)
-    assert float(shifted.context.time) == 0.5
+    opts = jx.SimulatorOptions(ode_solver_method="rk4", max_minor_step_size=0.05)
+    sim = Simulator(blk, options=opts)
+    state = blk.create_context()
+    for tf in (0.25, 0.33, 0.71, 1.0):
+        state = sim.advance_to(tf, state if tf == 0.25 else state.context)
+    assert float(state.context.discrete_state) == 10.0
+    assert float(state.context.continuous_state) == pytest.approx(5.5, rel=1e-12)
+    # A start time off the grid of the context shifts the ticks by the same amount.
+    shifted = Simulator(blk, options=opts, start_time=0.05)
+    s1 = shifted.advance_to(0.5, blk.create_context().with_time(0.05))
+    s2 = shifted.advance_to(1.05, s1.context)
+    one = jx.simulate(blk, blk.create_context().with_time(0.05), (0.05, 1.05), options=opts)
+    assert float(s2.context.discrete_state) == float(one.context.discrete_state) == 10.0
+    assert float(s2.context.continuous_state) == pytest.approx(float(one.context.continuous_state), rel=1e-12)
 
 
-def test_an_update_that_fires_once_warns_when_a_later_segment_starts():
+def test_an_update_that_fires_once_fires_in_the_first_segment_only():
     class Once(jx.LeafSystem):
         def __init__(self, **kwargs):
             super().__init__(**kwargs)
@@ -172,9 +180,9 @@ def test_an_update_that_fires_once_warns_when_a_later_segment_starts():
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         state = sim.advance_to(0.5, blk.create_context())
-    with pytest.warns(UserWarning, match=r"Once 'once' has an update that fires once .* fires again at t=0.5"):
         state = sim.advance_to(1.0, state.context)
-    assert float(state.context.discrete_state) == 2.0
+    assert float(state.context.discrete_state) == 1.0
+    assert float(state.context.continuous_state) == pytest.approx(1.0, rel=1e-12)
 
 
 def test_advance_to_under_jit():
