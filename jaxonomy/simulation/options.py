@@ -57,7 +57,9 @@ class SimulatorOptions:
       `max_minor_step_size`, `max_major_step_length`.
     - `zc_bisection_loop_count`: location accuracy, as a count of bisections (the search
       takes 8 points per round, so it runs about a third as many rounds).
-    - `max_checkpoints`: checkpoints of the reverse-mode loop.
+    - `max_checkpoints`: steps per level of the reverse-mode loop's nested
+      checkpointing (default 16): it keeps about max_checkpoints * log(max_steps,
+      max_checkpoints) carries, and recomputes each step about log(...) times.
     - `wall_time_limit`: seconds; a host run checks it between chunks and raises
       `SimulationError` when exceeded (for servers that must stay responsive).
     """
@@ -131,6 +133,8 @@ class SimulatorOptions:
         if (self.min_minor_step_size and self.max_minor_step_size
                 and self.min_minor_step_size > self.max_minor_step_size):
             raise OptionsError("min_minor_step_size is larger than max_minor_step_size")
+        if self.max_checkpoints is not None and self.max_checkpoints < 2:
+            raise OptionsError(f"max_checkpoints must be at least 2, got {self.max_checkpoints}")
         if not 1 <= self.zc_bisection_loop_count <= 200:
             raise OptionsError("zc_bisection_loop_count must be between 1 and 200")
         resolve_solver_name(self.ode_solver_method, False)

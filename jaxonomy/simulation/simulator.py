@@ -11,7 +11,7 @@ Two ways to run:
   until its recording buffer is full or the run ends; the host concatenates
   chunks, so nothing is ever dropped, and raises clear errors on failure;
 - traced mode (inside the user's `jit`, `grad`, `vmap`): one fixed-size
-  program, a checkpointed loop for reverse mode; failures raise through
+  program, a nested checkpointed loop for reverse mode; failures raise through
   `equinox.error_if`.
 """
 
@@ -123,13 +123,6 @@ class Program:
 
     def run_traced(self, t0, tf, states, params, ext, origin=None):
         loop = self.loop
-        if self.mode == "reverse":
-            # Concrete device arrays enter the checkpointed loop as NumPy constants. Closed
-            # over as device arrays, a strongly typed parameter made the gradient through an
-            # enabled subsystem 3e-4 off (depending on where the checkpoints fell), while
-            # forward mode and finite differences agreed; NumPy constants give the right one
-            # (tests/simulation/test_autodiff_constants.py).
-            states, params, ext = jax.tree_util.tree_map(_as_constant, (states, params, ext))
         carry = loop.init(t0, tf, states, params, ext, origin=origin)
         t0 = t0 if origin is None else origin  # the loop's time base from here on
         if self.mode == "reverse":
@@ -137,12 +130,18 @@ class Program:
 
             # Only the integer leaves are packed: equinox tracks which float leaves are
             # perturbed, and packing them with the state changed the derivative.
+            # equinox's "bounded" loop: nested scans, each level checkpointed, at most
+            # `max_checkpoints` (the base) steps per level. Its "checkpointed" loop (online
+            # treeverse) gave gradients through an enabled subsystem 3e-4 off when a
+            # callback closed over a device array, for some checkpoint counts only
+            # (tests/simulation/test_autodiff_constants.py); the bounded loop matches
+            # forward mode there, compiles faster and peaks lower.
             split = IntegerPack(carry)
             state = eqxi.while_loop(
                 lambda st: loop.cond(split.join(st), tf),
                 lambda st: split.split(loop.body_flat(split.join(st), t0, tf, params, ext)),
-                split.split(carry), max_steps=loop.max_steps, kind="checkpointed",
-                checkpoints=self.options.max_checkpoints)
+                split.split(carry), max_steps=loop.max_steps, kind="bounded",
+                base=self.options.max_checkpoints or 16)
             carry = split.join(state)
         else:
             carry = loop.run(carry, t0, tf, params, ext)
@@ -151,11 +150,6 @@ class Program:
                            Status.BUFFER_FULL,
                            jnp.where(carry.status == Status.RUNNING, Status.MAX_STEPS, carry.status))
         return carry._replace(status=status)
-
-
-def _as_constant(a):
-    """A concrete JAX array as a NumPy array; tracers and everything else as they are."""
-    return np.asarray(a) if isinstance(a, jax.Array) and not isinstance(a, jax.core.Tracer) else a
 
 
 def get_program(system, plan, states, params, options, record_ports, mode, flat=None) -> Program:
