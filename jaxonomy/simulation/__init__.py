@@ -4,6 +4,6 @@ from __future__ import annotations
 
 from .options import SimulatorOptions
 from .results import SimulationResults, SimulationStats
-from .simulator import simulate
+from .simulator import simulate, simulate_segment
 
-__all__ = ["SimulatorOptions", "SimulationResults", "SimulationStats", "simulate"]
+__all__ = ["SimulatorOptions", "SimulationResults", "SimulationStats", "simulate", "simulate_segment"]
