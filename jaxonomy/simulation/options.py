@@ -60,6 +60,8 @@ class SimulatorOptions:
     - `max_checkpoints`: steps per level of the reverse-mode loop's nested
       checkpointing (default 16): it keeps about max_checkpoints * log(max_steps,
       max_checkpoints) carries, and recomputes each step about log(...) times.
+      Smaller values nest deeper and compile longer (2: about 3x the compile
+      time of 16 on a small model).
     - `wall_time_limit`: seconds; a host run checks it between chunks and raises
       `SimulationError` when exceeded (for servers that must stay responsive).
     """
