@@ -114,12 +114,14 @@ class Program:
                                                    self.pack.side(carry))
         return self._host_out(self._loop(carry, t0, tf, params, ext))
 
-    def _advance_impl(self, packs, buffers, origin, tf, params, ext):
+    def _advance_impl(self, packs, buffers, t_base, tf, params, ext):
+        """The next chunk. `t_base` is the time periodic ticks count from (the run's
+        t0, or the segment origin); the carry already holds the current time."""
         self.trace_count += 1
         side = jax.tree_util.tree_map(lambda s: jnp.zeros(s.shape, s.dtype), self._side_shapes)
         carry = self.pack.unpack(packs, (side if buffers is None else buffers + side[2:]))
         carry = carry._replace(idx=jnp.zeros_like(carry.idx), iter_stop=carry.n_iter + _CHUNK_ITERATIONS)
-        return self._host_out(self._loop(carry, origin, tf, params, ext))
+        return self._host_out(self._loop(carry, t_base, tf, params, ext))
 
     def run_traced(self, t0, tf, states, params, ext, origin=None):
         loop = self.loop
