@@ -34,6 +34,7 @@ from ..framework.leaf_system import LeafSystem
 from ..framework.plan import context_arrays, context_from_arrays, flat_mass_matrix, get_plan
 from ..framework.ports import OutputPort
 from .carry import CarryPack, IntegerPack, Status
+from .host_output import HostOutput
 from .hybrid_loop import HybridLoop
 from .options import SimulatorOptions, resolve_solver_name
 from .results import SimulationResults, SimulationStats
@@ -87,7 +88,10 @@ class Program:
         self.loop = HybridLoop(plan, states, solver, options, record_ports, rows,
                                differentiable_events=(mode != "host"), staged=mode in ("host", "forward"))
         self.trace_count = 0
-        self.pack = None  # the `CarryPack` of host programs, set when `_first` is traced
+        # Host programs: the `CarryPack` and the layout of the one output array
+        # (`HostOutput`), set when `_first` is traced.
+        self.pack = None
+        self.out = None
         self._first = jax.jit(self._first_impl)
         self._advance = jax.jit(self._advance_impl)
 
@@ -95,12 +99,16 @@ class Program:
         return self.loop.run(carry, t0, tf, params, ext)
 
     def _host_out(self, carry):
-        """(packed carry, recording buffers or None, final states). Every output array
-        costs the host about 1.5 us, so the time stays in the pack (the host reads it
-        there) and an unrecorded run returns no buffers. The stage is not handed
-        over: a chunk ends flushed, and `_advance` starts a fresh one."""
-        buffers = (carry.buf_t, carry.buf_y) if self.loop.recording else None
-        return self.pack.pack(carry), buffers, self.loop.join(carry.xc, carry.rest)
+        """The packed carry, the recording buffers and the final states, in one
+        float64 array (`host_output.py`: every output array of a call costs the
+        host some 1.5-3 us). The stage is not handed over: a chunk ends flushed,
+        and `_advance` starts a fresh one."""
+        buffers = [carry.buf_t, *carry.buf_y] if self.loop.recording else []
+        final, treedef = jax.tree_util.tree_flatten(self.loop.join(carry.xc, carry.rest))
+        arrays = [*self.pack.pack(carry), *buffers, *final]
+        if self.out is None:
+            self.out = HostOutput(self.pack, arrays, len(buffers), treedef)
+        return self.out.layout.encode(arrays)
 
     def _first_impl(self, t0, tf, states, params, ext, origin):
         """Init and the first chunk in one call (one dispatch for most runs). The loop
@@ -110,17 +118,18 @@ class Program:
         carry = self.loop.init(t0, tf, states, params, ext, isolate=True, origin=origin)
         t0 = t0 if origin is None else origin
         carry = carry._replace(iter_stop=jnp.asarray(_CHUNK_ITERATIONS))
-        self.pack = CarryPack(carry)
+        self.pack, self.out = CarryPack(carry), None
         self._side_shapes = jax.tree_util.tree_map(lambda a: jax.ShapeDtypeStruct(a.shape, a.dtype),
                                                    self.pack.side(carry))
         return self._host_out(self._loop(carry, t0, tf, params, ext))
 
-    def _advance_impl(self, packs, buffers, t_base, tf, params, ext):
-        """The next chunk. `t_base` is the time periodic ticks count from (the run's
-        t0, or the segment origin); the carry already holds the current time."""
+    def _advance_impl(self, out, t_base, tf, params, ext):
+        """The next chunk, from the last chunk's output array. `t_base` is the time
+        periodic ticks count from (the run's t0, or the segment origin); the carry
+        already holds the current time."""
         self.trace_count += 1
         side = jax.tree_util.tree_map(lambda s: jnp.zeros(s.shape, s.dtype), self._side_shapes)
-        carry = self.pack.unpack(packs, (side if buffers is None else buffers + side[2:]))
+        carry = self.pack.unpack(self.out.layout.decode(out, self.out.n_packs), side)
         carry = carry._replace(idx=jnp.zeros_like(carry.idx), iter_stop=carry.n_iter + _CHUNK_ITERATIONS)
         return self._host_out(self._loop(carry, t_base, tf, params, ext))
 
@@ -444,32 +453,30 @@ def _simulate(system, context, t_span, options, recorded_signals, tick_origin) -
 def _run_host(program: Program, plan, context, names, t0, tf, states, params, ext, origin) -> SimulationResults:
     limit = program.options.wall_time_limit
     deadline = None if limit is None else monotonic() + limit
-    packs, buffers, final = program._first(t0, tf, states, params, ext, origin)
-    pack = program.pack
+    out = program._first(t0, tf, states, params, ext, origin)
+    layout = program.out
     recording = program.loop.recording
     times, rows = [], []
     while True:
-        # The packed counters and the recording buffers. `np.asarray` per array is
-        # several times faster than `jax.device_get` on CPU (about 1 us against 10 us).
-        host_packs = pack.host_counters(packs)
-        status = pack.scalar(host_packs, "status")
+        # `np.asarray` is a view of the CPU buffer: about 1 us, against 10 us for `jax.device_get`.
+        host = np.asarray(out)
+        status = layout.scalar(host, "status")
         if recording:
-            idx = pack.scalar(host_packs, "idx")
-            times.append(np.asarray(buffers[0])[:idx])
-            rows.append([np.asarray(b)[:idx] for b in buffers[1]])
+            chunk_t, chunk_y = layout.buffers(host, layout.scalar(host, "idx"))
+            times.append(chunk_t)
+            rows.append(chunk_y)
         if status != Status.RUNNING:
             break
         if deadline is not None and monotonic() > deadline:
-            t_now = float(pack.field(tuple(np.asarray(p) for p in packs), "t"))
+            t_now = float(program.pack.field(layout.packs(host), "t"))
             raise SimulationError(
                 f"simulation stopped at t={t_now:.6g} of t_end={float(tf):.6g}: the wall-time limit of {limit:g} s "
                 "was reached; shorten the run, loosen rtol/atol, or raise wall_time_limit"
             )
-        packs, buffers, final = program._advance(packs, buffers, t0 if origin is None else origin, tf, params, ext)
+        out = program._advance(out, t0 if origin is None else origin, tf, params, ext)
     if status not in (Status.DONE, Status.TERMINAL):
-        side = (None, None) if buffers is None else buffers
-        _raise_for_status(program, plan, status, pack.unpack(packs, side + (None, ())), float(tf), final,
-                          params, ext)
+        _raise_for_status(program, plan, status, program.pack.unpack(layout.packs(host), (None, None, None, ())),
+                          float(tf), layout.final_states(host), params, ext)
     time = outputs = None
     if recording:
         time = times[0] if len(times) == 1 else np.concatenate(times)
@@ -479,22 +486,22 @@ def _run_host(program: Program, plan, context, names, t0, tf, states, params, ex
     if program.options.return_context:
         # A finished run lands exactly on tf (the last step is cut to end there); only a
         # terminal event stops it earlier, and then the pack has the time.
-        t_end = tf if status == Status.DONE else pack.field(pack.host_floats(packs), "t")
-        final_context = context_from_arrays(plan, context, t_end, final, params)
+        t_end = tf if status == Status.DONE else program.pack.field(layout.packs(host), "t")
+        final_context = context_from_arrays(plan, context, t_end, layout.final_states(host), params)
     return SimulationResults(context=final_context, time=time, outputs=outputs, parameters=None,
-                             stats=_LazyStats(plan, pack, host_packs), num_samples=None if time is None else len(time))
+                             stats=_LazyStats(plan, layout, host), num_samples=None if time is None else len(time))
 
 
 class _LazyStats:
     """`SimulationStats`, built from the host's counters only when asked for."""
 
-    def __init__(self, plan, pack: CarryPack, host_packs):
-        self._plan, self._pack, self._packs, self._value = plan, pack, host_packs, None
+    def __init__(self, plan, layout: HostOutput, host: np.ndarray):
+        self._plan, self._layout, self._host, self._value = plan, layout, host, None
 
     def _get(self) -> SimulationStats:
         if self._value is None:
-            plan = self._plan
-            acc, rej, major, counts = (self._pack.field(self._packs, name)
+            plan, packs = self._plan, self._layout.packs(self._host)
+            acc, rej, major, counts = (self._layout.pack.field(packs, name)
                                        for name in ("n_accepted", "n_rejected", "n_major", "event_counts"))
             self._value = SimulationStats(
                 accepted_steps=int(acc), rejected_steps=int(rej), major_steps=int(major),

@@ -1,0 +1,152 @@
+"""A host program's results as one float64 array.
+
+Each output array of a compiled call costs the caller about 1.5-3 us on CPU
+(an output buffer, a `jax.Array`, a read back): a host chunk that returned its
+packed carry, recording buffers and final states as five arrays spent some
+11 us of a 60 us bouncing-ball run on that alone. `Flat64` lays arrays of fixed
+shapes and dtypes end to end in one float64 vector, losslessly, so a call
+returns one array and the host reads views of it:
+
+- float64 is stored as is; other floats, booleans and integers of up to 32 bits
+  are converted (float64 holds each of their values exactly);
+- 64-bit integers are split into a high and a low 32-bit half, each converted
+  (a bit cast would put small integers in float64's subnormal range, which a
+  CPU running with denormals flushed to zero may read back as 0);
+- complex numbers are stored as real and imaginary parts.
+
+`encode` and `decode` run inside `jit`; `read` and `integer` run on NumPy
+arrays on the host. `HostOutput` says where a host program's packed carry,
+recording buffers and final states lie in its array.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+__all__ = ["Flat64", "HostOutput"]
+
+_LOW = 0xFFFFFFFF
+
+
+def _kind(dtype: np.dtype) -> str:
+    if dtype == np.float64:
+        return "same"
+    if dtype.kind == "b" or (dtype.kind in "iu" and dtype.itemsize <= 4) or (dtype.kind == "f" and dtype.itemsize < 8):
+        return "exact"
+    if dtype.kind in "iu" and dtype.itemsize == 8:
+        return "split"
+    if dtype.kind == "c":
+        return "complex"
+    raise TypeError(f"a simulation state or recorded signal of dtype {dtype} cannot be returned to the host; "
+                    "use a boolean, integer, float or complex dtype")
+
+
+class Flat64:
+    """The layout of a list of arrays (static shapes and dtypes) in one float64 vector."""
+
+    def __init__(self, templates):
+        self.slots = []  # per array: (start, size, shape, dtype, kind)
+        start = 0
+        for a in templates:
+            dtype, shape = np.dtype(a.dtype), tuple(a.shape)
+            n, kind = int(np.prod(shape)), _kind(dtype)
+            self.slots.append((start, n, shape, dtype, kind))
+            start += 2 * n if kind in ("split", "complex") else n
+        self.size = start
+
+    # -- inside jit ---------------------------------------------------------------
+    def encode(self, arrays) -> jax.Array:
+        parts = []
+        for a, (_, _, _, dtype, kind) in zip(arrays, self.slots):
+            flat = jnp.ravel(a)
+            if kind == "same":
+                parts.append(flat)
+            elif kind == "exact":
+                parts.append(flat.astype(jnp.float64))
+            elif kind == "split":
+                v = flat if dtype.kind == "i" else jax.lax.bitcast_convert_type(flat, jnp.int64)
+                parts += [(v >> 32).astype(jnp.float64), (v & _LOW).astype(jnp.float64)]
+            else:
+                parts += [jnp.real(flat).astype(jnp.float64), jnp.imag(flat).astype(jnp.float64)]
+        return jnp.concatenate(parts) if parts else jnp.zeros((0,), jnp.float64)
+
+    def decode(self, vec, count: int | None = None) -> list:
+        """The first `count` arrays (all by default) from the vector."""
+        out = []
+        for start, n, shape, dtype, kind in self.slots[:count]:
+            if kind == "split":
+                v = (vec[start:start + n].astype(jnp.int64) << 32) | vec[start + n:start + 2 * n].astype(jnp.int64)
+                a = v if dtype.kind == "i" else jax.lax.bitcast_convert_type(v, dtype)
+            elif kind == "complex":
+                a = jax.lax.complex(vec[start:start + n], vec[start + n:start + 2 * n]).astype(dtype)
+            else:
+                a = vec[start:start + n].astype(dtype)
+            out.append(a.reshape(shape))
+        return out
+
+    # -- on the host --------------------------------------------------------------
+    def read(self, host: np.ndarray, k: int, rows: int | None = None) -> np.ndarray:
+        """Array `k` from the host copy of the vector; only its first `rows` rows
+        when given. A float64 array is a view, the others are converted copies."""
+        start, n, shape, dtype, kind = self.slots[k]
+        if rows is not None:
+            per_row = n // shape[0] if shape[0] else 0
+            shape, n = (rows,) + shape[1:], rows * per_row
+        if kind == "same":
+            return host[start:start + n].reshape(shape)
+        if kind == "exact":
+            return host[start:start + n].astype(dtype).reshape(shape)
+        full = self.slots[k][1]  # the halves lie a whole array apart
+        a, b = host[start:start + n], host[start + full:start + full + n]
+        if kind == "split":
+            return ((a.astype(np.int64) << 32) | b.astype(np.int64)).view(dtype).reshape(shape)
+        return (a + 1j * b).astype(dtype).reshape(shape)
+
+    def integer(self, host: np.ndarray, k: int, i: int) -> int:
+        """Element `i` of integer array `k` as a Python int, from the host copy
+        (a few hundred nanoseconds: the host reads the status after every chunk)."""
+        start, n, _, dtype, kind = self.slots[k]
+        if kind == "split":
+            value = (int(host[start + i]) << 32) | int(host[start + n + i])
+            return value + (1 << 64) if dtype.kind == "u" and value < 0 else value
+        return int(host[start + i])
+
+
+class HostOutput:
+    """A host program's output array: its `CarryPack` groups, then the recording
+    buffers (time, then each signal), then the leaves of the final states."""
+
+    def __init__(self, pack, arrays, n_buffers: int, final_treedef):
+        self.pack = pack
+        self.layout = Flat64(arrays)
+        self.n_packs = len(pack.dtypes)
+        self.n_buffers = n_buffers
+        self.final_treedef = final_treedef
+        self._scalar_at = {}
+
+    def scalar(self, host: np.ndarray, name: str) -> int:
+        """An integer scalar field of the carry (`status`, `idx`), by a position
+        found once."""
+        at = self._scalar_at.get(name)
+        if at is None:
+            g, start, _, _ = self.pack.slots[getattr(self.pack.index, name)]
+            at = self._scalar_at[name] = (g, start)
+        return self.layout.integer(host, *at)
+
+    def packs(self, host: np.ndarray) -> tuple:
+        """The carry's pack groups on the host (for `CarryPack.field` and `unpack`)."""
+        return tuple(self.layout.read(host, g) for g in range(self.n_packs))
+
+    def buffers(self, host: np.ndarray, rows: int) -> tuple:
+        """(times, [signal rows]): the first `rows` recorded rows."""
+        k = self.n_packs
+        return self.layout.read(host, k, rows), [self.layout.read(host, j, rows)
+                                                  for j in range(k + 1, k + self.n_buffers)]
+
+    def final_states(self, host: np.ndarray):
+        """The states at the chunk's end, as NumPy arrays."""
+        first = self.n_packs + self.n_buffers
+        leaves = [self.layout.read(host, k) for k in range(first, len(self.layout.slots))]
+        return jax.tree_util.tree_unflatten(self.final_treedef, leaves)
