@@ -39,6 +39,16 @@ class LeafState:
     def with_discrete_state(self, value: Any) -> "LeafState":
         return dataclasses.replace(self, discrete_state=_like(value, self.discrete_state))
 
+    @classmethod
+    def trusted(cls, name: str, continuous_state, discrete_state, mode, cache) -> "LeafState":
+        """A state built from values known to be right, without the dataclass's
+        per-field checks (some 1 us less: the simulator builds one per block on
+        every call)."""
+        self = object.__new__(cls)
+        self.__dict__.update(name=name, continuous_state=continuous_state, discrete_state=discrete_state,
+                             mode=mode, cache=cache)
+        return self
+
     def with_mode(self, mode: Any) -> "LeafState":
         return dataclasses.replace(self, mode=jnp.asarray(mode, dtype=jnp.int64))
 

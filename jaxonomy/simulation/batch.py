@@ -211,9 +211,9 @@ def _pilot_rows(diagram, plan, t0, tf, states, params, ext, options, ports, para
                                       tuple(np.asarray(v)[0] for v in batched_states))
     program = get_program(diagram, plan, states0, params0, options, ports, "host")
     host = np.asarray(program._first(t0, tf, states0, params0, ext, None))
-    if program.out.scalar(host, "status") == Status.RUNNING:  # more rows than one host chunk
+    if program.out.status(host) == Status.RUNNING:  # more rows than one host chunk
         return 4 * program.loop.B
-    needed = int(1.5 * program.out.scalar(host, "idx")) + 16
+    needed = int(1.5 * program.out.rows(host)) + 16
     return max(64, 1 << (needed - 1).bit_length())  # a power of two: few distinct programs
 
 

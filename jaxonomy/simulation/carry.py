@@ -73,9 +73,8 @@ class CarryPack:
     carry is written by one kernel per dtype. The recording buffers and the
     stage stay separate arrays: packing them in would make the packed array
     larger than 512 bytes, which moves the loop onto the slow threaded path.
-    Host chunks hand the carry over packed too: each output array of a compiled
-    call costs about 1.5 us. Works on device arrays inside `jit` and on NumPy
-    arrays on the host."""
+    Host chunks hand the carry over packed too (`host_output.py`). Works on
+    device arrays inside `jit` and on NumPy arrays on the host."""
 
     SIDE = ("buf_t", "buf_y", "pend_t", "pend_y")
 
@@ -89,8 +88,6 @@ class CarryPack:
             self.slots.append((g, used[g], n, tuple(leaf.shape)))
             used[g] += n
         self.index = jax.tree_util.tree_unflatten(self.treedef, list(range(len(leaves))))
-        self._is_f64 = tuple(d == np.float64 for d in self.dtypes)
-        self._scalar_at = {}
 
     def _core(self, carry: Carry) -> Carry:
         return carry._replace(**{name: None for name in self.SIDE})
@@ -109,24 +106,6 @@ class CarryPack:
         leaves = [packs[g][start:start + n].reshape(shape) for g, start, n, shape in self.slots]
         carry = jax.tree_util.tree_unflatten(self.treedef, leaves)
         return carry._replace(**dict(zip(self.SIDE, side)))
-
-    def host_counters(self, packs) -> tuple:
-        """Packs on the host, reading only the groups that hold no float64 (the
-        counters and the status); the float64 group stays on the device."""
-        return tuple(None if f else np.asarray(p) for f, p in zip(self._is_f64, packs))
-
-    def host_floats(self, packs) -> tuple:
-        """Packs on the host, reading only the float64 group (the times and states)."""
-        return tuple(np.asarray(p) if f else None for f, p in zip(self._is_f64, packs))
-
-    def scalar(self, host_packs, name: str) -> int:
-        """A scalar integer field (`status`, `idx`) read from host packs, by a position
-        found once: the host reads these after every chunk."""
-        at = self._scalar_at.get(name)
-        if at is None:
-            g, start, _, _ = self.slots[getattr(self.index, name)]
-            at = self._scalar_at[name] = (g, start)
-        return int(host_packs[at[0]][at[1]])
 
     def field(self, packs, name: str):
         """One top-level field of the carry, read from (host) packs."""

@@ -25,7 +25,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ..framework.state import LeafState
+
 __all__ = ["Flat64", "HostOutput"]
+
+_FIELDS = ("continuous_state", "discrete_state", "mode", "cache")
 
 _LOW = 0xFFFFFFFF
 
@@ -115,38 +119,89 @@ class Flat64:
 
 
 class HostOutput:
-    """A host program's output array: its `CarryPack` groups, then the recording
-    buffers (time, then each signal), then the leaves of the final states."""
+    """A host program's output array: a header (the status and the number of
+    recorded rows, as float64), the carry's `CarryPack` groups, the recording
+    buffers (time, then each signal), then the leaves of the final states.
+    The host reads it after every chunk, so the reads are set up once here."""
 
-    def __init__(self, pack, arrays, n_buffers: int, final_treedef):
+    def __init__(self, pack, arrays, n_buffers: int, final_states: tuple):
+        """`arrays`: the pack groups, buffers and final-state leaves (traced);
+        `final_states`: the final states themselves (a tuple of `LeafState`)."""
         self.pack = pack
-        self.layout = Flat64(arrays)
+        self.layout = Flat64([np.zeros(2)] + list(arrays))
         self.n_packs = len(pack.dtypes)
         self.n_buffers = n_buffers
-        self.final_treedef = final_treedef
-        self._scalar_at = {}
+        first = 1 + self.n_packs
+        self._buffers = [self._rows_reader(k) for k in range(first, first + n_buffers)]
+        self._final = [self._whole_reader(k) for k in range(first + n_buffers, len(self.layout.slots))]
+        self._states = [(s.name, [self._field(getattr(s, f)) for f in _FIELDS]) for s in final_states]
 
-    def scalar(self, host: np.ndarray, name: str) -> int:
-        """An integer scalar field of the carry (`status`, `idx`), by a position
-        found once."""
-        at = self._scalar_at.get(name)
-        if at is None:
-            g, start, _, _ = self.pack.slots[getattr(self.pack.index, name)]
-            at = self._scalar_at[name] = (g, start)
-        return self.layout.integer(host, *at)
+    def encode(self, carry, arrays) -> jax.Array:
+        header = jnp.stack([carry.status, carry.idx]).astype(jnp.float64)
+        return self.layout.encode([header] + list(arrays))
+
+    def decode_packs(self, vec) -> list:
+        return self.layout.decode(vec, 1 + self.n_packs)[1:]
+
+    def _rows_reader(self, k):
+        start, n, shape, _, kind = self.layout.slots[k]
+        if kind != "same":
+            return lambda host, rows: self.layout.read(host, k, rows)
+        width = n // shape[0] if shape[0] else 0
+        if len(shape) == 1:
+            return lambda host, rows: host[start:start + rows]
+        tail = shape[1:]
+        return lambda host, rows: host[start:start + rows * width].reshape((rows,) + tail)
+
+    def _whole_reader(self, k):
+        start, n, shape, _, kind = self.layout.slots[k]
+        if kind != "same":
+            return lambda host: self.layout.read(host, k)
+        if shape == (n,):
+            return lambda host: host[start:start + n]
+        return lambda host: host[start:start + n].reshape(shape)
+
+    @staticmethod
+    def status(host: np.ndarray) -> int:
+        return int(host[0])
+
+    @staticmethod
+    def rows(host: np.ndarray) -> int:
+        """Recorded rows in the chunk."""
+        return int(host[1])
 
     def packs(self, host: np.ndarray) -> tuple:
         """The carry's pack groups on the host (for `CarryPack.field` and `unpack`)."""
-        return tuple(self.layout.read(host, g) for g in range(self.n_packs))
+        return tuple(self.layout.read(host, g) for g in range(1, 1 + self.n_packs))
 
     def buffers(self, host: np.ndarray, rows: int) -> tuple:
         """(times, [signal rows]): the first `rows` recorded rows."""
-        k = self.n_packs
-        return self.layout.read(host, k, rows), [self.layout.read(host, j, rows)
-                                                  for j in range(k + 1, k + self.n_buffers)]
+        read = self._buffers
+        return read[0](host, rows), [r(host, rows) for r in read[1:]]
 
-    def final_states(self, host: np.ndarray):
-        """The states at the chunk's end, as NumPy arrays."""
-        first = self.n_packs + self.n_buffers
-        leaves = [self.layout.read(host, k) for k in range(first, len(self.layout.slots))]
-        return jax.tree_util.tree_unflatten(self.final_treedef, leaves)
+    @staticmethod
+    def _field(value):
+        """How a state field is rebuilt from its leaves: (leaf count, treedef or None
+        for a bare array, the value itself when it has no leaves)."""
+        leaves, treedef = jax.tree_util.tree_flatten(value)
+        if not leaves:
+            return 0, None, value
+        return len(leaves), None if treedef.num_nodes == 1 else treedef, None
+
+    def final_states(self, host: np.ndarray) -> tuple:
+        """The states at the chunk's end, as NumPy arrays (built without
+        `tree_unflatten`, which costs about 1.5 us per `LeafState`)."""
+        leaves = [r(host) for r in self._final]
+        states, at = [], 0
+        for name, fields in self._states:
+            values = []
+            for n, treedef, constant in fields:
+                if n == 0:
+                    values.append(constant)
+                elif treedef is None:
+                    values.append(leaves[at])
+                else:
+                    values.append(treedef.unflatten(leaves[at:at + n]))
+                at += n
+            states.append(LeafState.trusted(name, *values))
+        return tuple(states)

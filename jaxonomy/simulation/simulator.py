@@ -104,11 +104,11 @@ class Program:
         host some 1.5-3 us). The stage is not handed over: a chunk ends flushed,
         and `_advance` starts a fresh one."""
         buffers = [carry.buf_t, *carry.buf_y] if self.loop.recording else []
-        final, treedef = jax.tree_util.tree_flatten(self.loop.join(carry.xc, carry.rest))
-        arrays = [*self.pack.pack(carry), *buffers, *final]
+        states = self.loop.join(carry.xc, carry.rest)
+        arrays = [*self.pack.pack(carry), *buffers, *jax.tree_util.tree_leaves(states)]
         if self.out is None:
-            self.out = HostOutput(self.pack, arrays, len(buffers), treedef)
-        return self.out.layout.encode(arrays)
+            self.out = HostOutput(self.pack, arrays, len(buffers), states)
+        return self.out.encode(carry, arrays)
 
     def _first_impl(self, t0, tf, states, params, ext, origin):
         """Init and the first chunk in one call (one dispatch for most runs). The loop
@@ -129,7 +129,7 @@ class Program:
         already holds the current time."""
         self.trace_count += 1
         side = jax.tree_util.tree_map(lambda s: jnp.zeros(s.shape, s.dtype), self._side_shapes)
-        carry = self.pack.unpack(self.out.layout.decode(out, self.out.n_packs), side)
+        carry = self.pack.unpack(self.out.decode_packs(out), side)
         carry = carry._replace(idx=jnp.zeros_like(carry.idx), iter_stop=carry.n_iter + _CHUNK_ITERATIONS)
         return self._host_out(self._loop(carry, t_base, tf, params, ext))
 
@@ -460,9 +460,9 @@ def _run_host(program: Program, plan, context, names, t0, tf, states, params, ex
     while True:
         # `np.asarray` is a view of the CPU buffer: about 1 us, against 10 us for `jax.device_get`.
         host = np.asarray(out)
-        status = layout.scalar(host, "status")
+        status = layout.status(host)
         if recording:
-            chunk_t, chunk_y = layout.buffers(host, layout.scalar(host, "idx"))
+            chunk_t, chunk_y = layout.buffers(host, layout.rows(host))
             times.append(chunk_t)
             rows.append(chunk_y)
         if status != Status.RUNNING:
@@ -488,8 +488,9 @@ def _run_host(program: Program, plan, context, names, t0, tf, states, params, ex
         # terminal event stops it earlier, and then the pack has the time.
         t_end = tf if status == Status.DONE else program.pack.field(layout.packs(host), "t")
         final_context = context_from_arrays(plan, context, t_end, layout.final_states(host), params)
-    return SimulationResults(context=final_context, time=time, outputs=outputs, parameters=None,
-                             stats=_LazyStats(plan, layout, host), num_samples=None if time is None else len(time))
+    # Positional: a NamedTuple built from keywords costs 0.2 us more, on every call.
+    return SimulationResults(final_context, time, outputs, None, _LazyStats(plan, layout, host),
+                             None if time is None else len(time))
 
 
 class _LazyStats:
