@@ -45,11 +45,17 @@ class Dopri5:
     def attempt(self, rhs, t, x, h, aux, tol: Tolerances) -> StepResult:
         k1, err_prev = aux
         ks = [k1]
+        # Every weighted sum is taken over k_j - k1 (the weights of a stage sum to its
+        # c, those of the error estimate and the dense output to zero), so a derivative
+        # that stays constant over the step is integrated without rounding in the
+        # weights: a falling body's velocity is exact, and its bounces stay at rounding
+        # level however long the steps.
         for s in range(1, 7):
-            xs = x + h * sum(a * k for a, k in zip(_A[s], ks) if a != 0.0)
+            incr = _C[s] * k1 + sum(a * (k - k1) for a, k in zip(_A[s][1:], ks[1:]) if a != 0.0)
+            xs = x + h * incr
             ks.append(rhs(t + _C[s] * h, xs))
         x1 = xs  # stage 7 is evaluated at the 5th-order solution (FSAL)
-        err = h * sum(e * k for e, k in zip(_E, ks) if e != 0.0)
+        err = h * sum(e * (k - k1) for e, k in zip(_E[1:], ks[1:]) if e != 0.0)
         en = error_norm(err, x, x1, tol)
         failed = ~jnp.isfinite(en)
         accepted = (en <= 1.0) & ~failed
@@ -64,7 +70,7 @@ class Dopri5:
         h_next = jnp.where(failed, h * 0.25, h * factor)
         ydiff = x1 - x
         bspl = h * ks[0] - ydiff
-        dense = (x, ydiff, bspl, ydiff - h * ks[6] - bspl, h * sum(d * k for d, k in zip(_D, ks) if d != 0.0))
+        dense = (x, ydiff, bspl, ydiff - h * ks[6] - bspl, h * sum(d * (k - k1) for d, k in zip(_D[1:], ks[1:]) if d != 0.0))
         aux_next = (jnp.where(accepted, ks[6], k1), jnp.where(accepted, en_safe, err_prev))
         return StepResult(accepted, x1, h_next, dense, aux_next, failed)
 
