@@ -554,12 +554,13 @@ class HybridLoop:
         restep = self.solver.attempt(self.rhs(params, ext, rest), t_a, x_a, theta * h, c.aux, self.tol)
         x_interp = interp(dense, theta)
         # Keep it only where it confirms the crossing: a guard on the state itself may sit
-        # a hair before zero on the re-stepped solution and would fire twice.
+        # a hair before zero on the re-stepped solution and would fire twice. Only its
+        # state is read (not its error estimate, which XLA then leaves out).
         w_restep = self.guards(t_event, restep.x1, rest, params, ext)
         confirms = jnp.all(_triggered(self.codes, w0, jax.lax.stop_gradient(w_restep)) == trig)
-        good = ~restep.failed & jnp.all(jnp.isfinite(restep.x1)) & confirms
+        good = jnp.all(jnp.isfinite(restep.x1)) & confirms
         x_event = jnp.where(good, restep.x1, x_interp)
-        return self._apply_events(c, t_event, x_event, trig, params, ext, x_a)
+        return self._apply_events(c, t_event, x_event, trig, params, ext, x_a, h)
 
     def _refine(self, lo, hi, hit, h, dense, t_a, rest, params, ext, w0, active):
         """Ten Illinois (modified regula falsi) steps on the first event's guard after
@@ -612,7 +613,10 @@ class HybridLoop:
         sign_based = jnp.asarray(self.codes <= 2)
         return jnp.where(sign_based & (w == 0), jnp.sign(w_dot) * _TINY, w)
 
-    def _apply_events(self, c: Carry, t_event, x_event, trig, params, ext, x_prev) -> Carry:
+    def _apply_events(self, c: Carry, t_event, x_event, trig, params, ext, x_prev, h_found=None) -> Carry:
+        """Apply the resets of the triggered events at `t_event`. `x_prev` is the state
+        at the start of the step that found them and `h_found` that step's size (both
+        None for an event at a tick)."""
         states = self.join(x_event, c.rest)
         row_before = self.record_values(t_event, x_event, c.rest, params, ext)
         w_prev = self.guards(t_event, x_event, c.rest, params, ext)
@@ -639,17 +643,17 @@ class HybridLoop:
         status = jnp.where(zeno_count >= self.options.zeno_event_limit, Status.ZENO, status)
         f = self.rhs(params, ext, rest)
         aux = self.solver.init(f, t_event, xc)
-        # Restart the step size: the dynamics after a reset can differ completely, so
-        # the controller's proposal is capped by the initial-step estimate at the new
-        # state -- or by the length just integrated up to the event, if longer. That
-        # estimate is a cautious guess (a ball reset to the ground gets ~1e-3 s where
-        # its flight allows ~1 s), while the length before the event has passed the
-        # error test on the same equations; a step too long for the reset dynamics is
-        # rejected and shrunk. An event at a tick has no such length.
+        # The step after a reset: the controller's proposal, capped by the larger of the
+        # initial-step estimate at the new state and the step that found the event. That
+        # step passed the error test on the equations before the reset; the estimate is
+        # a cautious guess (a ball reset to the ground gets ~1e-3 s where its flight
+        # allows ~1 s), so alone it restarted the ball at 1e-3 s after every bounce.
+        # When the dynamics after the reset are harder, the step is rejected and shrunk.
+        # An event at a tick has no such step: the estimate decides.
         h = c.h
         if self.solver.adaptive:
             h_init = self._initial_h(f, t_event, xc, aux)
-            h = jax.lax.stop_gradient(jnp.minimum(h, jnp.maximum(h_init, t_event - c.t)))
+            h = jax.lax.stop_gradient(jnp.minimum(h, h_init if h_found is None else jnp.maximum(h_init, h_found)))
         c = c._replace(t=t_event, xc=xc, rest=rest, aux=aux, w0=w_after, h=h, n_major=c.n_major + 1,
                        event_counts=c.event_counts + trig.astype(jnp.int64), zeno_count=zeno_count,
                        t_last_event=t_event, status=status)
