@@ -71,6 +71,16 @@ def test_host_run_locates_every_bounce():
     np.testing.assert_allclose(np.asarray(res.context.continuous_state), ball_state(8.0), atol=1e-9)
 
 
+def test_bounces_at_default_tolerances_are_located_to_rounding_level():
+    """Flights are integrated in one or two long steps; event times stay within a
+    few ulps of the analytic ones (SciPy's solve_ivp with restarts: 2.3e-14 s)."""
+    ball = Ball()
+    res = jx.simulate(ball, ball.create_context(), (0.0, 8.0), recorded_signals={"x": ball.output_ports[0]})
+    jumps = res.time[1:][np.diff(res.time) == 0]
+    np.testing.assert_allclose(jumps, bounce_times(), rtol=0, atol=1e-14)
+    assert res.stats.accepted_steps <= 12  # a step after each bounce as long as the one that found it
+
+
 def test_phased_forward_and_flat_reverse_runs_agree():
     ball = Ball()
     ctx = ball.create_context()

@@ -226,3 +226,26 @@ def test_gradients_through_each_solver_match_the_closed_form(method):
     exact = -np.exp(-2.0)
     assert float(jax.grad(lambda k: final(k, True))(2.0)) == pytest.approx(exact, rel=1e-6)
     assert float(jax.jacfwd(lambda k: final(k, False))(2.0)) == pytest.approx(exact, rel=1e-6)
+
+
+def test_dopri5_integrates_a_constant_derivative_without_weight_rounding():
+    """Its weighted sums run over k_j - k1: a constant derivative c gives x + h c
+    with the one rounding of that expression, however long the step. Summing
+    b_j k_j directly was some 20 ulps off (the b_j do not sum to 1 in floats)."""
+    from jaxonomy.simulation.solvers.base import Tolerances
+    from jaxonomy.simulation.solvers.dopri5 import Dopri5
+
+    solver = Dopri5()
+    tol = Tolerances(rtol=1e-6, atol=1e-8, h_min=0.0, h_max=np.inf)
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        c, x0, h = rng.normal(size=3) * np.array([10.0, 5.0, 1.0])
+        h = abs(h) + 0.1
+
+        def rhs(t, x):
+            return jnp.full_like(x, c)
+
+        x = jnp.array([x0])
+        res = solver.attempt(rhs, 0.0, x, h, solver.init(rhs, 0.0, x), tol)
+        assert float(res.x1[0]) == x0 + h * c
+        assert float(solver.interpolate(res.dense, 1.0)[0]) == pytest.approx(x0 + h * c, abs=1e-14)
