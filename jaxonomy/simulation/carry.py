@@ -61,8 +61,7 @@ class Carry(NamedTuple):
     ev_pending: Any = None  # int64: 1 while an event waits
     ev_h: Any = None  # the attempted step size
     ev_dense: Any = None  # the attempt's dense output
-    ev_bracket: Any = None  # (lo, hi): step fractions around the first crossing
-    ev_w: Any = None  # guard values at lo
+    ev_w: Any = None  # guard values at the step start, its probes and its end
 
 
 class CarryPack:

@@ -79,6 +79,33 @@ def _select_but(flag, a: Carry, b: Carry, **fields) -> Carry:
                                   b._replace(**blank))._replace(**fields)
 
 
+def _fori_closed(n: int, body, init, closure):
+    """`lax.fori_loop(0, n, lambda i, c: body(i, c, closure), init)`, with the
+    float64 arrays of `closure` handed to the loop as one array.
+
+    Every array a loop body closes over becomes an operand of XLA's loop, and
+    each operand that is a piece of a packed carry costs a kernel to cut out
+    before the loop starts (some 20 per event in the search loops). One packed
+    array costs one; the search loops are small enough for XLA to compile each
+    into a single kernel (docs/architecture.md), so unpacking inside is free."""
+    leaves, treedef = jax.tree_util.tree_flatten(closure)
+    which = [i for i, a in enumerate(leaves) if isinstance(a, jax.Array) and a.dtype == jnp.float64]
+    if len(which) < 2:
+        return jax.lax.fori_loop(0, n, lambda i, c: body(i, c, closure), init)
+    shapes = [leaves[i].shape for i in which]
+    packed = jnp.concatenate([jnp.ravel(leaves[i]) for i in which])
+
+    def unpacked(flat):
+        out, at = list(leaves), 0
+        for i, shape in zip(which, shapes):
+            size = int(np.prod(shape))
+            out[i] = flat[at:at + size].reshape(shape)
+            at += size
+        return jax.tree_util.tree_unflatten(treedef, out)
+
+    return jax.lax.fori_loop(0, n, lambda i, c: body(i, c, unpacked(packed)), init)
+
+
 class HybridLoop:
     """Everything static about one simulation program."""
 
@@ -264,7 +291,7 @@ class HybridLoop:
             carry = carry._replace(
                 ev_pending=jnp.asarray(0), ev_h=jnp.zeros(()),
                 ev_dense=jax.tree_util.tree_map(lambda a: jnp.zeros(a.shape, a.dtype), dense),
-                ev_bracket=jnp.zeros((2,)), ev_w=jnp.zeros_like(carry.w0))
+                ev_w=jnp.zeros((len(_PROBES) + 2,) + carry.w0.shape))
         row = self.record_values(t0, xc, rest, params, ext)
         return self._write(carry, (t0, row), (t0, row), 1)
 
@@ -391,9 +418,9 @@ class HybridLoop:
     def _event_phase(self, c: Carry, tf, params, ext) -> Carry:
         """Locate and apply the event an inner step found (phased loops). The carry is
         still at that step's start; the step's attempt waits in the `ev_` fields."""
-        lo, hi = c.ev_bracket[0], c.ev_bracket[1]
+        active = self.plan.guards_active(self.join(c.xc, c.rest))  # modes only: the step left them
         c_event = c._replace(ev_pending=jnp.zeros_like(c.ev_pending))
-        c_event = self._locate_and_apply(c_event, c.ev_h, c.ev_dense, params, ext, lo, hi, c.ev_w)
+        c_event = self._locate_and_apply(c_event, c.ev_h, c.ev_dense, params, ext, *self._bracket(c.ev_w, active))
         return self._update_status(c_event, tf)
 
     def _tick(self, c: Carry, t0, params, ext) -> Carry:
@@ -460,25 +487,17 @@ class HybridLoop:
                 w_in = jax.vmap(lambda th: self.guards(c.t + th * h, self.solver.interpolate(res.dense, th),
                                                        c.rest, params, ext))(thetas)
                 ws = jnp.concatenate([c.w0[None], w_in, w1[None]])
-                pair = jax.vmap(lambda a, b: _triggered(self.codes, a, b) & active)(ws[:-1], ws[1:])
-                pair_any = jnp.any(pair, axis=1)
                 # A rejected attempt's crossings are not located: the step is retried.
-                trig_any = jnp.any(pair_any) & ok
+                trig_any = jnp.any(self._crossed(ws, active)) & ok
 
             def plain(c):
                 row = self.record_values(t1, x1, c.rest, params, ext)
                 c = c._replace(t=t1, xc=x1, aux=aux1, w0=w1)
                 return self._write(c, (t1, row), (t1, row), 1)
 
-            def bracket():
-                """(lo, hi, guards at lo): the first probe interval with a crossing."""
-                k = jnp.argmax(pair_any)
-                grid = jnp.concatenate([jnp.zeros(1), thetas, jnp.ones(1)])
-                return grid[k], grid[k + 1], ws[k]
-
             def event(c):
                 # The bracket is computed here: a step without events should not pay for it.
-                return self._locate_and_apply(c, h, res.dense, params, ext, *bracket())
+                return self._locate_and_apply(c, h, res.dense, params, ext, *self._bracket(ws, active))
 
             if not self.codes.size:
                 return plain(c)
@@ -487,9 +506,9 @@ class HybridLoop:
                 # (`_event_phase`); the step loop stops. The stage is plain's: a waiting
                 # step keeps `pend_n`, so the row plain wrote is overwritten later.
                 # The attempt is written either way (read only while an event waits), so
-                # only the fields that differ are selected.
-                lo, hi, w_lo = bracket()
-                c = c._replace(ev_h=h, ev_dense=res.dense, ev_bracket=jnp.stack([lo, hi]), ev_w=w_lo)
+                # only the fields that differ are selected. Its bracket is found by the
+                # event phase, from the guard values at the probes.
+                c = c._replace(ev_h=h, ev_dense=res.dense, ev_w=ws)
                 waiting = c._replace(ev_pending=jnp.ones_like(c.ev_pending))
                 stepped = plain(c)
                 return _select_but(trig_any, waiting, stepped, pend_t=stepped.pend_t, pend_y=stepped.pend_y)
@@ -501,16 +520,30 @@ class HybridLoop:
         taken = take(c)
         unselected = {"pend_t": taken.pend_t, "pend_y": taken.pend_y}
         if self.phased:  # a waiting attempt is read only when `ev_pending` says so
-            unselected.update(ev_h=taken.ev_h, ev_dense=taken.ev_dense, ev_bracket=taken.ev_bracket, ev_w=taken.ev_w)
+            unselected.update(ev_h=taken.ev_h, ev_dense=taken.ev_dense, ev_w=taken.ev_w)
         c = _select_but(ok, taken, rejected(c), **unselected)
         return c._replace(status=jnp.where(c.status == Status.RUNNING, status, c.status))
+
+    def _crossed(self, ws, active):
+        """Per probe interval of a step, whether an active guard crossed (ws: the guard
+        values at the step start, the probes and the step end)."""
+        return jnp.any(jax.vmap(lambda a, b: _triggered(self.codes, a, b) & active)(ws[:-1], ws[1:]), axis=1)
+
+    def _bracket(self, ws, active):
+        """(lo, hi, guards at lo): the first probe interval with a crossing, in step fractions."""
+        k = jnp.argmax(self._crossed(ws, active))
+        grid = jnp.asarray((0.0,) + _PROBES + (1.0,))
+        return grid[k], grid[k + 1], ws[k]
 
     def _locate_and_apply(self, c: Carry, h, dense, params, ext, lo, hi, w0) -> Carry:
         interp = self.solver.interpolate
         t_a, x_a, rest = c.t, c.xc, c.rest
         active = self.plan.guards_active(self.join(x_a, rest))
+        # What the search loops read, handed to them packed (`_fori_closed`).
+        closure = (dense, t_a, h, rest, params, ext, w0, active)
 
-        def hit(theta):
+        def hit(cl, theta):
+            dense, t_a, h, rest, params, ext, w0, active = cl
             x = interp(dense, theta)
             return jnp.any(_triggered(self.codes, w0, self.guards(t_a + theta * h, x, rest, params, ext)) & active)
 
@@ -520,17 +553,17 @@ class HybridLoop:
         # the rounds are as many as `zc_bisection_loop_count` bisections need.
         fractions = jnp.arange(1, _SECTIONS) / _SECTIONS
 
-        def section(_, bracket):
+        def section(_, bracket, cl):
             lo, hi = bracket
             points = lo + (hi - lo) * fractions
-            found = jax.vmap(hit)(points)
+            found = jax.vmap(lambda th: hit(cl, th))(points)
             first = jnp.where(jnp.any(found), jnp.argmax(found), _SECTIONS - 1)
             grid = jnp.concatenate([lo[None], points, hi[None]])
             return grid[first], grid[first + 1]
 
         rounds = int(np.ceil(self.options.zc_bisection_loop_count / np.log2(_SECTIONS)))
-        lo, hi = jax.lax.fori_loop(0, rounds, section, (jnp.asarray(lo, jnp.float64), jnp.asarray(hi, jnp.float64)))
-        lo, hi = jax.lax.stop_gradient(self._refine(lo, hi, hit, h, dense, t_a, rest, params, ext, w0, active))
+        lo, hi = _fori_closed(rounds, section, (jnp.asarray(lo, jnp.float64), jnp.asarray(hi, jnp.float64)), closure)
+        lo, hi = jax.lax.stop_gradient(self._refine(lo, hi, hit, closure))
         # An edge (a guard that jumps, `edge_detection`) is located to the rounding of
         # time itself; the event time then sits a few ulps into the triggered side, so
         # every later evaluation there (computed again, maybe fused differently by XLA)
@@ -562,27 +595,31 @@ class HybridLoop:
         x_event = jnp.where(good, restep.x1, x_interp)
         return self._apply_events(c, t_event, x_event, trig, params, ext, x_a, h)
 
-    def _refine(self, lo, hi, hit, h, dense, t_a, rest, params, ext, w0, active):
+    def _refine(self, lo, hi, hit, closure):
         """Ten Illinois (modified regula falsi) steps on the first event's guard after
-        bisection: the bracket shrinks to rounding level, keeping `hi` on the triggered side."""
+        bisection: the bracket shrinks to rounding level, keeping `hi` on the triggered side.
+        `hit(closure, theta)` says whether a guard has crossed at theta."""
+        dense, t_a, h, rest, params, ext, w0, active = closure
         first = jnp.argmax(_triggered(self.codes, w0, self.guards(
             t_a + hi * h, self.solver.interpolate(dense, hi), rest, params, ext)) & active)
 
-        def g(th):
-            return self.guards(t_a + th * h, self.solver.interpolate(dense, th), rest, params, ext)[first]
+        def g(cl, th):
+            dense, t_a, h, rest, params, ext, _, _ = cl[0]
+            return self.guards(t_a + th * h, self.solver.interpolate(dense, th), rest, params, ext)[cl[1]]
 
-        def step(_, carry):
+        def step(_, carry, cl):
             lo, hi, g_lo, g_hi = carry
             denom = g_hi - g_lo
             th = jnp.where(denom != 0, hi - g_hi * (hi - lo) / jnp.where(denom != 0, denom, 1.0), 0.5 * (lo + hi))
             th = jnp.where((th > lo) & (th < hi), th, 0.5 * (lo + hi))
-            found = hit(th)
-            g_th = g(th)
+            found = hit(cl[0], th)
+            g_th = g(cl, th)
             # Illinois: halve the value kept on the side that did not move.
             return (jnp.where(found, lo, th), jnp.where(found, th, hi),
                     jnp.where(found, 0.5 * g_lo, g_th), jnp.where(found, g_th, 0.5 * g_hi))
 
-        lo, hi, _, _ = jax.lax.fori_loop(0, 10, step, (lo, hi, g(lo), g(hi)))
+        cl = (closure, first)
+        lo, hi, _, _ = _fori_closed(10, step, (lo, hi, g(cl, lo), g(cl, hi)), cl)
         return lo, hi
 
     def _implicit_theta(self, theta, h, dense, t_a, rest, params, ext, trig):

@@ -17,6 +17,8 @@ Two ways to run:
 
 from __future__ import annotations
 
+from itertools import chain
+from operator import is_
 from time import monotonic
 
 import jax
@@ -351,14 +353,15 @@ class _LastHostCall:
     new object and is converted afresh. Holds the last inputs alive until the
     next call on the plan. Written for speed: this runs on every plain call."""
 
-    __slots__ = ("raw_states", "raw_params", "raw_ext", "options", "recorded", "names", "ports",
+    __slots__ = ("raw_states", "raw_values", "raw_lens", "raw_ext", "options", "recorded", "names", "ports",
                  "states", "params", "ext", "program", "t_span", "times")
 
     def __init__(self, plan, context, options, recorded_signals, names, ports, states, params, ext, program,
                  t_span, times):
         _, self.raw_states, raw_params = context_arrays(plan, context)
         # Parameter values in declaration order (the dicts are writable: keep the values).
-        self.raw_params = tuple(tuple(p.values()) for p in raw_params)
+        self.raw_values = tuple(chain.from_iterable(map(dict.values, raw_params)))
+        self.raw_lens = tuple(map(len, raw_params))
         self.raw_ext = plan.fixed_external_inputs()
         self.options = options
         self.recorded = None if recorded_signals is None else dict(recorded_signals)
@@ -369,35 +372,23 @@ class _LastHostCall:
         self.times = times
 
     def matches(self, raw_states, raw_params, raw_ext, options, recorded_signals) -> bool:
+        """The same objects as last time (identity, compared in C-level loops:
+        this runs on every call), options equal, the same recorded ports."""
         if options is not self.options and options != self.options:
             return False
-        mine = self.raw_states
-        if len(raw_states) != len(mine):
+        if len(raw_states) != len(self.raw_states) or not all(map(is_, raw_states, self.raw_states)):
             return False
-        for a, b in zip(raw_states, mine):
-            if a is not b:
-                return False
-        for a, b in zip(raw_ext, self.raw_ext):
-            if a is not b:
-                return False
-        for p, q in zip(raw_params, self.raw_params):
-            if len(p) != len(q):
-                return False
-            for a, b in zip(p.values(), q):
-                if a is not b:
-                    return False
+        if not all(map(is_, raw_ext, self.raw_ext)) or tuple(map(len, raw_params)) != self.raw_lens:
+            return False
+        if not all(map(is_, chain.from_iterable(map(dict.values, raw_params)), self.raw_values)):
+            return False
         recorded = self.recorded
         if recorded_signals is None or recorded is None:
             return recorded_signals is None and recorded is None
-        if len(recorded_signals) != len(recorded):
-            return False
-        for k, v in recorded_signals.items():
-            if recorded.get(k, _MISSING) is not v:
-                return False
-        return True
+        # Ports compare by identity (they define no equality).
+        return recorded_signals == recorded
 
 
-_MISSING = object()
 
 
 def _reuse_last_host_call(system, context, t_span, options, recorded_signals, tick_origin):
