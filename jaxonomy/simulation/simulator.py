@@ -91,11 +91,24 @@ class Program:
                                differentiable_events=(mode != "host"), staged=mode in ("host", "forward"))
         self.trace_count = 0
         # Host programs: the `CarryPack` and the layout of the one output array
-        # (`HostOutput`), set when `_first` is traced.
+        # (`HostOutput`), set when `_first_impl` is traced.
         self.pack = None
         self.out = None
-        self._first = jax.jit(self._first_impl)
+        self._first_by_tree = {}
         self._advance = jax.jit(self._advance_impl)
+
+    def first(self, tree):
+        """`_first_impl`, compiled, taking the states, parameters and fixed inputs as
+        the flat leaves of `tree`: `first(tree)(t0, tf, origin, *leaves)`. A flat
+        argument list dispatches about 1 us faster than the nested pytrees."""
+        fn = self._first_by_tree.get(tree)
+        if fn is None:
+            def flat(t0, tf, origin, *leaves):
+                states, params, ext = jax.tree_util.tree_unflatten(tree, leaves)
+                return self._first_impl(t0, tf, states, params, ext, origin)
+
+            fn = self._first_by_tree[tree] = jax.jit(flat)
+        return fn
 
     def _loop(self, carry, t0, tf, params, ext):
         return self.loop.run(carry, t0, tf, params, ext)
@@ -354,7 +367,7 @@ class _LastHostCall:
     next call on the plan. Written for speed: this runs on every plain call."""
 
     __slots__ = ("raw_states", "raw_values", "raw_lens", "raw_ext", "options", "recorded", "names", "ports",
-                 "states", "params", "ext", "program", "t_span", "times")
+                 "params", "ext", "leaves", "first", "program", "t_span", "times")
 
     def __init__(self, plan, context, options, recorded_signals, names, ports, states, params, ext, program,
                  t_span, times):
@@ -365,8 +378,9 @@ class _LastHostCall:
         self.raw_ext = plan.fixed_external_inputs()
         self.options = options
         self.recorded = None if recorded_signals is None else dict(recorded_signals)
-        self.names, self.ports, self.states, self.params, self.ext, self.program = (
-            names, ports, states, params, ext, program)
+        self.names, self.ports, self.params, self.ext, self.program = names, ports, params, ext, program
+        self.leaves, tree = jax.tree_util.tree_flatten((states, params, ext))
+        self.first = program.first(tree)
         # t_span as Python floats, with their arrays; None unless both were floats.
         self.t_span = tuple(t_span) if all(type(t) is float for t in t_span) else None
         self.times = times
@@ -387,8 +401,6 @@ class _LastHostCall:
             return recorded_signals is None and recorded is None
         # Ports compare by identity (they define no equality).
         return recorded_signals == recorded
-
-
 
 
 def _reuse_last_host_call(system, context, t_span, options, recorded_signals, tick_origin):
@@ -414,7 +426,7 @@ def _reuse_last_host_call(system, context, t_span, options, recorded_signals, ti
     origin = None if tick_origin is None else _time_value(plan, tick_origin)
     if isinstance(origin, jax.core.Tracer):
         return None
-    return last.program, plan, context, last.names, t0, tf, last.states, last.params, last.ext, origin
+    return last.program, last.first, last.leaves, plan, context, last.names, t0, tf, last.params, last.ext, origin
 
 
 def _simulate(system, context, t_span, options, recorded_signals, tick_origin) -> SimulationResults:
@@ -436,21 +448,36 @@ def _simulate(system, context, t_span, options, recorded_signals, tick_origin) -
     program = get_program(system, plan, states, params, options, ports, mode, flat)
     if traced:
         return _finish_traced(program, plan, context, names, t0, tf, states, params, ext, origin=origin)
-    plan._last_host_call = _LastHostCall(plan, context, options, recorded_signals, names, ports, states, params,
-                                         ext, program, t_span, (t0, tf))
-    return _run_host(program, plan, context, names, t0, tf, states, params, ext, origin)
+    last = plan._last_host_call = _LastHostCall(plan, context, options, recorded_signals, names, ports, states,
+                                                params, ext, program, t_span, (t0, tf))
+    return _run_host(program, last.first, last.leaves, plan, context, names, t0, tf, params, ext, origin)
 
 
-def _run_host(program: Program, plan, context, names, t0, tf, states, params, ext, origin) -> SimulationResults:
+def _run_host(program: Program, first, leaves, plan, context, names, t0, tf, params, ext,
+              origin) -> SimulationResults:
+    """A host run: `first` is `program.first(tree)` for the flat input `leaves`."""
+    out = first(t0, tf, origin, *leaves)
+    # `np.asarray` is a view of the CPU buffer: about 1 us, against 10 us for `jax.device_get`.
+    host = np.asarray(out)
+    layout = program.out
+    status = layout.status(host)
+    if status == Status.RUNNING:  # more than one chunk
+        return _run_host_chunks(program, plan, context, names, t0, tf, params, ext, origin, out, host)
+    time = outputs = None
+    if program.loop.recording:
+        time, rows = layout.buffers(host, layout.rows(host))
+        outputs = dict(zip(names, rows))
+    return _host_results(program, plan, context, tf, params, ext, layout, host, status, time, outputs)
+
+
+def _run_host_chunks(program: Program, plan, context, names, t0, tf, params, ext, origin, out, host):
+    """A host run past its first chunk: the next chunks, until the run ends."""
     limit = program.options.wall_time_limit
     deadline = None if limit is None else monotonic() + limit
-    out = program._first(t0, tf, states, params, ext, origin)
     layout = program.out
     recording = program.loop.recording
     times, rows = [], []
     while True:
-        # `np.asarray` is a view of the CPU buffer: about 1 us, against 10 us for `jax.device_get`.
-        host = np.asarray(out)
         status = layout.status(host)
         if recording:
             chunk_t, chunk_y = layout.buffers(host, layout.rows(host))
@@ -465,14 +492,18 @@ def _run_host(program: Program, plan, context, names, t0, tf, states, params, ex
                 "was reached; shorten the run, loosen rtol/atol, or raise wall_time_limit"
             )
         out = program._advance(out, t0 if origin is None else origin, tf, params, ext)
+        host = np.asarray(out)
+    time = outputs = None
+    if recording:
+        time = np.concatenate(times)
+        outputs = {name: np.concatenate([r[j] for r in rows]) for j, name in enumerate(names)}
+    return _host_results(program, plan, context, tf, params, ext, layout, host, status, time, outputs)
+
+
+def _host_results(program: Program, plan, context, tf, params, ext, layout, host, status, time, outputs):
     if status not in (Status.DONE, Status.TERMINAL):
         _raise_for_status(program, plan, status, program.pack.unpack(layout.packs(host), (None, None, None, ())),
                           float(tf), layout.final_states(host), params, ext)
-    time = outputs = None
-    if recording:
-        time = times[0] if len(times) == 1 else np.concatenate(times)
-        outputs = {name: rows[0][j] if len(rows) == 1 else np.concatenate([r[j] for r in rows])
-                   for j, name in enumerate(names)}
     final_context = None
     if program.options.return_context:
         # A finished run lands exactly on tf (the last step is cut to end there); only a
