@@ -211,7 +211,8 @@ def _pilot_rows(diagram, plan, t0, tf, states, params, ext, options, ports, para
                                       tuple(np.asarray(v)[0] for v in batched_states))
     program = get_program(diagram, plan, states0, params0, options, ports, "host")
     leaves, tree = jax.tree_util.tree_flatten((states0, params0, ext))
-    host = np.asarray(program.first(tree)(t0, tf, None, *leaves))
+    run, blank = program.host_entry(tree, t0, tf, None, leaves)
+    host = np.asarray(run(t0, tf, None, blank, *leaves))
     if program.out.status(host) == Status.RUNNING:  # more rows than one host chunk
         return 4 * program.loop.B
     needed = int(1.5 * program.out.rows(host)) + 16

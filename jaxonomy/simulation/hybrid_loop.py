@@ -221,11 +221,14 @@ class HybridLoop:
             return self.solver.initial_h(f, t0, xc, aux, self.tol)
         return initial_step(f, t0, xc, aux, self.solver.order, self.tol)
 
-    def init(self, t0, tf, states, params, ext, isolate: bool = False, origin=None) -> Carry:
+    def init(self, t0, tf, states, params, ext, isolate: bool = False, origin=None, resume=None) -> Carry:
         """The carry at t0. With `isolate`, everything but the zeroed buffers is
-        computed inside a conditional that always runs: XLA's CPU runtime then
-        sees a top level of a few operations and runs it on the calling thread,
-        instead of handing the program to its thread pool (a fixed 30-70 us)."""
+        computed inside a conditional: XLA's CPU runtime then sees a top level of a
+        few operations and runs it on the calling thread, instead of handing the
+        program to its thread pool (a fixed 30-70 us). `resume=(go_on, packs)` makes
+        that conditional continue a host run instead when `go_on` holds: the carry
+        comes from `packs()` (the pack groups of the previous chunk's last carry,
+        which ended flushed), with an empty stage and buffers."""
         shapes = self.record_shapes(t0, states, params, ext)
         self.K = self._stage_rows(shapes)
         # Events leave the step loop for the outer loop when there is one to run them:
@@ -233,13 +236,7 @@ class HybridLoop:
         # takes the larger of a step and an event rather than their sum.
         self.phased = bool(self.staged and self.codes.size and (not self.recording or self.K > 2))
         if isolate:
-            # The other branch (a NaN t0) is a carry of zeros that stops at once: cheap to compile.
             carry_shapes = jax.eval_shape(self._init_small, t0, tf, states, params, ext, origin)
-
-            def invalid(*_):
-                zeros = jax.tree_util.tree_map(lambda s: jnp.zeros(s.shape, s.dtype), carry_shapes)
-                return zeros._replace(status=jnp.asarray(Status.NONFINITE, zeros.status.dtype))
-
             # The branch hands back the carry packed as the loop carries it (`CarryPack`):
             # the loop's own packing of the unpacked slices then folds away, and the
             # top level keeps few enough kernels for XLA's sequential path.
@@ -251,7 +248,21 @@ class HybridLoop:
                     return pack.pack(c), pack.side(c)[2:]
                 return run
 
-            packs, stage = jax.lax.cond(t0 == t0, packed(self._init_small), packed(invalid),
+            if resume is None:
+                # The other branch (a NaN t0) is a carry of zeros that stops at once.
+                def other(*_):
+                    zeros = jax.tree_util.tree_map(lambda s: jnp.zeros(s.shape, s.dtype), carry_shapes)
+                    return zeros._replace(status=jnp.asarray(Status.NONFINITE, zeros.status.dtype))
+                go_on = t0 != t0
+            else:
+                go_on, previous = resume
+
+                def other(*_):
+                    empty = jax.tree_util.tree_map(lambda s: jnp.zeros(s.shape, s.dtype), pack.side(carry_shapes))
+                    c = pack.unpack(previous(), (None, None) + empty[2:])
+                    return c._replace(idx=jnp.zeros_like(c.idx))
+
+            packs, stage = jax.lax.cond(go_on, packed(other), packed(self._init_small),
                                         t0, tf, states, params, ext, origin)
             small = pack.unpack(packs, (None, None) + stage)
         else:

@@ -51,8 +51,9 @@ class SimulatorOptions:
       `jax.grad` can differentiate; "forward" a loop for `jax.jvp`/`jacfwd`.
     - `max_major_steps`: budget of major steps (discrete updates, events and
       intervals); `max_steps`: budget of solver steps. Running out raises.
-    - `buffer_length`: recording rows per chunk (host runs grow without limit;
-      under `jax.jit` it is the fixed size, and overflow raises).
+    - `buffer_length`: recording rows per chunk (default 1024; host runs grow
+      without limit, chunk by chunk; under `jax.jit` it is the fixed size
+      (default 2048), and overflow raises).
     - `ode_solver_method`, `rtol`, `atol`, `min_minor_step_size`,
       `max_minor_step_size`, `max_major_step_length`.
     - `zc_bisection_loop_count`: location accuracy, as a count of bisections (the search

@@ -43,7 +43,10 @@ from .results import SimulationResults, SimulationStats
 
 __all__ = ["simulate", "simulate_segment", "Program", "compile_count", "get_program", "prepare_inputs"]
 
-_DEFAULT_CHUNK_ROWS = 2048
+# Host chunks: a run past this many rows takes another call of the same program (some
+# 20 us each); each chunk's buffers are zeroed and copied out whole, so a short run
+# pays for them (2048 rows: ~1 us more per call on the bouncing ball).
+_DEFAULT_CHUNK_ROWS = 1024
 _DEFAULT_TRACED_ROWS = 2048
 _DEFAULT_REVERSE_STEPS = 4096
 _CHUNK_ITERATIONS = 50_000  # host runs return between chunks (progress, wall-time limit)
@@ -91,24 +94,32 @@ class Program:
                                differentiable_events=(mode != "host"), staged=mode in ("host", "forward"))
         self.trace_count = 0
         # Host programs: the `CarryPack` and the layout of the one output array
-        # (`HostOutput`), set when `_first_impl` is traced.
+        # (`HostOutput`), set by `_layout` before the program is traced.
         self.pack = None
         self.out = None
-        self._first_by_tree = {}
-        self._advance = jax.jit(self._advance_impl)
+        self._host_entries = {}
 
-    def first(self, tree):
-        """`_first_impl`, compiled, taking the states, parameters and fixed inputs as
-        the flat leaves of `tree`: `first(tree)(t0, tf, origin, *leaves)`. A flat
-        argument list dispatches about 1 us faster than the nested pytrees."""
-        fn = self._first_by_tree.get(tree)
-        if fn is None:
-            def flat(t0, tf, origin, *leaves):
+    def host_entry(self, tree, t0, tf, origin, leaves):
+        """(run, blank): the compiled host program for inputs flattened to `tree`, and
+        the array that starts a run. `run(t0, tf, origin, prev, *leaves)` runs one
+        chunk: from t0 when `prev` is `blank`, else on from the chunk `prev` returned.
+        One program does both, so a long run compiles once. A flat argument list
+        dispatches about 1 us faster than nested pytrees."""
+        entry = self._host_entries.get(tree)
+        if entry is None:
+            def flat(t0, tf, origin, prev, *leaves):
                 states, params, ext = jax.tree_util.tree_unflatten(tree, leaves)
-                return self._first_impl(t0, tf, states, params, ext, origin)
+                return self._run_impl(t0, tf, states, params, ext, origin, prev)
 
-            fn = self._first_by_tree[tree] = jax.jit(flat)
-        return fn
+            def layout(t0, tf, origin, *leaves):
+                states, params, ext = jax.tree_util.tree_unflatten(tree, leaves)
+                return self._layout(t0, tf, states, params, ext, origin)
+
+            size = jax.eval_shape(layout, t0, tf, origin, *leaves).shape
+            blank = np.zeros(size)
+            blank[0] = -1.0  # the header's status: no chunk ran yet
+            entry = self._host_entries[tree] = (jax.jit(flat), jnp.asarray(blank))
+        return entry
 
     def _loop(self, carry, t0, tf, params, ext):
         return self.loop.run(carry, t0, tf, params, ext)
@@ -117,7 +128,7 @@ class Program:
         """The packed carry, the recording buffers and the final states, in one
         float64 array (`host_output.py`: every output array of a call costs the
         host some 1.5-3 us). The stage is not handed over: a chunk ends flushed,
-        and `_advance` starts a fresh one."""
+        and the next one starts with an empty stage."""
         buffers = [carry.buf_t, *carry.buf_y] if self.loop.recording else []
         states = self.loop.join(carry.xc, carry.rest)
         arrays = [*self.pack.pack(carry), *buffers, *jax.tree_util.tree_leaves(states)]
@@ -125,28 +136,25 @@ class Program:
             self.out = HostOutput(self.pack, arrays, len(buffers), states)
         return self.out.encode(carry, arrays)
 
-    def _first_impl(self, t0, tf, states, params, ext, origin):
-        """Init and the first chunk in one call (one dispatch for most runs). The loop
-        counts periodic ticks from `origin`, or from t0 when it is None (a plain run:
-        None is no input at all, so the common program has one argument less)."""
-        self.trace_count += 1
-        carry = self.loop.init(t0, tf, states, params, ext, isolate=True, origin=origin)
-        t0 = t0 if origin is None else origin
-        carry = carry._replace(iter_stop=jnp.asarray(_CHUNK_ITERATIONS))
+    def _layout(self, t0, tf, states, params, ext, origin):
+        """The output of a chunk that ran no iteration: traced (by `jax.eval_shape`)
+        only to set up `pack` and `out` before the program itself is traced."""
+        carry = self.loop.init(t0, tf, states, params, ext, origin=origin)
         self.pack, self.out = CarryPack(carry), None
-        self._side_shapes = jax.tree_util.tree_map(lambda a: jax.ShapeDtypeStruct(a.shape, a.dtype),
-                                                   self.pack.side(carry))
-        return self._host_out(self._loop(carry, t0, tf, params, ext))
+        return self._host_out(carry)
 
-    def _advance_impl(self, out, t_base, tf, params, ext):
-        """The next chunk, from the last chunk's output array. `t_base` is the time
-        periodic ticks count from (the run's t0, or the segment origin); the carry
-        already holds the current time."""
+    def _run_impl(self, t0, tf, states, params, ext, origin, prev):
+        """One host chunk: init and the first chunk when `prev` is the blank array
+        (one dispatch for most runs), else the next chunk from `prev`, the previous
+        chunk's output. The loop counts periodic ticks from `origin`, or from t0 when
+        it is None (a plain run: None is no input at all, so the common program has
+        one argument less)."""
         self.trace_count += 1
-        side = jax.tree_util.tree_map(lambda s: jnp.zeros(s.shape, s.dtype), self._side_shapes)
-        carry = self.pack.unpack(self.out.decode_packs(out), side)
-        carry = carry._replace(idx=jnp.zeros_like(carry.idx), iter_stop=carry.n_iter + _CHUNK_ITERATIONS)
-        return self._host_out(self._loop(carry, t_base, tf, params, ext))
+        carry = self.loop.init(t0, tf, states, params, ext, isolate=True, origin=origin,
+                               resume=(prev[0] >= 0, lambda: self.out.decode_packs(prev)))
+        t0 = t0 if origin is None else origin
+        carry = carry._replace(iter_stop=carry.n_iter + _CHUNK_ITERATIONS)
+        return self._host_out(self._loop(carry, t0, tf, params, ext))
 
     def run_traced(self, t0, tf, states, params, ext, origin=None):
         loop = self.loop
@@ -367,10 +375,10 @@ class _LastHostCall:
     next call on the plan. Written for speed: this runs on every plain call."""
 
     __slots__ = ("raw_states", "raw_values", "raw_lens", "raw_ext", "options", "recorded", "names", "ports",
-                 "params", "ext", "leaves", "first", "program", "t_span", "times")
+                 "params", "ext", "leaves", "run", "blank", "program", "t_span", "times")
 
     def __init__(self, plan, context, options, recorded_signals, names, ports, states, params, ext, program,
-                 t_span, times):
+                 t_span, times, origin):
         _, self.raw_states, raw_params = context_arrays(plan, context)
         # Parameter values in declaration order (the dicts are writable: keep the values).
         self.raw_values = tuple(chain.from_iterable(map(dict.values, raw_params)))
@@ -380,7 +388,7 @@ class _LastHostCall:
         self.recorded = None if recorded_signals is None else dict(recorded_signals)
         self.names, self.ports, self.params, self.ext, self.program = names, ports, params, ext, program
         self.leaves, tree = jax.tree_util.tree_flatten((states, params, ext))
-        self.first = program.first(tree)
+        self.run, self.blank = program.host_entry(tree, *times, origin, self.leaves)
         # t_span as Python floats, with their arrays; None unless both were floats.
         self.t_span = tuple(t_span) if all(type(t) is float for t in t_span) else None
         self.times = times
@@ -426,7 +434,8 @@ def _reuse_last_host_call(system, context, t_span, options, recorded_signals, ti
     origin = None if tick_origin is None else _time_value(plan, tick_origin)
     if isinstance(origin, jax.core.Tracer):
         return None
-    return last.program, last.first, last.leaves, plan, context, last.names, t0, tf, last.params, last.ext, origin
+    return (last.program, last.run, last.blank, last.leaves, plan, context, last.names, t0, tf, last.params,
+            last.ext, origin)
 
 
 def _simulate(system, context, t_span, options, recorded_signals, tick_origin) -> SimulationResults:
@@ -449,20 +458,20 @@ def _simulate(system, context, t_span, options, recorded_signals, tick_origin) -
     if traced:
         return _finish_traced(program, plan, context, names, t0, tf, states, params, ext, origin=origin)
     last = plan._last_host_call = _LastHostCall(plan, context, options, recorded_signals, names, ports, states,
-                                                params, ext, program, t_span, (t0, tf))
-    return _run_host(program, last.first, last.leaves, plan, context, names, t0, tf, params, ext, origin)
+                                                params, ext, program, t_span, (t0, tf), origin)
+    return _run_host(program, last.run, last.blank, last.leaves, plan, context, names, t0, tf, params, ext, origin)
 
 
-def _run_host(program: Program, first, leaves, plan, context, names, t0, tf, params, ext,
+def _run_host(program: Program, run, blank, leaves, plan, context, names, t0, tf, params, ext,
               origin) -> SimulationResults:
-    """A host run: `first` is `program.first(tree)` for the flat input `leaves`."""
-    out = first(t0, tf, origin, *leaves)
+    """A host run: `run, blank = program.host_entry(...)` for the flat input `leaves`."""
+    out = run(t0, tf, origin, blank, *leaves)
     # `np.asarray` is a view of the CPU buffer: about 1 us, against 10 us for `jax.device_get`.
     host = np.asarray(out)
     layout = program.out
     status = layout.status(host)
     if status == Status.RUNNING:  # more than one chunk
-        return _run_host_chunks(program, plan, context, names, t0, tf, params, ext, origin, out, host)
+        return _run_host_chunks(program, run, leaves, plan, context, names, t0, tf, params, ext, origin, out, host)
     time = outputs = None
     if program.loop.recording:
         time, rows = layout.buffers(host, layout.rows(host))
@@ -470,7 +479,7 @@ def _run_host(program: Program, first, leaves, plan, context, names, t0, tf, par
     return _host_results(program, plan, context, tf, params, ext, layout, host, status, time, outputs)
 
 
-def _run_host_chunks(program: Program, plan, context, names, t0, tf, params, ext, origin, out, host):
+def _run_host_chunks(program: Program, run, leaves, plan, context, names, t0, tf, params, ext, origin, out, host):
     """A host run past its first chunk: the next chunks, until the run ends."""
     limit = program.options.wall_time_limit
     deadline = None if limit is None else monotonic() + limit
@@ -491,7 +500,7 @@ def _run_host_chunks(program: Program, plan, context, names, t0, tf, params, ext
                 f"simulation stopped at t={t_now:.6g} of t_end={float(tf):.6g}: the wall-time limit of {limit:g} s "
                 "was reached; shorten the run, loosen rtol/atol, or raise wall_time_limit"
             )
-        out = program._advance(out, t0 if origin is None else origin, tf, params, ext)
+        out = run(t0, tf, origin, out, *leaves)
         host = np.asarray(out)
     time = outputs = None
     if recording:

@@ -102,3 +102,17 @@ def test_states_and_signals_of_every_dtype_come_back_exactly_over_chunks(buffer_
     np.testing.assert_array_equal(after, 2**62 + 3 * np.arange(1, 11))
     np.testing.assert_allclose(res.outputs["x"][:, 0], np.exp(-res.time), rtol=1e-8)
     assert res.stats.events == 0 and res.stats.major_steps >= 10
+
+
+def test_a_run_of_many_chunks_compiles_one_program():
+    """The first chunk and the next ones are one program (`Program.host_entry`):
+    a long run pays one compilation, as a short one does."""
+    from jaxonomy.simulation.simulator import compile_count
+
+    blk = Counter()
+    rec = {"x": blk.get_output_port("x")}
+    opts = jx.SimulatorOptions(rtol=1e-10, atol=1e-12, buffer_length=8)
+    res = jx.simulate(blk, blk.create_context(), (0.0, 1.05), recorded_signals=rec, options=opts)
+    assert len(res.time) > 3 * 8  # several chunks
+    assert compile_count(blk) == 1
+    np.testing.assert_allclose(res.outputs["x"][:, 0], np.exp(-res.time), rtol=1e-8)
