@@ -22,7 +22,7 @@ import numpy as np  # noqa: E402
 from scipy.integrate import solve_ivp  # noqa: E402
 
 import jaxonomy as jx  # noqa: E402
-from timing import median_time, median_times  # noqa: E402
+from timing import median_time, median_times, median_times_blocked  # noqa: E402
 
 ROWS: list[tuple[str, str]] = []
 
@@ -189,8 +189,8 @@ def bench_ball(repeats: int) -> None:
 
     sp_times = scipy_ball()
     ours_fn = lambda: jx.simulate(blk, ctx, (0.0, 8.0), recorded_signals=rec)  # noqa: E731
-    ours = median_time(ours_fn, 10 * repeats)
-    sp = median_time(scipy_ball, 5 * repeats)
+    # Rounds of 20 of our calls and one SciPy run, so both meet the same phases of the machine.
+    ours, sp = median_times_blocked(ours_fn, scipy_ball, 5 * repeats, 20)
     # Back to back, our run finds its ~1000 kernels' code and data in the caches; run in
     # alternation with SciPy's Python, it does not. Both are real uses: both are shown.
     ours_cold, _ = median_times([ours_fn, scipy_ball], repeats)

@@ -24,3 +24,23 @@ def median_times(fns, repeats: int) -> list[float]:
 def median_time(fn, repeats: int) -> float:
     """Post-warm-up median of one function."""
     return median_times([fn], repeats)[0]
+
+
+def median_times_blocked(fast, slow, rounds: int, block: int) -> tuple[float, float]:
+    """Medians of a fast function called `block` times back to back and a slow one
+    called once, in `rounds` alternating rounds: both meet the same phases of a
+    noisy machine, and the fast one still runs warm (the first call of each block,
+    after the slow one, is left out)."""
+    fast()
+    slow()
+    fast_times, slow_times = [], []
+    for _ in range(rounds):
+        for k in range(block + 1):
+            t = time.perf_counter()
+            fast()
+            if k:
+                fast_times.append(time.perf_counter() - t)
+        t = time.perf_counter()
+        slow()
+        slow_times.append(time.perf_counter() - t)
+    return statistics.median(fast_times), statistics.median(slow_times)
