@@ -36,10 +36,6 @@ _DIRECTION_CODES = {"crosses_zero": 0, "positive_then_non_positive": 1, "negativ
 
 
 _PROBES = (0.25, 0.5, 0.75)
-# Event location: sections per round of the multisection search. More sections mean
-# fewer rounds, but XLA's cost estimate counts one round's points, and a small
-# program must stay under 1000 flops to run on the calling thread (docs/architecture.md).
-_SECTIONS = 3
 _STATELESS_STEPS = 1000
 _TINY = 1e-300
 
@@ -79,19 +75,19 @@ def _select_but(flag, a: Carry, b: Carry, **fields) -> Carry:
                                   b._replace(**blank))._replace(**fields)
 
 
-def _fori_closed(n: int, body, init, closure):
-    """`lax.fori_loop(0, n, lambda i, c: body(i, c, closure), init)`, with the
-    float64 arrays of `closure` handed to the loop as one array.
+def _while_closed(cond, body, init, closure):
+    """`lax.while_loop` of `cond(state, closure)` and `body(state, closure)`, with
+    the float64 arrays of `closure` handed to the loop as one array.
 
     Every array a loop body closes over becomes an operand of XLA's loop, and
     each operand that is a piece of a packed carry costs a kernel to cut out
-    before the loop starts (some 20 per event in the search loops). One packed
-    array costs one; the search loops are small enough for XLA to compile each
-    into a single kernel (docs/architecture.md), so unpacking inside is free."""
+    before the loop starts (some 20 per event in the search). One packed array
+    costs one; the search loop is small enough for XLA to compile into a single
+    kernel (docs/architecture.md), so unpacking inside is free."""
     leaves, treedef = jax.tree_util.tree_flatten(closure)
     which = [i for i, a in enumerate(leaves) if isinstance(a, jax.Array) and a.dtype == jnp.float64]
     if len(which) < 2:
-        return jax.lax.fori_loop(0, n, lambda i, c: body(i, c, closure), init)
+        return jax.lax.while_loop(lambda s: cond(s, closure), lambda s: body(s, closure), init)
     shapes = [leaves[i].shape for i in which]
     packed = jnp.concatenate([jnp.ravel(leaves[i]) for i in which])
 
@@ -103,7 +99,7 @@ def _fori_closed(n: int, body, init, closure):
             at += size
         return jax.tree_util.tree_unflatten(treedef, out)
 
-    return jax.lax.fori_loop(0, n, lambda i, c: body(i, c, unpacked(packed)), init)
+    return jax.lax.while_loop(lambda s: cond(s, unpacked(packed)), lambda s: body(s, unpacked(packed)), init)
 
 
 class HybridLoop:
@@ -550,31 +546,8 @@ class HybridLoop:
         interp = self.solver.interpolate
         t_a, x_a, rest = c.t, c.xc, c.rest
         active = self.plan.guards_active(self.join(x_a, rest))
-        # What the search loops read, handed to them packed (`_fori_closed`).
-        closure = (dense, t_a, h, rest, params, ext, w0, active)
-
-        def hit(cl, theta):
-            dense, t_a, h, rest, params, ext, w0, active = cl
-            x = interp(dense, theta)
-            return jnp.any(_triggered(self.codes, w0, self.guards(t_a + theta * h, x, rest, params, ext)) & active)
-
-        # Multisection: each round tests _SECTIONS - 1 points of the bracket at once and
-        # keeps the section before the first point that has crossed. A round costs about
-        # one bisection step (one set of kernels) and shrinks the bracket _SECTIONS-fold;
-        # the rounds are as many as `zc_bisection_loop_count` bisections need.
-        fractions = jnp.arange(1, _SECTIONS) / _SECTIONS
-
-        def section(_, bracket, cl):
-            lo, hi = bracket
-            points = lo + (hi - lo) * fractions
-            found = jax.vmap(lambda th: hit(cl, th))(points)
-            first = jnp.where(jnp.any(found), jnp.argmax(found), _SECTIONS - 1)
-            grid = jnp.concatenate([lo[None], points, hi[None]])
-            return grid[first], grid[first + 1]
-
-        rounds = int(np.ceil(self.options.zc_bisection_loop_count / np.log2(_SECTIONS)))
-        lo, hi = _fori_closed(rounds, section, (jnp.asarray(lo, jnp.float64), jnp.asarray(hi, jnp.float64)), closure)
-        lo, hi = jax.lax.stop_gradient(self._refine(lo, hi, hit, closure))
+        lo, hi = self._search(jnp.asarray(lo, jnp.float64), jnp.asarray(hi, jnp.float64),
+                              jax.lax.stop_gradient((dense, t_a, h, rest, params, ext, w0, active)))
         # An edge (a guard that jumps, `edge_detection`) is located to the rounding of
         # time itself; the event time then sits a few ulps into the triggered side, so
         # every later evaluation there (computed again, maybe fused differently by XLA)
@@ -606,32 +579,66 @@ class HybridLoop:
         x_event = jnp.where(good, restep.x1, x_interp)
         return self._apply_events(c, t_event, x_event, trig, params, ext, x_a, h)
 
-    def _refine(self, lo, hi, hit, closure):
-        """Ten Illinois (modified regula falsi) steps on the first event's guard after
-        bisection: the bracket shrinks to rounding level, keeping `hi` on the triggered side.
-        `hit(closure, theta)` says whether a guard has crossed at theta."""
+    def _search(self, lo, hi, closure):
+        """The bracket (lo, hi), in step fractions, shrunk around the first crossing to
+        the rounding of time: no guard has triggered at lo, one has at hi.
+
+        Regula falsi on the first triggered guard with the Anderson-Bjorck
+        correction (when one end stays twice, its guard value is scaled down, so
+        the next point lands beyond the root): a few iterations on smooth guards.
+        Whenever two iterations fail to halve the bracket, the next one bisects, so
+        a guard that jumps is located too, with at most `zc_bisection_loop_count`
+        bisections. The search runs on stopped gradients (the event time's
+        derivative comes from `_implicit_theta`); `closure` is what the guards read,
+        handed to the loop packed (`_while_closed`)."""
+        interp = self.solver.interpolate
         dense, t_a, h, rest, params, ext, w0, active = closure
         first = jnp.argmax(_triggered(self.codes, w0, self.guards(
-            t_a + hi * h, self.solver.interpolate(dense, hi), rest, params, ext)) & active)
+            t_a + hi * h, interp(dense, hi), rest, params, ext)) & active)
 
-        def g(cl, th):
+        def guard_values(cl, th):
             dense, t_a, h, rest, params, ext, _, _ = cl[0]
-            return self.guards(t_a + th * h, self.solver.interpolate(dense, th), rest, params, ext)[cl[1]]
+            return self.guards(t_a + th * h, interp(dense, th), rest, params, ext)
 
-        def step(_, carry, cl):
-            lo, hi, g_lo, g_hi = carry
+        # The loop state is one vector, (lo, hi, g_lo, g_hi, side, width one and two
+        # iterations ago, bisections so far), updated by one select: XLA then reads the
+        # guard values once per iteration, and the body stays small enough to compile
+        # into a single kernel (docs/architecture.md). `side` is +1 when hi moved last.
+        def cond(state, cl):
+            lo, hi, n_bisect = state[0], state[1], state[7]
+            # Until the bracket is a few ulps of time (or of the step fraction) wide, or
+            # the bisections are spent.
+            t_a, h = cl[0][1], cl[0][2]
+            eps = np.finfo(np.float64).eps
+            return ((hi - lo) * jnp.abs(h) > 4 * eps * jnp.abs(t_a + hi * h)) & (hi - lo > 2 * eps * hi) & \
+                (n_bisect < self.options.zc_bisection_loop_count)
+
+        def body(state, cl):
+            lo, hi, g_lo, g_hi, side, width_1, width_2, n_bisect = (state[k] for k in range(8))
             denom = g_hi - g_lo
-            th = jnp.where(denom != 0, hi - g_hi * (hi - lo) / jnp.where(denom != 0, denom, 1.0), 0.5 * (lo + hi))
-            th = jnp.where((th > lo) & (th < hi), th, 0.5 * (lo + hi))
-            found = hit(cl[0], th)
-            g_th = g(cl, th)
-            # Illinois: halve the value kept on the side that did not move.
-            return (jnp.where(found, lo, th), jnp.where(found, th, hi),
-                    jnp.where(found, 0.5 * g_lo, g_th), jnp.where(found, g_th, 0.5 * g_hi))
+            secant = hi - g_hi * (hi - lo) / jnp.where(denom != 0, denom, 1.0)
+            ok = (denom != 0) & (secant > lo) & (secant < hi) & (hi - lo <= 0.5 * width_2)
+            th = jnp.where(ok, secant, 0.5 * (lo + hi))
+            w = guard_values(cl, th)
+            found = jnp.any(_triggered(self.codes, cl[0][6], w) & cl[0][7])
+            g_th = w[cl[1]]
+            # Anderson-Bjorck: the end that stays a second time has its value scaled by
+            # 1 - g_new / g_replaced (by 1/2 when that is not positive).
+            keep_lo = jnp.where(side == 1, 1 - g_th / jnp.where(g_hi != 0, g_hi, 1.0), 1.0)
+            keep_hi = jnp.where(side == -1, 1 - g_th / jnp.where(g_lo != 0, g_lo, 1.0), 1.0)
+            keep_lo = jnp.where(keep_lo > 0, keep_lo, 0.5)
+            keep_hi = jnp.where(keep_hi > 0, keep_hi, 0.5)
+            n = n_bisect + jnp.where(ok, 0.0, 1.0)
+            moved_hi = jnp.stack([lo, th, g_lo * keep_lo, g_th, 1.0, hi - lo, width_1, n])
+            moved_lo = jnp.stack([th, hi, g_th, g_hi * keep_hi, -1.0, hi - lo, width_1, n])
+            return jnp.where(found, moved_hi, moved_lo)
 
         cl = (closure, first)
-        lo, hi, _, _ = _fori_closed(10, step, (lo, hi, g(cl, lo), g(cl, hi)), cl)
-        return lo, hi
+        width = hi - lo
+        init = jnp.stack([lo, hi, guard_values(cl, lo)[first], guard_values(cl, hi)[first], 0.0, 2 * width,
+                          4 * width, 0.0])
+        state = _while_closed(cond, body, init, cl)
+        return state[0], state[1]
 
     def _implicit_theta(self, theta, h, dense, t_a, rest, params, ext, trig):
         """Value `theta`; derivative -dg/(dg/dtheta) (implicit function theorem).

@@ -56,9 +56,11 @@ class SimulatorOptions:
       (default 2048), and overflow raises).
     - `ode_solver_method`, `rtol`, `atol`, `min_minor_step_size`,
       `max_minor_step_size`, `max_major_step_length`.
-    - `zc_bisection_loop_count`: location accuracy, as a count of bisections (the search
-      tests 2 points per round, each round cutting the bracket to a third, so it runs
-      about 0.63 times as many rounds).
+    - `zc_bisection_loop_count`: the event search's budget of bisections. The
+      search (regula falsi with the Anderson-Bjorck correction, bisecting when two
+      iterations fail to halve the bracket) ends when the crossing is bracketed to
+      a few ulps of time, or after this many bisections: a guard that jumps is
+      then located to the probe interval / 2**count at worst.
     - `max_checkpoints`: steps per level of the reverse-mode loop's nested
       checkpointing (default 16): it keeps about max_checkpoints * log(max_steps,
       max_checkpoints) carries, and recomputes each step about log(...) times.

@@ -282,3 +282,37 @@ def test_discrete_loop_without_delay_is_reported():
     diagram = builder.build()
     with pytest.raises(jx.JaxonomyError, match="depends on itself within one tick"):
         jx.simulate(diagram, diagram.create_context(), (0.0, 2.0))
+
+
+class JumpGuard(jx.LeafSystem):
+    """x' = 1 beside a guard of time alone that jumps from +1 to -1 at t_jump
+    (no root for the secant steps to converge to: the search must bisect)."""
+
+    def __init__(self, t_jump, direction, **kwargs):
+        super().__init__(**kwargs)
+        self.declare_continuous_state(default_value=jnp.array([0.0, 0.0]), ode=lambda t, s: jnp.array([1.0, 0.0]))
+        self.declare_continuous_state_output()
+        self.declare_zero_crossing(lambda t, s: jnp.where(t < t_jump, 1.0, -1.0),
+                                   lambda t, s: s.with_continuous_state(s.continuous_state.at[1].add(1.0)),
+                                   direction=direction)
+
+
+@pytest.mark.parametrize("direction", ["crosses_zero", "positive_then_non_positive", "edge_detection"])
+def test_a_guard_that_jumps_is_located_to_the_rounding_of_time(direction):
+    t_jump = 1 / 3 + 0.1
+    blk = JumpGuard(t_jump, direction)
+    res = jx.simulate(blk, blk.create_context(), (0.0, 1.0), recorded_signals={"x": blk.output_ports[0]})
+    jumps = res.time[1:][np.diff(res.time) == 0]
+    assert res.stats.events == 1 and len(jumps) == 1
+    # On the triggered side, a few ulps late at most (an edge is then moved a few ulps
+    # further in, so every later evaluation sees the jump).
+    assert t_jump <= jumps[0] <= t_jump + 16 * np.spacing(t_jump)
+
+
+def test_an_event_at_time_zero_plus_is_located_without_running_out_the_search():
+    """Near t = 0 a few ulps of time are below the step fraction's resolution: the
+    search stops at adjacent step fractions instead."""
+    blk = JumpGuard(1e-300, "crosses_zero")
+    res = jx.simulate(blk, blk.create_context(), (0.0, 1.0), recorded_signals={"x": blk.output_ports[0]})
+    jumps = res.time[1:][np.diff(res.time) == 0]
+    assert res.stats.events == 1 and 1e-300 <= jumps[0] < 1e-12
