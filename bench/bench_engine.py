@@ -112,7 +112,8 @@ def bench_vdp(repeats: int) -> None:
                                              y0, 20.0, diffrax.Dopri5(), 1e-6, 1e-8, args=mu).ys)
     y0 = jnp.array([2.0, 0.0])
     ours, dfx = median_times(
-        [lambda: jx.simulate(blk, ctx, (0.0, 20.0), options=opts).context.continuous_state.block_until_ready(),
+        # A host run's results are NumPy arrays (ready when simulate returns).
+        [lambda: jx.simulate(blk, ctx, (0.0, 20.0), options=opts).context.continuous_state,
          lambda: f(y0, 1.0).block_until_ready()], 50 * repeats)  # ~0.1 ms a call: many rounds are cheap
     sp = median_time(lambda: solve_ivp(lambda t, y: [y[1], (1 - y[0] ** 2) * y[1] - y[0]], (0, 20), [2.0, 0.0],
                                        method="RK45", rtol=1e-6, atol=1e-8), max(3, repeats // 5))
@@ -136,7 +137,7 @@ def bench_stiff(repeats: int) -> None:
         opts = jx.SimulatorOptions(ode_solver_method="bdf", rtol=rtol, atol=atol)
         res = jx.simulate(blk, ctx, (0.0, tf), options=opts)
         err_ours = np.max(np.abs(np.asarray(res.context.continuous_state) - ref) / (np.abs(ref) + 1e-12))
-        ours = median_time(lambda: jx.simulate(blk, ctx, (0.0, tf), options=opts).context.continuous_state.block_until_ready(), repeats)
+        ours = median_time(lambda: jx.simulate(blk, ctx, (0.0, tf), options=opts).context.continuous_state, repeats)
         solve = jax.jit(lambda y: diffrax_solve(f_jax, y, tf, diffrax.Kvaerno5(), rtol, atol).ys[-1])
         yk = solve(jnp.asarray(y0))
         err_k = np.max(np.abs(np.asarray(yk) - ref) / (np.abs(ref) + 1e-12))
@@ -148,8 +149,8 @@ def bench_stiff(repeats: int) -> None:
         tight = jx.SimulatorOptions(ode_solver_method="bdf", rtol=rtol / 10, atol=atol / 10)
         res_t = jx.simulate(blk, ctx, (0.0, tf), options=tight)
         err_t = np.max(np.abs(np.asarray(res_t.context.continuous_state) - ref) / (np.abs(ref) + 1e-12))
-        ours_t = median_time(lambda: jx.simulate(blk, ctx, (0.0, tf), options=tight).context.continuous_state
-                             .block_until_ready(), repeats)
+        ours_t = median_time(lambda: jx.simulate(blk, ctx, (0.0, tf), options=tight).context.continuous_state,
+                             repeats)
         row(f"{name} BDF (ms), max rel err vs Radau 1e-10", f"{ours * 1e3:.2f}  err {err_ours:.1e}")
         row("  BDF at rtol/10 (ms), err", f"{ours_t * 1e3:.2f}  err {err_t:.1e}")
         row("  diffrax Kvaerno5 + PID (ms), err", f"{kv * 1e3:.2f}  err {err_k:.1e}")

@@ -26,6 +26,11 @@ class SimulationResults(NamedTuple):
     when no `recorded_signals` were given. An event or discrete update appears as
     two samples at the same time (before and after the jump). `context` is the
     final context. `stats` holds step and event counts (host runs only).
+
+    A plain (host) run returns NumPy arrays: `time`, `outputs` and the leaves of
+    the final context are read-only views of the one array the compiled run
+    hands back (`simulation/host_output.py`), ready when `simulate` returns.
+    Under `jax.jit`, `grad` or `vmap` they are JAX arrays.
     """
 
     context: Any
