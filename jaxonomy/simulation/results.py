@@ -28,8 +28,9 @@ class SimulationResults(NamedTuple):
     final context. `stats` holds step and event counts (host runs only).
 
     A plain (host) run returns NumPy arrays: `time`, `outputs` and the leaves of
-    the final context are read-only views of the one array the compiled run
-    hands back (`simulation/host_output.py`), ready when `simulate` returns.
+    the final context come from the one array the compiled run hands back
+    (`simulation/host_output.py`; float64 ones are read-only views of it), and
+    are ready when `simulate` returns.
     Under `jax.jit`, `grad` or `vmap` they are JAX arrays.
     """
 
