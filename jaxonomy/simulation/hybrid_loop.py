@@ -698,17 +698,17 @@ class HybridLoop:
         status = jnp.where(zeno_count >= self.options.zeno_event_limit, Status.ZENO, status)
         f = self.rhs(params, ext, rest)
         aux = self.solver.init(f, t_event, xc)
-        # The step after a reset: the controller's proposal, capped by the larger of the
-        # initial-step estimate at the new state and the step that found the event. That
-        # step passed the error test on the equations before the reset; the estimate is
-        # a cautious guess (a ball reset to the ground gets ~1e-3 s where its flight
-        # allows ~1 s), so alone it restarted the ball at 1e-3 s after every bounce.
-        # When the dynamics after the reset are harder, the step is rejected and shrunk.
-        # An event at a tick has no such step: the estimate decides.
+        # The step after a reset: the controller's proposal, capped by the step that found
+        # the event, which passed the error test on the equations before the reset. When
+        # the dynamics after the reset are harder, the step is rejected and shrunk. An
+        # event at a tick has no such step: the initial-step estimate at the new state
+        # caps it. (That estimate is a cautious guess -- a ball reset to the ground gets
+        # ~1e-3 s where its flight allows ~1 s -- and as the cap after every bounce it
+        # made the ball take 29 steps instead of 11.)
         h = c.h
         if self.solver.adaptive:
-            h_init = self._initial_h(f, t_event, xc, aux)
-            h = jax.lax.stop_gradient(jnp.minimum(h, h_init if h_found is None else jnp.maximum(h_init, h_found)))
+            cap = self._initial_h(f, t_event, xc, aux) if h_found is None else h_found
+            h = jax.lax.stop_gradient(jnp.minimum(h, cap))
         c = c._replace(t=t_event, xc=xc, rest=rest, aux=aux, w0=w_after, h=h, n_major=c.n_major + 1,
                        event_counts=c.event_counts + trig.astype(jnp.int64), zeno_count=zeno_count,
                        t_last_event=t_event, status=status)
