@@ -3,8 +3,8 @@
 One loop iteration is either a periodic tick (discrete updates of every due
 block, all reading the pre-update state, then any event the update itself
 triggers) or one solver step attempt. An accepted step whose guards change
-sign is cut at the crossing, located by a multisection search on the solver's
-dense output; the reset maps then run. Each iteration stages at most two
+sign is cut at the crossing, located on the solver's dense output
+(`crossings.search`); the reset maps then run. Each iteration stages at most two
 recording rows (before and after a jump); an outer loop copies the stage into
 the recording buffers. In host and forward runs the loop is *phased*: a step
 that finds a crossing ends the step loop, and the outer loop locates and
@@ -25,42 +25,15 @@ from jax.flatten_util import ravel_pytree
 
 from ..framework.plan import EvaluationPlan
 from .carry import Carry, CarryPack, Status, packed_while
+from .crossings import DIRECTION_CODES, TINY, search, triggered
 from .schedule import NEVER, Schedule
 from .solvers.base import Tolerances, initial_step
 
 __all__ = ["HybridLoop"]
 
 
-_DIRECTION_CODES = {"crosses_zero": 0, "positive_then_non_positive": 1, "negative_then_non_negative": 2,
-                    "edge_detection": 3, "none": 4}
-
-
 _PROBES = (0.25, 0.5, 0.75)
 _STATELESS_STEPS = 1000
-_TINY = 1e-300
-
-
-def _triggered(codes: np.ndarray, w0, w1):
-    """Which guards fire between guard values w0 and w1, per direction code. The
-    codes are static, so only the tests that occur are built (one expression for
-    the usual single direction, no table to gather from: fewer kernels per step)."""
-    if codes.size == 0:
-        return jnp.zeros((0,), dtype=bool)
-    # A guard left at exactly zero carries the sign it moves towards as +-_TINY;
-    # staying at zero is not a crossing.
-    def down():
-        return (w0 > 0) & ((w1 < 0) | ((w1 == 0) & (w0 > _TINY)))
-
-    def up():
-        return (w0 < 0) & ((w1 > 0) | ((w1 == 0) & (w0 < -_TINY)))
-
-    tests = {0: lambda: down() | up(), 1: down, 2: up, 3: lambda: w0 != w1,
-             4: lambda: jnp.zeros(jnp.shape(w0), dtype=bool)}
-    present = [int(c) for c in np.unique(codes)]
-    out = tests[present[0]]()
-    for code in present[1:]:
-        out = jnp.where(jnp.asarray(codes == code), tests[code](), out)
-    return out
 
 
 def _where(flag, a, b):
@@ -73,33 +46,6 @@ def _select_but(flag, a: Carry, b: Carry, **fields) -> Carry:
     blank = {name: None for name in fields}
     return jax.tree_util.tree_map(lambda x, y: _where(flag, x, y), a._replace(**blank),
                                   b._replace(**blank))._replace(**fields)
-
-
-def _while_closed(cond, body, init, closure):
-    """`lax.while_loop` of `cond(state, closure)` and `body(state, closure)`, with
-    the float64 arrays of `closure` handed to the loop as one array.
-
-    Every array a loop body closes over becomes an operand of XLA's loop, and
-    each operand that is a piece of a packed carry costs a kernel to cut out
-    before the loop starts (some 20 per event in the search). One packed array
-    costs one; the search loop is small enough for XLA to compile into a single
-    kernel (docs/architecture.md), so unpacking inside is free."""
-    leaves, treedef = jax.tree_util.tree_flatten(closure)
-    which = [i for i, a in enumerate(leaves) if isinstance(a, jax.Array) and a.dtype == jnp.float64]
-    if len(which) < 2:
-        return jax.lax.while_loop(lambda s: cond(s, closure), lambda s: body(s, closure), init)
-    shapes = [leaves[i].shape for i in which]
-    packed = jnp.concatenate([jnp.ravel(leaves[i]) for i in which])
-
-    def unpacked(flat):
-        out, at = list(leaves), 0
-        for i, shape in zip(which, shapes):
-            size = int(np.prod(shape))
-            out[i] = flat[at:at + size].reshape(shape)
-            at += size
-        return jax.tree_util.tree_unflatten(treedef, out)
-
-    return jax.lax.while_loop(lambda s: cond(s, unpacked(packed)), lambda s: body(s, unpacked(packed)), init)
 
 
 class HybridLoop:
@@ -126,7 +72,7 @@ class HybridLoop:
         self.projects = any(leaf._project is not None for leaf in plan.leaves)
         self.schedule = Schedule([(e.update.period, e.update.offset, e.update.absolute) for e in plan.periodic])
         self.entry_group = np.asarray(self.schedule.entry_group, dtype=np.int64)
-        self.codes = np.asarray([_DIRECTION_CODES[z.event.direction] for z in plan.zero_crossings], dtype=np.int64)
+        self.codes = np.asarray([DIRECTION_CODES[z.event.direction] for z in plan.zero_crossings], dtype=np.int64)
         self.terminal = np.asarray([z.event.terminal for z in plan.zero_crossings], dtype=bool)
         self.tol = Tolerances(
             rtol=options.rtol, atol=options.atol,
@@ -442,7 +388,7 @@ class HybridLoop:
         c = c._replace(xc=xc, rest=rest, ticks=ticks, n_major=c.n_major + 1)
         # An update can itself trigger a zero crossing (e.g. a guard on a discrete state).
         w1 = self.guards(c.t, xc, rest, params, ext)
-        trig = _triggered(self.codes, c.w0, w1) & self.plan.guards_active(self.join(xc, rest))
+        trig = triggered(self.codes, c.w0, w1) & self.plan.guards_active(self.join(xc, rest))
         c = jax.lax.cond(jnp.any(trig), lambda c: self._apply_events(c, c.t, c.xc, trig, params, ext, None),
                          lambda c: c._replace(w0=self._guards_leaving(c.t, c.xc, c.rest, params, ext)), c)
         row = self.record_values(c.t, c.xc, c.rest, params, ext)
@@ -534,7 +480,7 @@ class HybridLoop:
     def _crossed(self, ws, active):
         """Per probe interval of a step, whether an active guard crossed (ws: the guard
         values at the step start, the probes and the step end)."""
-        return jnp.any(jax.vmap(lambda a, b: _triggered(self.codes, a, b) & active)(ws[:-1], ws[1:]), axis=1)
+        return jnp.any(jax.vmap(lambda a, b: triggered(self.codes, a, b) & active)(ws[:-1], ws[1:]), axis=1)
 
     def _bracket(self, ws, active):
         """(lo, hi, guards at lo): the first probe interval with a crossing, in step fractions."""
@@ -553,15 +499,15 @@ class HybridLoop:
         # every later evaluation there (computed again, maybe fused differently by XLA)
         # sees the jump. Sign crossings are smooth and need no margin.
         if np.any(self.codes == 3):
-            at_hi = _triggered(self.codes, w0, jax.lax.stop_gradient(
+            at_hi = triggered(self.codes, w0, jax.lax.stop_gradient(
                 self.guards(t_a + hi * h, interp(dense, hi), rest, params, ext))) & active
             edge = jnp.any(at_hi & jnp.asarray(self.codes == 3))
-            margin = 4 * np.finfo(np.float64).eps * jnp.abs(t_a + hi * h) / jnp.maximum(jnp.abs(h), _TINY)
+            margin = 4 * np.finfo(np.float64).eps * jnp.abs(t_a + hi * h) / jnp.maximum(jnp.abs(h), TINY)
             hi = jax.lax.stop_gradient(jnp.where(edge, jnp.minimum(hi + margin, 1.0), hi))
         theta = hi
         x_b = interp(jax.lax.stop_gradient(dense), theta)
         w_b = self.guards(t_a + theta * h, x_b, rest, params, ext)
-        trig = _triggered(self.codes, w0, jax.lax.stop_gradient(w_b)) & active
+        trig = triggered(self.codes, w0, jax.lax.stop_gradient(w_b)) & active
         if self.differentiable_events:
             theta = self._implicit_theta(theta, h, dense, t_a, rest, params, ext, trig)
         t_event = t_a + theta * h
@@ -574,71 +520,20 @@ class HybridLoop:
         # a hair before zero on the re-stepped solution and would fire twice. Only its
         # state is read (not its error estimate, which XLA then leaves out).
         w_restep = self.guards(t_event, restep.x1, rest, params, ext)
-        confirms = jnp.all(_triggered(self.codes, w0, jax.lax.stop_gradient(w_restep)) == trig)
+        confirms = jnp.all(triggered(self.codes, w0, jax.lax.stop_gradient(w_restep)) == trig)
         good = jnp.all(jnp.isfinite(restep.x1)) & confirms
         x_event = jnp.where(good, restep.x1, x_interp)
         return self._apply_events(c, t_event, x_event, trig, params, ext, x_a, h)
 
     def _search(self, lo, hi, closure):
-        """The bracket (lo, hi), in step fractions, shrunk around the first crossing to
-        the rounding of time: no guard has triggered at lo, one has at hi.
-
-        Regula falsi on the first triggered guard with the Anderson-Bjorck
-        correction (when one end stays twice, its guard value is scaled down, so
-        the next point lands beyond the root): a few iterations on smooth guards.
-        Whenever two iterations fail to halve the bracket, the next one bisects, so
-        a guard that jumps is located too, with at most `zc_bisection_loop_count`
-        bisections. The search runs on stopped gradients (the event time's
-        derivative comes from `_implicit_theta`); `closure` is what the guards read,
-        handed to the loop packed (`_while_closed`)."""
+        """`crossings.search` on this loop's guards along the dense output."""
         interp = self.solver.interpolate
-        dense, t_a, h, rest, params, ext, w0, active = closure
-        first = jnp.argmax(_triggered(self.codes, w0, self.guards(
-            t_a + hi * h, interp(dense, hi), rest, params, ext)) & active)
 
         def guard_values(cl, th):
-            dense, t_a, h, rest, params, ext, _, _ = cl[0]
+            dense, t_a, h, rest, params, ext, _, _ = cl
             return self.guards(t_a + th * h, interp(dense, th), rest, params, ext)
 
-        # The loop state is one vector, (lo, hi, g_lo, g_hi, side, width one and two
-        # iterations ago, bisections so far), updated by one select: XLA then reads the
-        # guard values once per iteration, and the body stays small enough to compile
-        # into a single kernel (docs/architecture.md). `side` is +1 when hi moved last.
-        def cond(state, cl):
-            lo, hi, n_bisect = state[0], state[1], state[7]
-            # Until the bracket is a few ulps of time (or of the step fraction) wide, or
-            # the bisections are spent.
-            t_a, h = cl[0][1], cl[0][2]
-            eps = np.finfo(np.float64).eps
-            return ((hi - lo) * jnp.abs(h) > 4 * eps * jnp.abs(t_a + hi * h)) & (hi - lo > 2 * eps * hi) & \
-                (n_bisect < self.options.zc_bisection_loop_count)
-
-        def body(state, cl):
-            lo, hi, g_lo, g_hi, side, width_1, width_2, n_bisect = (state[k] for k in range(8))
-            denom = g_hi - g_lo
-            secant = hi - g_hi * (hi - lo) / jnp.where(denom != 0, denom, 1.0)
-            ok = (denom != 0) & (secant > lo) & (secant < hi) & (hi - lo <= 0.5 * width_2)
-            th = jnp.where(ok, secant, 0.5 * (lo + hi))
-            w = guard_values(cl, th)
-            found = jnp.any(_triggered(self.codes, cl[0][6], w) & cl[0][7])
-            g_th = w[cl[1]]
-            # Anderson-Bjorck: the end that stays a second time has its value scaled by
-            # 1 - g_new / g_replaced (by 1/2 when that is not positive).
-            keep_lo = jnp.where(side == 1, 1 - g_th / jnp.where(g_hi != 0, g_hi, 1.0), 1.0)
-            keep_hi = jnp.where(side == -1, 1 - g_th / jnp.where(g_lo != 0, g_lo, 1.0), 1.0)
-            keep_lo = jnp.where(keep_lo > 0, keep_lo, 0.5)
-            keep_hi = jnp.where(keep_hi > 0, keep_hi, 0.5)
-            n = n_bisect + jnp.where(ok, 0.0, 1.0)
-            moved_hi = jnp.stack([lo, th, g_lo * keep_lo, g_th, 1.0, hi - lo, width_1, n])
-            moved_lo = jnp.stack([th, hi, g_th, g_hi * keep_hi, -1.0, hi - lo, width_1, n])
-            return jnp.where(found, moved_hi, moved_lo)
-
-        cl = (closure, first)
-        width = hi - lo
-        init = jnp.stack([lo, hi, guard_values(cl, lo)[first], guard_values(cl, hi)[first], 0.0, 2 * width,
-                          4 * width, 0.0])
-        state = _while_closed(cond, body, init, cl)
-        return state[0], state[1]
+        return search(lo, hi, closure, guard_values, self.codes, self.options.zc_bisection_loop_count)
 
     def _implicit_theta(self, theta, h, dense, t_a, rest, params, ext, trig):
         """Value `theta`; derivative -dg/(dg/dtheta) (implicit function theorem).
@@ -666,7 +561,7 @@ class HybridLoop:
         _, w_dot = jax.jvp(lambda tt, xx: self.guards(tt, xx, rest, params, ext),
                            (t, xc), (jnp.ones_like(t), f(t, xc)))
         sign_based = jnp.asarray(self.codes <= 2)
-        return jnp.where(sign_based & (w == 0), jnp.sign(w_dot) * _TINY, w)
+        return jnp.where(sign_based & (w == 0), jnp.sign(w_dot) * TINY, w)
 
     def _apply_events(self, c: Carry, t_event, x_event, trig, params, ext, x_prev, h_found=None) -> Carry:
         """Apply the resets of the triggered events at `t_event`. `x_prev` is the state
@@ -684,7 +579,7 @@ class HybridLoop:
                 states, trig, w_prev = carry
                 xc, rest = self.split(states)
                 w_now = self.guards(t_event, xc, rest, params, ext)
-                more = _triggered(self.codes, w_prev, w_now) & self.plan.guards_active(states) & ~trig
+                more = triggered(self.codes, w_prev, w_now) & self.plan.guards_active(states) & ~trig
                 return self.plan.apply_resets(t_event, states, params, ext, more), trig | more, w_now
 
             # A loop, not an unrolled sequence: the reset code is traced once (compile time).
