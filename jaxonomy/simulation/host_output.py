@@ -14,8 +14,8 @@ returns one array and the host reads views of it:
   CPU running with denormals flushed to zero may read back as 0);
 - complex numbers are stored as real and imaginary parts.
 
-`encode` and `decode` run inside `jit`; `read` and `integer` run on NumPy
-arrays on the host. `HostOutput` says where a host program's packed carry,
+`encode` and `decode` run inside `jit`; `read` runs on NumPy arrays on the
+host. `HostOutput` says where a host program's packed carry,
 recording buffers and final states lie in its array.
 """
 
@@ -107,15 +107,6 @@ class Flat64:
         if kind == "split":
             return ((a.astype(np.int64) << 32) | b.astype(np.int64)).view(dtype).reshape(shape)
         return (a + 1j * b).astype(dtype).reshape(shape)
-
-    def integer(self, host: np.ndarray, k: int, i: int) -> int:
-        """Element `i` of integer array `k` as a Python int, from the host copy
-        (a few hundred nanoseconds: the host reads the status after every chunk)."""
-        start, n, _, dtype, kind = self.slots[k]
-        if kind == "split":
-            value = (int(host[start + i]) << 32) | int(host[start + n + i])
-            return value + (1 << 64) if dtype.kind == "u" and value < 0 else value
-        return int(host[start + i])
 
 
 class HostOutput:

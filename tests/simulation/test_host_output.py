@@ -42,10 +42,6 @@ def test_every_dtype_round_trips_through_the_vector_on_the_host_and_in_jit():
     back = jax.jit(layout.decode)(vec)
     for a, b in zip(CASES, back):
         _same(np.asarray(b), a)
-    # Integer elements as Python ints, as the host reads the status after each chunk.
-    assert [layout.integer(host, 2, i) for i in range(7)] == [int(v) for v in CASES[2]]
-    assert [layout.integer(host, 3, i) for i in range(5)] == [int(v) for v in CASES[3]]
-    assert layout.integer(host, 4, 0) == -(2**31)
 
 
 def test_reading_the_first_rows_only():
