@@ -12,6 +12,7 @@ from typing import TYPE_CHECKING, Any, Iterable
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from .errors import ParameterError
 from .state import LeafState
@@ -20,7 +21,16 @@ if TYPE_CHECKING:  # pragma: no cover
     from .diagram import Diagram
     from .leaf_system import LeafSystem
 
-__all__ = ["LeafContext", "DiagramContext", "as_parameter_value"]
+__all__ = ["LeafContext", "DiagramContext", "as_parameter_value", "time_array"]
+
+
+def time_array(time) -> Any:
+    """A context's time as a float64 array. A Python number is put on the device
+    as is: `jnp.asarray(x, dtype=float64)` compiles a conversion the first time in
+    a process (some 10 ms of the first call)."""
+    if isinstance(time, (float, int)) and not isinstance(time, bool):
+        return jax.device_put(np.float64(time))
+    return jnp.asarray(time, dtype=jnp.float64)
 
 
 def as_parameter_value(name: str, old: Any, value: Any) -> Any:
@@ -101,7 +111,7 @@ class LeafContext:
         return self._replace(state=self.state.with_mode(mode))
 
     def with_time(self, time: Any) -> "LeafContext":
-        return self._replace(time=jnp.asarray(time, dtype=jnp.float64))
+        return self._replace(time=time_array(time))
 
     def with_parameter(self, name: str, value: Any) -> "LeafContext":
         return self.with_parameters({name: value})
@@ -203,7 +213,7 @@ class DiagramContext:
         return self._with_leaf_list("mode", values)
 
     def with_time(self, time: Any) -> "DiagramContext":
-        return self._replace_subs(dict(self.subcontexts), time=jnp.asarray(time, dtype=jnp.float64))
+        return self._replace_subs(dict(self.subcontexts), time=time_array(time))
 
     @property
     def parameters(self) -> "DiagramParameters":

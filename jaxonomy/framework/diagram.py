@@ -5,7 +5,6 @@ from __future__ import annotations
 import copy
 from typing import Any, Iterator
 
-import jax.numpy as jnp
 
 from .context import DiagramContext
 from .errors import (
@@ -134,16 +133,16 @@ class Diagram(SystemBase):
 
     # -- contexts ---------------------------------------------------------------
     def create_context(self, time: float = 0.0, check_types: bool = True) -> DiagramContext:
-        from .context import LeafContext
+        from .context import LeafContext, time_array
         from .plan import get_plan, resolve_deferred_defaults
 
         get_plan(self)  # builds the plan: checks wiring and algebraic loops
-        t = jnp.asarray(time, dtype=jnp.float64)
+        t = time_array(time)
         subs = {}
         for leaf in self.leaves():
             # Deferred defaults need the leaf's inputs: resolved below for the whole diagram.
             subs[leaf.system_id] = LeafContext(leaf, t, leaf.default_state(), leaf.default_parameters())
-        ctx = DiagramContext(self, jnp.asarray(time, dtype=jnp.float64), subs)
+        ctx = DiagramContext(self, time_array(time), subs)
         if self._parameter_overrides:
             ctx = ctx.with_parameters(self._parameter_overrides)
         return resolve_deferred_defaults(self, ctx)

@@ -16,7 +16,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .context import LeafContext
+from .context import LeafContext, time_array
 from .errors import BuildError, ParameterError, StaticParameterError
 from .parameters import resolve
 from .ports import DependencyTicket, InputPort, OutputPort
@@ -434,7 +434,7 @@ class LeafSystem(SystemBase):
     def create_context(self, time: float = 0.0, check_types: bool = True) -> LeafContext:
         from .plan import resolve_deferred_defaults
 
-        ctx = LeafContext(self, jnp.asarray(time, dtype=jnp.float64), self.default_state(),
+        ctx = LeafContext(self, time_array(time), self.default_state(),
                           self.default_parameters())
         return resolve_deferred_defaults(self, ctx)
 

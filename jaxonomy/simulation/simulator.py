@@ -118,7 +118,7 @@ class Program:
             size = jax.eval_shape(layout, t0, tf, origin, *leaves).shape
             blank = np.zeros(size)
             blank[0] = -1.0  # the header's status: no chunk ran yet
-            entry = self._host_entries[tree] = (jax.jit(flat), jnp.asarray(blank))
+            entry = self._host_entries[tree] = (jax.jit(flat), jax.device_put(blank))
         return entry
 
     def _loop(self, carry, t0, tf, params, ext):
@@ -276,8 +276,8 @@ def _time_value(plan, t):
         cache = plan.__dict__.setdefault("_time_values", {})
         value = cache.get(float(t))
         if value is None:
-            value = jnp.asarray(float(t), dtype=jnp.float64)
-            if isinstance(value, jax.core.Tracer):
+            value = jax.device_put(np.float64(t))  # no conversion to compile (`time_array`)
+            if isinstance(value, jax.core.Tracer):  # inside the user's `jit`: staged, never kept
                 return np.asarray(float(t), dtype=np.float64)
             if len(cache) >= 256:
                 cache.clear()
