@@ -464,27 +464,16 @@ def _simulate(system, context, t_span, options, recorded_signals, tick_origin) -
 
 def _run_host(program: Program, run, blank, leaves, plan, context, names, t0, tf, params, ext,
               origin) -> SimulationResults:
-    """A host run: `run, blank = program.host_entry(...)` for the flat input `leaves`.
-    Written for speed: a run that finishes in one chunk takes the first branch, and
-    its Python runs with caches the compiled call has just cooled."""
+    """A host run: `run, blank = program.host_entry(...)` for the flat input `leaves`."""
     out = run(t0, tf, origin, blank, *leaves)
     # `np.asarray` is a view of the CPU buffer: about 1 us, against 10 us for `jax.device_get`.
     host = np.asarray(out)
     layout = program.out
-    if host[0] == Status.DONE:
-        time = outputs = context_out = None
-        if layout.n_buffers:
-            time, rows = layout.buffers(host, int(host[1]))
-            outputs = dict(zip(names, rows))
-        if program.options.return_context:
-            context_out = context_from_arrays(plan, context, tf, layout.final_states(host), params)
-        return SimulationResults(context_out, time, outputs, None, _LazyStats(plan, layout, host),
-                                 None if time is None else len(time))
     status = layout.status(host)
     if status == Status.RUNNING:  # more than one chunk
         return _run_host_chunks(program, run, leaves, plan, context, names, t0, tf, params, ext, origin, out, host)
     time = outputs = None
-    if program.loop.recording:
+    if layout.n_buffers:
         time, rows = layout.buffers(host, layout.rows(host))
         outputs = dict(zip(names, rows))
     return _host_results(program, plan, context, tf, params, ext, layout, host, status, time, outputs)
