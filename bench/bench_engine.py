@@ -329,14 +329,16 @@ for mu in (1.1, 1.2, 1.3, 1.4, 1.5):
     jx.simulate(d, d.create_context().with_parameters({"vdp.mu": mu}), (0.0, 20.0), recorded_signals=rec)
     ts.append(time.perf_counter() - s)
 ts.sort()
-print(t1 - t0, t2 - t1, t3 - t0, ts[len(ts) // 2])
+import ml_dtypes
+print(t1 - t0, t2 - t1, t3 - t0, ts[len(ts) // 2], ml_dtypes.__version__)
 """
 
 
 def bench_latency() -> None:
     out = subprocess.run([sys.executable, "-c", _LATENCY_SCRIPT], capture_output=True, text=True, check=True)
-    imp_jax, imp_jx, first, second = map(float, out.stdout.split())
-    row("Latency: import jax (s)", f"{imp_jax:.2f}")
+    *times, ml_dtypes_version = out.stdout.split()
+    imp_jax, imp_jx, first, second = map(float, times)
+    row(f"Latency: import jax (s), with ml_dtypes {ml_dtypes_version}", f"{imp_jax:.2f}")
     row("  import jaxonomy after jax (s, target <= 0.3)", f"{imp_jx:.2f}")
     row("  fresh process to first VdP simulate done (s, target <= 2)", f"{first:.2f}")
     row("  second simulate, new mu, no user jit (ms, target <= 5)", f"{second * 1e3:.2f}")
