@@ -44,7 +44,8 @@ POLICIES = ("float32", "float64")
 
 _ENABLE_X64_HINT = (
     'call jax.config.update("jax_enable_x64", True) before creating any arrays, '
-    "or unset JAX_ENABLE_X64=false in the environment (import jaxonomy enables x64 by default)"
+    "or unset JAX_ENABLE_X64=false in the environment (import jaxonomy enables x64 by default), "
+    'and call it outside any jx.precision_policy("float32") block'
 )
 
 
@@ -116,11 +117,20 @@ def assert_float64_active() -> None:
     checked against finite differences).
     """
     if not _x64_enabled():
-        env = os.environ.get("JAX_ENABLE_X64")
-        cause = f" (JAX_ENABLE_X64={env!r} in the environment)" if env is not None else ""
-        raise OptionsError(
-            f"float64 is not active: JAX computes in float32{cause}; {_ENABLE_X64_HINT}"
-        )
+        raise _float32_error("float64 is not active")
+
+
+def require_float64(what: str) -> None:
+    """Raise `OptionsError` unless JAX computes in float64; the message starts
+    with `what` (for example "simulating 'plant'") followed by "needs float64"."""
+    if not _x64_enabled():
+        raise _float32_error(f"{what} needs float64")
+
+
+def _float32_error(head: str) -> OptionsError:
+    env = os.environ.get("JAX_ENABLE_X64")
+    cause = f" (JAX_ENABLE_X64={env!r} in the environment)" if env is not None else ""
+    return OptionsError(f"{head}: JAX computes in float32{cause}; {_ENABLE_X64_HINT}")
 
 
 @contextlib.contextmanager

@@ -75,6 +75,31 @@ def test_precision_policy_float32_restores_x64():
     assert jnp.asarray(1.0).dtype == jnp.float64
 
 
+def test_simulate_under_float32_says_it_needs_float64():
+    import jaxonomy as jx
+
+    class Decay(jx.LeafSystem):
+        def __init__(self):
+            super().__init__(name="decay")
+            self.declare_dynamic_parameter("k", 1.0)
+            self.declare_continuous_state(default_value=jnp.array([1.0]), ode=lambda t, s, k: -k * s.continuous_state)
+            self.declare_continuous_state_output(name="x")
+
+    block = Decay()
+    # Compiled under float64 first: a cached program must not hide the check.
+    jx.simulate(block, block.create_context(), (0.0, 1.0))
+    with precision_policy("float32"):
+        for call in (lambda: jx.simulate(block, block.create_context(), (0.0, 1.0)),
+                     lambda: jx.simulate_batch(block, (0.0, 1.0), param_batches={"k": jnp.ones(3)},
+                                                       recorded_signals={"x": block.output_ports[0]})):
+            with pytest.raises(OptionsError, match=r"simulating 'decay' \(time is kept in int64 ticks\) "
+                                                   r"needs float64: JAX computes in float32") as exc:
+                call()
+            assert 'precision_policy("float32")' in str(exc.value)
+    result = jx.simulate(block, block.create_context(), (0.0, 1.0))
+    assert np.isclose(result.context.continuous_state[0], np.exp(-1.0), rtol=1e-5)
+
+
 def test_precision_policy_restores_on_error():
     with pytest.raises(ZeroDivisionError):
         with precision_policy("float32"):

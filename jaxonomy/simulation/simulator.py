@@ -35,6 +35,7 @@ from ..framework.errors import (
 from ..framework.leaf_system import LeafSystem
 from ..framework.plan import context_arrays, context_from_arrays, flat_mass_matrix, get_plan
 from ..framework.ports import OutputPort
+from ..precision import require_float64
 from .carry import CarryPack, IntegerPack, Status
 from .host_output import HostOutput
 from .hybrid_loop import HybridLoop
@@ -188,6 +189,9 @@ class Program:
 
 
 def get_program(system, plan, states, params, options, record_ports, mode, flat=None) -> Program:
+    # Under float32 (jax_enable_x64 off, or `precision_policy("float32")`) the
+    # int64 tick counts cannot exist; say so rather than fail deep in a trace.
+    require_float64(f"simulating '{system.name}' (time is kept in int64 ticks)")
     leaves, treedef = flat if flat is not None else jax.tree_util.tree_flatten((states, params))
     # Leaves are arrays here (`prepare_inputs`); tracers have shape and dtype too.
     shapes = tuple((a.shape, a.dtype) for a in leaves)
