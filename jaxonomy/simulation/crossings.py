@@ -92,12 +92,13 @@ def search(lo, hi, closure, guard_values, codes: np.ndarray, max_bisections: int
     # iterations ago, bisections so far), updated by one select: XLA then reads the
     # guard values once per iteration, and the body stays small enough to compile
     # into a single kernel (docs/architecture.md). `side` is +1 when hi moved last.
+    eps = np.finfo(np.float64).eps
+
     def cond(state, cl):
         lo, hi, n_bisect = state[0], state[1], state[7]
         # Until the bracket is a few ulps of time (or of the step fraction) wide, or
         # the bisections are spent.
         t_a, h = cl[0][1], cl[0][2]
-        eps = np.finfo(np.float64).eps
         return ((hi - lo) * jnp.abs(h) > 4 * eps * jnp.abs(t_a + hi * h)) & (hi - lo > 2 * eps * hi) & \
             (n_bisect < max_bisections)
 
@@ -105,8 +106,17 @@ def search(lo, hi, closure, guard_values, codes: np.ndarray, max_bisections: int
         lo, hi, g_lo, g_hi, side, width_1, width_2, n_bisect = (state[k] for k in range(8))
         denom = g_hi - g_lo
         secant = hi - g_hi * (hi - lo) / jnp.where(denom != 0, denom, 1.0)
-        ok = (denom != 0) & (secant > lo) & (secant < hi) & (hi - lo <= 0.5 * width_2)
-        th = jnp.where(ok, secant, 0.5 * (lo + hi))
+        ok = (denom != 0) & (secant >= lo) & (secant <= hi) & (hi - lo <= 0.5 * width_2)
+        # The point keeps a margin from both ends: 2**-20 of the bracket, an ulp at
+        # least. Regula falsi converges from one side and leaves the other end where
+        # it was; once that side is at the root, the secant lands on it, and the
+        # point put the margin across closes the bracket to the margin (a few such
+        # steps reach the resolution). A secant point at an end used to be refused
+        # for a bisection, which halves the far side only: balls bounced up to
+        # 4e-12 s late (mean 80 ulps over 108 bounces with Dopri5) once the 40
+        # bisections were spent.
+        margin = jnp.maximum(eps * hi, (hi - lo) * 2.0**-20)
+        th = jnp.where(ok, jnp.clip(secant, lo + margin, hi - margin), 0.5 * (lo + hi))
         w = guard_values(cl[0], th)
         found = jnp.any(triggered(codes, cl[0][6], w) & cl[0][7])
         g_th = w[cl[1]]

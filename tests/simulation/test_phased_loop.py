@@ -81,6 +81,30 @@ def test_bounces_at_default_tolerances_are_located_to_rounding_level():
     assert res.stats.accepted_steps <= 12  # a step after each bounce as long as the one that found it
 
 
+@pytest.mark.parametrize("budget", [8, 40])
+def test_each_bounce_of_random_balls_is_located_to_a_few_ulps(budget):
+    """Each flight's end against t_a + 2 v / g from the simulated bounce before it
+    (float64, an ulp or so), for random drops. Regula falsi converges from one
+    side; a search that refused the secant point at the converged end bisected
+    the far side until its budget was spent, and bounced up to 4600 ulps late."""
+    rng = np.random.default_rng(1)
+    errors = []
+    for _ in range(6):
+        h0, g, e = rng.uniform(1, 20), rng.uniform(2, 30), rng.uniform(0.6, 0.95)
+        v0 = np.sqrt(2 * g * h0)
+        tf = v0 / g + 2 * v0 * e / g * (1 - e**10) / (1 - e)  # ten bounces
+        ball = Ball(h0=h0)
+        ctx = ball.create_context().with_parameters({"g": g, "e": e})
+        res = jx.simulate(ball, ctx, (0.0, tf), recorded_signals={"x": ball.output_ports[0]},
+                          options=jx.SimulatorOptions(zc_bisection_loop_count=budget))
+        t, x = res.time, np.asarray(res.outputs["x"])
+        at = np.flatnonzero(np.diff(t) == 0)
+        assert len(at) == 10
+        exact = t[at[:-1]] + 2 * x[at[:-1] + 1, 1] / g
+        errors.extend((t[at[1:]] - exact) / np.spacing(t[at[1:]]))
+    assert np.max(np.abs(errors)) <= 16, np.max(np.abs(errors))
+
+
 def test_phased_forward_and_flat_reverse_runs_agree():
     ball = Ball()
     ctx = ball.create_context()
