@@ -122,6 +122,23 @@ def bench_vdp(repeats: int) -> None:
     row("  SciPy RK45 (ms)", f"{sp * 1e3:.2f}")
     row("  ratio simulate / diffrax (target <= 1.0)", f"{ours / dfx:.2f}")
     row("  speed-up vs SciPy RK45 (target >= 40)", f"{sp / ours:.0f}x")
+    # Tsit5, the other explicit pair, against diffrax's Tsit5: time, steps and the error
+    # at t = 20 against SciPy Radau at rtol 1e-12, with Dopri5's for comparison.
+    ref = solve_ivp(lambda t, y: [y[1], (1 - y[0] ** 2) * y[1] - y[0]], (0, 20), [2.0, 0.0], method="Radau",
+                    rtol=1e-12, atol=1e-14).y[:, -1]
+    tsit = jx.SimulatorOptions(rtol=1e-6, atol=1e-8, ode_solver_method="tsit5")
+    g = jax.jit(lambda y0, mu: diffrax_solve(lambda t, y, a: jnp.array([y[1], a * (1 - y[0] ** 2) * y[1] - y[0]]),
+                                             y0, 20.0, diffrax.Tsit5(), 1e-6, 1e-8, args=mu).ys)
+    ours_t, dfx_t = median_times(
+        [lambda: jx.simulate(blk, ctx, (0.0, 20.0), options=tsit).context.continuous_state,
+         lambda: g(y0, 1.0).block_until_ready()], 50 * repeats)
+    runs = {name: jx.simulate(blk, ctx, (0.0, 20.0), options=o) for name, o in (("dopri5", opts), ("tsit5", tsit))}
+    err = {name: np.max(np.abs(np.asarray(r.context.continuous_state) - ref)) for name, r in runs.items()}
+    row("  Tsit5 simulate (ms), steps, max abs err at t=20", f"{ours_t * 1e3:.2f}  {runs['tsit5'].stats.accepted_steps}"
+        f"  err {err['tsit5']:.1e}")
+    row("  Dopri5 steps, max abs err at t=20", f"{runs['dopri5'].stats.accepted_steps}  err {err['dopri5']:.1e}")
+    row("  raw diffrax Tsit5, jitted (ms)", f"{dfx_t * 1e3:.2f}")
+    row("  ratio Tsit5 simulate / diffrax Tsit5", f"{ours_t / dfx_t:.2f}")
 
 
 def bench_stiff(repeats: int) -> None:

@@ -160,7 +160,7 @@ class PortExport(_Strict):
 class SolverSpec(_Strict):
     """Solver settings (a subset of `SimulatorOptions`)."""
 
-    method: Literal["auto", "dopri5", "rk4", "bdf"] = Field("auto", description="ODE solver.")
+    method: Literal["auto", "dopri5", "tsit5", "rk4", "bdf"] = Field("auto", description="ODE solver.")
     rtol: float = Field(1e-6, gt=0, le=0.1, description="Relative tolerance.")
     atol: float = Field(1e-8, gt=0, le=0.1, description="Absolute tolerance.")
     max_step: float | None = Field(None, gt=0, description="Largest solver step (also the rk4 step), seconds.")

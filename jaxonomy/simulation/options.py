@@ -20,6 +20,7 @@ SOLVER_ALIASES = {
     "dopri5": "dopri5",
     "rk45": "dopri5",
     "non-stiff": "dopri5",
+    "tsit5": "tsit5",
     "bdf": "bdf",
     "stiff": "bdf",
     "rk4": "rk4",

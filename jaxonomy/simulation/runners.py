@@ -103,7 +103,7 @@ class ODESolverOptions:
     """Settings of the ODE solver alone, with looser defaults than `SimulatorOptions`.
 
     - `method`: a name `SimulatorOptions(ode_solver_method=...)` accepts
-      ("dopri5"/"rk45"/"non-stiff", "bdf"/"stiff", "rk4", "auto"), any case;
+      ("dopri5"/"rk45"/"non-stiff", "tsit5", "bdf"/"stiff", "rk4", "auto"), any case;
     - `rtol`, `atol`: error tolerances (defaults 1e-3 and 1e-6, where
       `SimulatorOptions` uses 1e-6 and 1e-8);
     - `min_step_size`, `max_step_size`: bounds on the minor step (None: none);
@@ -145,8 +145,8 @@ class ODESolver:
     There is no separate integrator: `integrate` calls `simulate` with these
     settings, so the system's periodic updates and zero-crossing events still
     act during the interval (a purely continuous system is integrated as a
-    plain ODE). `method_name` is the solver that runs ("dopri5", "bdf" or
-    "rk4"; "auto" picks bdf for a system with a mass matrix).
+    plain ODE). `method_name` is the solver that runs ("dopri5", "tsit5",
+    "bdf" or "rk4"; "auto" picks bdf for a system with a mass matrix).
 
     ```python
     solver = ODESolver(system, ODESolverOptions(method="bdf", rtol=1e-8, atol=1e-10))
@@ -168,7 +168,7 @@ class ODESolver:
 
     @property
     def method_name(self) -> str:
-        """The solver that runs: "dopri5", "bdf" or "rk4"."""
+        """The solver that runs: "dopri5", "tsit5", "bdf" or "rk4"."""
         has_mass = any(leaf.has_mass_matrix for leaf in get_plan(self.system).leaves)
         return resolve_solver_name(self.options.method, has_mass)
 

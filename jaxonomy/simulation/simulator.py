@@ -65,6 +65,10 @@ def _make_solver(name: str, options: SimulatorOptions, mass_matrix):
         from .solvers.dopri5 import Dopri5
 
         return Dopri5()
+    if name == "tsit5":
+        from .solvers.tsit5 import Tsit5
+
+        return Tsit5()
     if name == "rk4":
         from .solvers.rk4 import RK4
 

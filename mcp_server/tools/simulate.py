@@ -19,7 +19,7 @@ from .models import ModelId
 
 __all__ = ["register", "summaries_of"]
 
-Solver = Literal["auto", "dopri5", "rk4", "bdf"]
+Solver = Literal["auto", "dopri5", "tsit5", "rk4", "bdf"]
 
 
 def summaries_of(time: np.ndarray, outputs: dict[str, np.ndarray]) -> dict[str, SignalSummary]:

@@ -71,13 +71,17 @@ def test_host_run_locates_every_bounce():
     np.testing.assert_allclose(np.asarray(res.context.continuous_state), ball_state(8.0), atol=1e-9)
 
 
-def test_bounces_at_default_tolerances_are_located_to_rounding_level():
+@pytest.mark.parametrize("method", ["dopri5", "tsit5"])
+def test_bounces_at_default_tolerances_are_located_to_rounding_level(method):
     """Flights are integrated in one or two long steps; event times stay within a
     few ulps of the analytic ones (SciPy's solve_ivp with restarts: 2.3e-14 s)."""
     ball = Ball()
-    res = jx.simulate(ball, ball.create_context(), (0.0, 8.0), recorded_signals={"x": ball.output_ports[0]})
+    res = jx.simulate(ball, ball.create_context(), (0.0, 8.0), recorded_signals={"x": ball.output_ports[0]},
+                      options=jx.SimulatorOptions(ode_solver_method=method))
     jumps = res.time[1:][np.diff(res.time) == 0]
-    np.testing.assert_allclose(jumps, bounce_times(), rtol=0, atol=1e-14)
+    # Tsit5's dense-output weights reach 88 in magnitude; near the root their
+    # cancellation leaves some 10-40 ulps of rounding noise on the guard.
+    np.testing.assert_allclose(jumps, bounce_times(), rtol=0, atol={"dopri5": 1e-14, "tsit5": 3e-14}[method])
     assert res.stats.accepted_steps <= 12  # a step after each bounce as long as the one that found it
 
 

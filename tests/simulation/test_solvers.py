@@ -54,14 +54,14 @@ def _final_error(method: str, h: float) -> float:
     return float(abs(res.context.continuous_state[0] - np.cos(4.0)))
 
 
-@pytest.mark.parametrize("method, order", [("rk4", 4), ("dopri5", 5)])
+@pytest.mark.parametrize("method, order", [("rk4", 4), ("dopri5", 5), ("tsit5", 5)])
 def test_order_of_convergence(method, order):
-    errors = [_final_error(method, h) for h in (0.1, 0.05, 0.025)]
+    errors = [_final_error(method, h) for h in (0.05, 0.025, 0.0125)]
     rates = np.log2(np.array(errors[:-1]) / np.array(errors[1:]))
     assert np.all(np.abs(rates - order) < 0.35), rates
 
 
-@pytest.mark.parametrize("method", ["dopri5", "bdf"])
+@pytest.mark.parametrize("method", ["dopri5", "tsit5", "bdf"])
 def test_tolerance_controls_error(method):
     osc = Oscillator()
     errs = []
@@ -175,7 +175,7 @@ def test_projection_keeps_the_state_on_its_manifold(method):
     np.testing.assert_allclose(res.context.continuous_state, [np.cos(20.0), np.sin(20.0)], atol=0.05)
 
 
-@pytest.mark.parametrize("method", ["dopri5", "bdf"])
+@pytest.mark.parametrize("method", ["dopri5", "tsit5", "bdf"])
 def test_dense_output_inside_every_step_including_order_and_size_changes(method):
     """The interpolant of each accepted step, at its midpoint, against the exact
     cos(w t). BDF rescales its differences when the order or step size changes;
@@ -183,9 +183,10 @@ def test_dense_output_inside_every_step_including_order_and_size_changes(method)
     from jaxonomy.simulation.solvers.base import Tolerances
     from jaxonomy.simulation.solvers.bdf import BDF
     from jaxonomy.simulation.solvers.dopri5 import Dopri5
+    from jaxonomy.simulation.solvers.tsit5 import Tsit5
 
     w = 2.0
-    solver = BDF() if method == "bdf" else Dopri5()
+    solver = {"bdf": BDF, "dopri5": Dopri5, "tsit5": Tsit5}[method]()
     tol = Tolerances(rtol=1e-8, atol=1e-10, h_min=0.0, h_max=np.inf)
 
     def rhs(t, x):
@@ -211,7 +212,7 @@ def test_dense_output_inside_every_step_including_order_and_size_changes(method)
         assert len(orders) >= 3  # the run went through order changes
 
 
-@pytest.mark.parametrize("method", ["dopri5", "bdf", "rk4"])
+@pytest.mark.parametrize("method", ["dopri5", "tsit5", "bdf", "rk4"])
 def test_gradients_through_each_solver_match_the_closed_form(method):
     """d x(1) / dk of x' = -k x, x(0) = 1: -exp(-k). BDF once gave 1.7e10 here: its
     history rescaling carried the derivative of its step-size control."""
@@ -228,14 +229,16 @@ def test_gradients_through_each_solver_match_the_closed_form(method):
     assert float(jax.jacfwd(lambda k: final(k, False))(2.0)) == pytest.approx(exact, rel=1e-6)
 
 
-def test_dopri5_integrates_a_constant_derivative_without_weight_rounding():
-    """Its weighted sums run over k_j - k1: a constant derivative c gives x + h c
+@pytest.mark.parametrize("method", ["dopri5", "tsit5"])
+def test_explicit_pairs_integrate_a_constant_derivative_without_weight_rounding(method):
+    """Their weighted sums run over k_j - k1: a constant derivative c gives x + h c
     with the one rounding of that expression, however long the step. Summing
     b_j k_j directly was some 20 ulps off (the b_j do not sum to 1 in floats)."""
     from jaxonomy.simulation.solvers.base import Tolerances
     from jaxonomy.simulation.solvers.dopri5 import Dopri5
+    from jaxonomy.simulation.solvers.tsit5 import Tsit5
 
-    solver = Dopri5()
+    solver = {"dopri5": Dopri5, "tsit5": Tsit5}[method]()
     tol = Tolerances(rtol=1e-6, atol=1e-8, h_min=0.0, h_max=np.inf)
     rng = np.random.default_rng(0)
     for _ in range(20):
@@ -249,3 +252,36 @@ def test_dopri5_integrates_a_constant_derivative_without_weight_rounding():
         res = solver.attempt(rhs, 0.0, x, h, solver.init(rhs, 0.0, x), tol)
         assert float(res.x1[0]) == x0 + h * c
         assert float(solver.interpolate(res.dense, 1.0)[0]) == pytest.approx(x0 + h * c, abs=1e-14)
+        assert float(solver.interpolate(res.dense, 0.3)[0]) == pytest.approx(x0 + 0.3 * h * c, abs=1e-14)
+
+
+def test_tsit5_step_and_interpolant_match_diffrax():
+    """One Tsit5 step of the Van der Pol equation against diffrax's Tsit5 (an
+    independent implementation of the same tableau): the solution, the error
+    estimate's size and the interpolant at five points, to rounding."""
+    diffrax = pytest.importorskip("diffrax")
+    from jaxonomy.simulation.solvers.base import Tolerances
+    from jaxonomy.simulation.solvers.tsit5 import Tsit5
+
+    def rhs(t, x):
+        return jnp.array([x[1], 1.3 * (1 - x[0] ** 2) * x[1] - x[0] + 0.1 * t])
+
+    x0, h = jnp.array([0.4, 1.7]), 0.2
+    solver = Tsit5()
+    tol = Tolerances(rtol=1e-4, atol=1e-4, h_min=0.0, h_max=np.inf)
+    ours = solver.attempt(rhs, 0.5, x0, h, solver.init(rhs, 0.5, x0), tol)
+    term = diffrax.ODETerm(lambda t, x, args: rhs(t, x))
+    ref = diffrax.Tsit5()
+    y1, y_error, dense_info, _, _ = ref.step(term, 0.5, 0.5 + h, x0, None, ref.init(term, 0.5, 0.5 + h, x0, None),
+                                             False)
+    np.testing.assert_allclose(ours.x1, y1, rtol=1e-14, atol=1e-15)
+    interp = ref.interpolation_cls(t0=0.5, t1=0.5 + h, **dense_info)
+    for theta in (0.0, 0.1, 0.37, 0.8, 1.0):
+        np.testing.assert_allclose(solver.interpolate(ours.dense, theta), interp.evaluate(0.5 + theta * h),
+                                   rtol=1e-13, atol=1e-14)
+    # The error estimate, h * sum (b - b_hat) k, is diffrax's y_error; the accepted
+    # step keeps its scaled norm for the step-size controller.
+    scale = tol.atol + tol.rtol * jnp.maximum(jnp.abs(x0), jnp.abs(y1))
+    norm = float(jnp.sqrt(jnp.mean((y_error / scale) ** 2)))
+    assert 1e-3 < norm < 1.0 and bool(ours.accepted)
+    assert float(ours.aux[1]) == pytest.approx(norm, rel=1e-9)
