@@ -60,7 +60,7 @@ def _is_traced(tree) -> bool:
     return any(isinstance(leaf, jax.core.Tracer) for leaf in jax.tree_util.tree_leaves(tree))
 
 
-def _make_solver(name: str, options: SimulatorOptions, mass_matrix):
+def _make_solver(name: str, options: SimulatorOptions, mass_matrix, reverse: bool = False):
     if name == "dopri5":
         from .solvers.dopri5 import Dopri5
 
@@ -75,7 +75,7 @@ def _make_solver(name: str, options: SimulatorOptions, mass_matrix):
         return RK4(options.max_minor_step_size or 0.01)
     from .solvers.bdf import BDF
 
-    return BDF(mass_matrix)
+    return BDF(mass_matrix, fixed_newton=reverse)
 
 
 class Program:
@@ -88,7 +88,7 @@ class Program:
         self.mode = mode
         mass = flat_mass_matrix(plan, states)
         self.solver_name = resolve_solver_name(options.ode_solver_method, mass is not None)
-        solver = _make_solver(self.solver_name, options, mass)
+        solver = _make_solver(self.solver_name, options, mass, reverse=mode == "reverse")
         if mode == "host":
             rows = options.buffer_length or _DEFAULT_CHUNK_ROWS
         else:

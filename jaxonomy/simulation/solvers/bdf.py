@@ -77,8 +77,12 @@ class BDF:
     adaptive = True
     fsal = False
 
-    def __init__(self, mass_matrix=None):
+    def __init__(self, mass_matrix=None, fixed_newton: bool = False):
         self.mass = None if mass_matrix is None else np.asarray(mass_matrix, dtype=float)
+        # Reverse mode needs loops of a fixed trip count: Newton then runs its
+        # NEWTON_MAXITER iterations and masks those after it stops. Elsewhere it
+        # stops when it converges (some 1-2 iterations a step instead of 4).
+        self.fixed_newton = fixed_newton
 
     def _M(self, n):
         return jnp.eye(n) if self.mass is None else jnp.asarray(self.mass)
@@ -125,7 +129,7 @@ class BDF:
             lu = jsl.lu_factor(M - c * J)
 
             def body(k, carry):
-                y, d, dy_norm_old, done, converged, n_iter = carry
+                y, d, dy_norm_old, done, converged, n_iter = carry[:6]
                 f = rhs(t_new, y)
                 finite = jnp.all(jnp.isfinite(f))
                 dy = jsl.lu_solve(lu, c * f - M @ (psi + d))
@@ -143,7 +147,13 @@ class BDF:
 
             init = (y_pred, jnp.zeros_like(y_pred), jnp.asarray(-1.0), jnp.asarray(False), jnp.asarray(False),
                     jnp.asarray(0))
-            y, d, _, _, converged, n_iter = jax.lax.fori_loop(0, NEWTON_MAXITER, body, init)
+            if self.fixed_newton:
+                y, d, _, _, converged, n_iter = jax.lax.fori_loop(0, NEWTON_MAXITER, body, init)
+            else:
+                # The iteration count k rides in the carry; the body is the same.
+                y, d, _, _, converged, n_iter, _ = jax.lax.while_loop(
+                    lambda cr: ~cr[3] & (cr[6] < NEWTON_MAXITER),
+                    lambda cr: body(cr[6], cr) + (cr[6] + 1,), init + (jnp.asarray(0),))
             return converged, n_iter, y, d
 
         converged, n_iter, y_new, d = newton(s.J)
