@@ -154,14 +154,16 @@ def bench_stiff(repeats: int) -> None:
         opts = jx.SimulatorOptions(ode_solver_method="bdf", rtol=rtol, atol=atol)
         res = jx.simulate(blk, ctx, (0.0, tf), options=opts)
         err_ours = np.max(np.abs(np.asarray(res.context.continuous_state) - ref) / (np.abs(ref) + 1e-12))
-        ours = median_time(lambda: jx.simulate(blk, ctx, (0.0, tf), options=opts).context.continuous_state, repeats)
         solve = jax.jit(lambda y: diffrax_solve(f_jax, y, tf, diffrax.Kvaerno5(), rtol, atol).ys[-1])
         yk = solve(jnp.asarray(y0))
         err_k = np.max(np.abs(np.asarray(yk) - ref) / (np.abs(ref) + 1e-12))
-        kv = median_time(lambda: solve(jnp.asarray(y0)).block_until_ready(), max(3, repeats // 3))
         ls_res = solve_ivp(f_np, (0, tf), y0, method="LSODA", rtol=rtol, atol=atol)
         err_l = np.max(np.abs(ls_res.y[:, -1] - ref) / (np.abs(ref) + 1e-12))
-        ls = median_time(lambda: solve_ivp(f_np, (0, tf), y0, method="LSODA", rtol=rtol, atol=atol), repeats)
+        # The three in alternation (these rows moved by 2x between runs when timed apart).
+        ours, kv, ls = median_times(
+            [lambda: jx.simulate(blk, ctx, (0.0, tf), options=opts).context.continuous_state,
+             lambda: solve(jnp.asarray(y0)).block_until_ready(),
+             lambda: solve_ivp(f_np, (0, tf), y0, method="LSODA", rtol=rtol, atol=atol)], repeats)
         # The same solver at a tenth of the tolerance, to compare at matched error.
         tight = jx.SimulatorOptions(ode_solver_method="bdf", rtol=rtol / 10, atol=atol / 10)
         res_t = jx.simulate(blk, ctx, (0.0, tf), options=tight)

@@ -19,7 +19,6 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
-import jax.scipy.linalg as jsl
 import numpy as np
 
 from .base import StepResult, Tolerances, error_norm, initial_step
@@ -45,6 +44,9 @@ class BDFState(NamedTuple):
     J: jax.Array
     jac_current: jax.Array
     f0: jax.Array  # derivative at the (re)start, for the initial step size
+    lu: jax.Array  # LU factors of M - c J, valid for c == c_lu (c_lu = 0: none yet)
+    perm: jax.Array  # their row permutation
+    c_lu: jax.Array
 
 
 def _rescale_matrix(order, factor):
@@ -69,6 +71,18 @@ def _change_D(D, order, factor):
     ru = _rescale_matrix(order, factor)
     head = ru.T @ D[: MAX_ORDER + 1]
     return D.at[: MAX_ORDER + 1].set(head)
+
+
+def _lu_solve(factors, b):
+    """Solve (P^T L U) x = b from `jax.lax.linalg.lu`'s factors and permutation.
+    `jax.scipy.linalg.lu_solve` turns LAPACK's pivots into the permutation on
+    every call, in a loop of n iterations (some 8 kernels each, per Newton
+    iteration); the permutation is kept with the factors instead."""
+    lu, perm = factors
+    x = b[perm][:, None]
+    x = jax.lax.linalg.triangular_solve(lu, x, left_side=True, lower=True, unit_diagonal=True)
+    x = jax.lax.linalg.triangular_solve(lu, x, left_side=True, lower=False)
+    return x[:, 0]
 
 
 class BDF:
@@ -96,7 +110,8 @@ class BDF:
         D = jnp.zeros((MAX_ORDER + 3, n)).at[0].set(x0).at[1].set(f0)  # scaled to h = 1
         J = jax.jacfwd(lambda y: rhs(t0, y))(x0) if n else jnp.zeros((0, 0))
         return BDFState(D=D, order=jnp.asarray(1), h_D=jnp.asarray(1.0), n_equal=jnp.asarray(0), J=J,
-                        jac_current=jnp.asarray(True), f0=f0)
+                        jac_current=jnp.asarray(True), f0=f0, lu=jnp.zeros((n, n)), perm=jnp.arange(n, dtype=jnp.int32),
+                        c_lu=jnp.asarray(0.0))
 
     def initial_h(self, rhs, t0, x0, aux: BDFState, tol: Tolerances):
         return initial_step(rhs, t0, x0, aux.f0, 1, tol)
@@ -125,14 +140,17 @@ class BDF:
         c = h / alpha
         newton_tol = max(10 * np.finfo(float).eps / tol.rtol, min(0.03, tol.rtol ** 0.5))
 
-        def newton(J):
-            lu = jsl.lu_factor(M - c * J)
+        def factor(J):
+            lu, _, perm = jax.lax.linalg.lu(M - c * J)
+            return lu, perm
+
+        def newton(lu):
 
             def body(k, carry):
                 y, d, dy_norm_old, done, converged, n_iter = carry[:6]
                 f = rhs(t_new, y)
                 finite = jnp.all(jnp.isfinite(f))
-                dy = jsl.lu_solve(lu, c * f - M @ (psi + d))
+                dy = _lu_solve(lu, c * f - M @ (psi + d))
                 dy_norm = jnp.sqrt(jnp.mean((dy / scale) ** 2))
                 rate = jnp.where(dy_norm_old > 0, dy_norm / jnp.where(dy_norm_old > 0, dy_norm_old, 1.0), jnp.nan)
                 has_rate = dy_norm_old > 0
@@ -156,17 +174,22 @@ class BDF:
                     lambda cr: body(cr[6], cr) + (cr[6] + 1,), init + (jnp.asarray(0),))
             return converged, n_iter, y, d
 
-        converged, n_iter, y_new, d = newton(s.J)
+        # The iteration matrix is factored again only when c (the step size over the
+        # order's alpha) or the Jacobian changed: the quasi-constant step keeps c for
+        # order + 1 steps at least, and the factoring is O(n^3).
+        lu = jax.lax.cond(c == s.c_lu, lambda: (s.lu, s.perm), lambda: factor(s.J))
+        converged, n_iter, y_new, d = newton(lu)
 
         def retry(_):
             J_new = jax.jacfwd(lambda y: rhs(t_new, y))(y_pred)
-            conv2, n2, y2, d2 = newton(J_new)
-            return conv2, n2, y2, d2, J_new, jnp.asarray(True)
+            lu_new = factor(J_new)
+            conv2, n2, y2, d2 = newton(lu_new)
+            return conv2, n2, y2, d2, J_new, jnp.asarray(True), lu_new
 
         def keep(_):
-            return converged, n_iter, y_new, d, s.J, s.jac_current
+            return converged, n_iter, y_new, d, s.J, s.jac_current, lu
 
-        converged, n_iter, y_new, d, J, jac_current = jax.lax.cond(
+        converged, n_iter, y_new, d, J, jac_current, lu = jax.lax.cond(
             ~converged & ~s.jac_current, retry, keep, None)
 
         safety = 0.9 * (2 * NEWTON_MAXITER + 1) / (2 * NEWTON_MAXITER + n_iter)
@@ -219,7 +242,7 @@ class BDF:
         aux = BDFState(
             D=D_out, order=jnp.where(accepted, new_order, order), h_D=h_next,
             n_equal=jnp.where(accepted, n_equal_acc, 0), J=J,
-            jac_current=jnp.where(accepted, False, jac_current), f0=s.f0,
+            jac_current=jnp.where(accepted, False, jac_current), f0=s.f0, lu=lu[0], perm=lu[1], c_lu=c,
         )
         return StepResult(accepted, y_new, h_next, dense, aux, failed)
 
