@@ -285,3 +285,19 @@ def test_tsit5_step_and_interpolant_match_diffrax():
     norm = float(jnp.sqrt(jnp.mean((y_error / scale) ** 2)))
     assert 1e-3 < norm < 1.0 and bool(ours.accepted)
     assert float(ours.aux[1]) == pytest.approx(norm, rel=1e-9)
+
+
+@pytest.mark.parametrize("n", [1, 2, 5, 8, 9, 20])
+def test_bdf_linear_solve_matches_numpy(n):
+    """BDF's Newton solve from LU factors and their permutation (written-out
+    substitution up to 8 unknowns, triangular solves above), on matrices that
+    need row exchanges, against numpy.linalg.solve."""
+    from jaxonomy.simulation.solvers.bdf import _lu_solve
+
+    rng = np.random.default_rng(n)
+    a = rng.normal(size=(n, n))
+    a[0, 0] = 1e-12  # the first pivot must come from another row
+    b = rng.normal(size=n)
+    lu, _, perm = jax.lax.linalg.lu(jnp.asarray(a))
+    x = jax.jit(_lu_solve)((lu, perm), jnp.asarray(b))
+    np.testing.assert_allclose(x, np.linalg.solve(a, b), rtol=1e-10, atol=1e-12)

@@ -29,6 +29,7 @@ MAX_ORDER = 5
 NEWTON_MAXITER = 4
 MIN_FACTOR = 0.2
 MAX_FACTOR = 10.0
+_UNROLLED_SOLVE = 8  # systems up to this size are solved by written-out substitution
 
 _KAPPA = np.array([0.0, -0.1850, -1 / 9, -0.0823, -0.0415, 0.0])
 _GAMMA = np.concatenate([[0.0], np.cumsum(1.0 / np.arange(1, MAX_ORDER + 1))])
@@ -79,6 +80,17 @@ def _lu_solve(factors, b):
     every call, in a loop of n iterations (some 8 kernels each, per Newton
     iteration); the permutation is kept with the factors instead."""
     lu, perm = factors
+    n = b.shape[0]
+    if n <= _UNROLLED_SOLVE:
+        # Substitution written out for a small system: scalar operations that XLA
+        # fuses with the rest of the Newton iteration (two triangular-solve calls
+        # were 2 of its 21 kernels, and kept the rest from fusing).
+        x = [b[perm[i]] for i in range(n)]
+        for i in range(n):
+            x[i] = x[i] - sum((lu[i, j] * x[j] for j in range(i)), jnp.zeros((), b.dtype))
+        for i in reversed(range(n)):
+            x[i] = (x[i] - sum((lu[i, j] * x[j] for j in range(i + 1, n)), jnp.zeros((), b.dtype))) / lu[i, i]
+        return jnp.stack(x) if n else b
     x = b[perm][:, None]
     x = jax.lax.linalg.triangular_solve(lu, x, left_side=True, lower=True, unit_diagonal=True)
     x = jax.lax.linalg.triangular_solve(lu, x, left_side=True, lower=False)
