@@ -228,8 +228,9 @@ def bench_batch(repeats: int) -> None:
     diagram = builder.build()
     masses = np.linspace(0.5, 2.0, 1000)
     rec = {"x": plant.output_ports[0]}
-    ours = median_time(lambda: jx.simulate_batch(diagram, (0.0, 5.0), {"plant.mass": masses}, recorded_signals=rec),
-                       max(3, repeats // 3))
+    def batch():
+        return jx.simulate_batch(diagram, (0.0, 5.0), {"plant.mass": masses}, recorded_signals=rec)
+
 
     def one(m):
         sol = diffrax_solve(lambda t, y, a: jnp.array([y[1], -(10.0 * y[0] + 0.1 * y[1]) / a]), jnp.array([1.0, 0.0]),
@@ -244,7 +245,9 @@ def bench_batch(repeats: int) -> None:
         for m in masses:
             solve_ivp(lambda t, y: [y[1], -(10.0 * y[0] + 0.1 * y[1]) / m], (0, 5), [1.0, 0.0], rtol=1e-6, atol=1e-8)
 
-    sp = median_time(scipy_loop, 1)
+    # The SciPy loop takes seconds: three rounds, each with a few batch calls beside it
+    # (the batch's median is over its calls; one slow phase then hits both).
+    ours, sp = median_times_blocked(batch, scipy_loop, rounds=3, block=max(3, repeats // 3))
     row("1000-member spring-mass batch [0,5] simulate_batch (ms)", f"{ours * 1e3:.1f}")
     row("  diffrax under jax.vmap, every step saved (ms)", f"{dfx * 1e3:.1f}")
     row("  SciPy loop (ms)", f"{sp * 1e3:.0f}")
