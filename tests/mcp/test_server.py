@@ -79,12 +79,15 @@ def test_tools_are_described_and_annotated_truthfully():
         assert tool.output_schema and tool.output_schema.get("properties"), name
 
 
-def test_pid_step_response_matches_scipy():
-    """The closed loop T = C P / (1 + C P) of the PID on 1/(s^2 + 0.5 s + 2), against scipy.signal."""
+@pytest.mark.parametrize("solver", [None, "tsit5", "bdf"])
+def test_pid_step_response_matches_scipy(solver):
+    """The closed loop T = C P / (1 + C P) of the PID on 1/(s^2 + 0.5 s + 2), against
+    scipy.signal, with the model's solver and with the simulate tool's choices."""
 
     async def main(client):
         mid = await build_pid_loop(client)
-        r = await call(client, "simulate", model_id=mid, stop_time=10.0, signals=["plant.out_0"])
+        extra = {} if solver is None else {"solver": solver}
+        r = await call(client, "simulate", model_id=mid, stop_time=10.0, signals=["plant.out_0"], **extra)
         run_id = r.structured_content["run_id"]
         s = await call(client, "get_signal", run_id=run_id, signal="plant.out_0", max_points=400)
         return r.structured_content, s.structured_content
