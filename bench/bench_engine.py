@@ -231,7 +231,6 @@ def bench_batch(repeats: int) -> None:
     def batch():
         return jx.simulate_batch(diagram, (0.0, 5.0), {"plant.mass": masses}, recorded_signals=rec)
 
-
     def one(m):
         sol = diffrax_solve(lambda t, y, a: jnp.array([y[1], -(10.0 * y[0] + 0.1 * y[1]) / a]), jnp.array([1.0, 0.0]),
                             5.0, diffrax.Dopri5(), 1e-6, 1e-8, args=m,
