@@ -142,7 +142,7 @@ class Diagram(SystemBase):
         for leaf in self.leaves():
             # Deferred defaults need the leaf's inputs: resolved below for the whole diagram.
             subs[leaf.system_id] = LeafContext(leaf, t, leaf.default_state(), leaf.default_parameters())
-        ctx = DiagramContext(self, time_array(time), subs)
+        ctx = DiagramContext(self, t, subs)
         if self._parameter_overrides:
             ctx = ctx.with_parameters(self._parameter_overrides)
         return resolve_deferred_defaults(self, ctx)
