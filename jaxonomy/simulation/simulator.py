@@ -17,6 +17,7 @@ Two ways to run:
 
 from __future__ import annotations
 
+import threading
 from itertools import chain
 from operator import is_
 from time import monotonic
@@ -103,6 +104,9 @@ class Program:
         self.pack = None
         self.out = None
         self._host_entries = {}
+        # Threads (an MCP server's workers) may ask for the same entry at once: one
+        # of them sets up the layout, and `pack`/`out` are never unset once set.
+        self._entry_lock = threading.Lock()
 
     def host_entry(self, tree, t0, tf, origin, leaves):
         """(run, blank): the compiled host program for inputs flattened to `tree`, and
@@ -112,19 +116,25 @@ class Program:
         dispatches about 1 us faster than nested pytrees."""
         entry = self._host_entries.get(tree)
         if entry is None:
-            def flat(t0, tf, origin, prev, *leaves):
-                states, params, ext = jax.tree_util.tree_unflatten(tree, leaves)
-                return self._run_impl(t0, tf, states, params, ext, origin, prev)
-
-            def layout(t0, tf, origin, *leaves):
-                states, params, ext = jax.tree_util.tree_unflatten(tree, leaves)
-                return self._layout(t0, tf, states, params, ext, origin)
-
-            size = jax.eval_shape(layout, t0, tf, origin, *leaves).shape
-            blank = np.zeros(size)
-            blank[0] = -1.0  # the header's status: no chunk ran yet
-            entry = self._host_entries[tree] = (jax.jit(flat), jax.device_put(blank))
+            with self._entry_lock:
+                entry = self._host_entries.get(tree)
+                if entry is None:
+                    entry = self._host_entries[tree] = self._new_host_entry(tree, t0, tf, origin, leaves)
         return entry
+
+    def _new_host_entry(self, tree, t0, tf, origin, leaves):
+        def flat(t0, tf, origin, prev, *leaves):
+            states, params, ext = jax.tree_util.tree_unflatten(tree, leaves)
+            return self._run_impl(t0, tf, states, params, ext, origin, prev)
+
+        def layout(t0, tf, origin, *leaves):
+            states, params, ext = jax.tree_util.tree_unflatten(tree, leaves)
+            return self._layout(t0, tf, states, params, ext, origin)
+
+        size = jax.eval_shape(layout, t0, tf, origin, *leaves).shape
+        blank = np.zeros(size)
+        blank[0] = -1.0  # the header's status: no chunk ran yet
+        return jax.jit(flat), jax.device_put(blank)
 
     def _loop(self, carry, t0, tf, params, ext):
         return self.loop.run(carry, t0, tf, params, ext)
@@ -134,19 +144,23 @@ class Program:
         float64 array (`host_output.py`: every output array of a call costs the
         host some 1.5-3 us). The stage is not handed over: a chunk ends flushed,
         and the next one starts with an empty stage."""
+        return self.out.encode(carry, self._host_arrays(carry, self.pack)[0])
+
+    def _host_arrays(self, carry, pack):
         buffers = [carry.buf_t, *carry.buf_y] if self.loop.recording else []
         states = self.loop.join(carry.xc, carry.rest)
-        arrays = [*self.pack.pack(carry), *buffers, *jax.tree_util.tree_leaves(states)]
-        if self.out is None:
-            self.out = HostOutput(self.pack, arrays, len(buffers), states)
-        return self.out.encode(carry, arrays)
+        return [*pack.pack(carry), *buffers, *jax.tree_util.tree_leaves(states)], len(buffers), states
 
     def _layout(self, t0, tf, states, params, ext, origin):
         """The output of a chunk that ran no iteration: traced (by `jax.eval_shape`)
-        only to set up `pack` and `out` before the program itself is traced."""
+        only to set up `pack` and `out` before the program itself is traced. They
+        depend on the structure alone, so a second layout sets equal ones."""
         carry = self.loop.init(t0, tf, states, params, ext, origin=origin)
-        self.pack, self.out = CarryPack(carry), None
-        return self._host_out(carry)
+        pack = CarryPack(carry)
+        arrays, n_buffers, final = self._host_arrays(carry, pack)
+        out = HostOutput(pack, arrays, n_buffers, final)
+        self.pack, self.out = pack, out
+        return out.encode(carry, arrays)
 
     def _run_impl(self, t0, tf, states, params, ext, origin, prev):
         """One host chunk: init and the first chunk when `prev` is the blank array

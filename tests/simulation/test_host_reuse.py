@@ -109,3 +109,36 @@ def test_a_diagram_context_reused_and_written_through(block):
     assert run() == pytest.approx(exact(1.0, 2.0, u=3.0), rel=1e-9)
     ctx.parameters["plant.k"] = 0.5
     assert run() == pytest.approx(exact(1.0, 0.5, u=3.0), rel=1e-9)
+
+
+def test_threads_simulating_a_new_structure_at_once_all_succeed():
+    """Server workers may run the first simulate of one structure together: one
+    sets up the program's output layout while the others wait. A smoke test: the
+    race it guards against (a layout redone during another thread's trace, which
+    unset the layout that trace read) failed a concurrent MCP test once in CI,
+    but this test did not catch it on the old code in three tries."""
+    import threading
+    import time
+
+    for attempt in range(3):
+        blk = jx.Decay(k=1.0 + attempt, x0=1.0)
+        barrier = threading.Barrier(8)
+        finals, errors = [], []
+
+        def run(k):
+            try:
+                ctx = blk.create_context().with_parameter("k", 1.0 + 0.1 * k)
+                barrier.wait()
+                time.sleep(0.015 * k)  # staggered: some layouts fall within others' traces
+                finals.append((k, float(jx.simulate(blk, ctx, (0.0, 1.0)).context.continuous_state)))
+            except Exception as exc:  # noqa: BLE001 - reported below
+                errors.append(repr(exc))
+
+        threads = [threading.Thread(target=run, args=(k,)) for k in range(8)]
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join()
+        assert errors == []
+        for k, value in finals:
+            assert value == pytest.approx(np.exp(-(1.0 + 0.1 * k)), rel=1e-5)
