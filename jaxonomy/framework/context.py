@@ -24,28 +24,32 @@ if TYPE_CHECKING:  # pragma: no cover
 __all__ = ["LeafContext", "DiagramContext", "as_parameter_value", "time_array"]
 
 
+def _host_scalar(value, dtype) -> np.ndarray:
+    """A read-only NumPy scalar array: about 0.3 us to make, where a device
+    scalar costs 40-50 us on a 2-core CPU host. Read-only keeps contexts
+    immutable; the simulator puts it on the device with its other inputs."""
+    out = np.array(value, dtype=dtype)
+    out.flags.writeable = False
+    return out
+
+
 def time_array(time) -> Any:
-    """A context's time as a float64 array. A Python or NumPy number becomes a
-    read-only NumPy scalar array (0.3 us; a device array costs 40-50 us on a
-    2-core CPU host, and `jnp.asarray(x, dtype=float64)` also compiles a
-    conversion the first time in a process); a JAX array or tracer stays one."""
+    """A context's time as a float64 array: a Python or NumPy number becomes a
+    host scalar (`_host_scalar`; `jnp.asarray(x, dtype=float64)` would also
+    compile a conversion the first time in a process), a JAX array or tracer
+    stays one."""
     if isinstance(time, (float, int, np.floating, np.integer)) and not isinstance(time, (bool, np.bool_)):
-        value = np.array(time, dtype=np.float64)
-        value.flags.writeable = False
-        return value
+        return _host_scalar(time, np.float64)
     return jnp.asarray(time, dtype=jnp.float64)
 
 
 def as_parameter_value(name: str, old: Any, value: Any) -> Any:
     """`value` as an array with the dtype and shape of `old` where it fits. A
-    Python number for a scalar parameter becomes a read-only NumPy scalar array
-    (under 1 us, against 40-50 us for a device array on a 2-core CPU host); the
-    simulator puts it on the device with the other inputs."""
+    Python number for a numeric scalar parameter becomes a host scalar
+    (`_host_scalar`)."""
     if type(value) in (float, int) and getattr(old, "shape", None) == () and hasattr(old, "dtype") \
             and np.dtype(old.dtype).kind in "fiu":
-        new = np.array(value, dtype=old.dtype)
-        new.flags.writeable = False
-        return new
+        return _host_scalar(value, old.dtype)
     try:
         new = jnp.asarray(value, dtype=jnp.result_type(old)) if old is not None else jnp.asarray(value)
     except TypeError as exc:  # pragma: no cover - exotic dtypes

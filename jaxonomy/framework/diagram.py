@@ -5,7 +5,6 @@ from __future__ import annotations
 import copy
 from typing import Any, Iterator
 
-
 from .context import DiagramContext
 from .errors import (
     BuilderError,

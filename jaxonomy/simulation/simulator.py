@@ -147,6 +147,7 @@ class Program:
         return self.out.encode(carry, self._host_arrays(carry, self.pack)[0])
 
     def _host_arrays(self, carry, pack):
+        """(arrays, number of buffers, final states): what a chunk hands back."""
         buffers = [carry.buf_t, *carry.buf_y] if self.loop.recording else []
         states = self.loop.join(carry.xc, carry.rest)
         return [*pack.pack(carry), *buffers, *jax.tree_util.tree_leaves(states)], len(buffers), states
