@@ -6,7 +6,8 @@ import copy
 from typing import Any, Iterator
 
 from .context import DiagramContext
-from .errors import (
+from .errors import (  # AlgebraicLoopError: importable from here, as in Jaxonomy 3.1
+    AlgebraicLoopError,
     BuilderError,
     DisconnectedInputError,
     EmptyDiagramError,
@@ -18,7 +19,7 @@ from .leaf_system import LeafSystem
 from .ports import InputPort, OutputPort
 from .system_base import SystemBase
 
-__all__ = ["Diagram", "DiagramBuilder"]
+__all__ = ["Diagram", "DiagramBuilder", "AlgebraicLoopError"]
 
 
 class Diagram(SystemBase):
@@ -252,7 +253,8 @@ class DiagramBuilder:
     def build(self, name: str = "root", ui_id: str | None = None, parameters: dict | None = None) -> Diagram:
         self._check_not_built()
         if not self._nodes:
-            raise EmptyDiagramError(f"DiagramBuilder: cannot build '{name}': no systems were added")
+            raise EmptyDiagramError(f"Cannot compile an empty diagram: {name}; add systems to the DiagramBuilder "
+                                    "before build()")
         for port_name, targets in self._exported_inputs:
             if not targets:
                 raise DisconnectedInputError(f"exported input '{port_name}' is not connected to any block input")
