@@ -2,8 +2,8 @@
 
 Same ports, timing and noise conventions as the linear filters of
 `jaxonomy.library.state_estimators` (which re-exports these blocks): inputs
-(0) u, (1) y; output x_hat[n|n]; every dt predict with the input applied over
-the last sample, then correct with y[n]. The models are JAX-traceable
+(0) u, (1) y; output x_hat[n|n]; every dt correct x_hat[n|n-1] with y[n], then
+predict x_hat[n+1|n] with u[n] (both sampled at the tick). The models are JAX-traceable
 functions `forward(x, u) -> x[n+1]` and `observation(x, u) -> y`; noise
 matrices may be constants or functions of t (or of t, x, u).
 """
@@ -113,8 +113,8 @@ class _NonlinearModel:
     summary="Extended Kalman filter for x[n+1] = forward(x, u) + G w, y = observation(x, u) + v.",
     description=(
         "Linearises forward and observation with jax.jacfwd at the current estimate every sample, then runs the "
-        "Kalman predict and correct steps (Joseph form). Timing as the other discrete filters: predict with the "
-        "input applied over the last sample, correct with y[n], output x_hat[n|n]. "
+        "Kalman predict and correct steps (Joseph form). Timing as the other discrete filters: correct with y[n], "
+        "output x_hat[n|n], predict x_hat[n+1|n] with u[n] (both sampled at the tick). "
         "ExtendedKalmanFilter.for_continuous_plant builds forward and observation from a continuous plant block "
         "(Euler or RK4 over dt); from_operators takes constant noise matrices and optional Jacobians."
     ),

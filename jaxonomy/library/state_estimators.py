@@ -4,19 +4,23 @@ recursive least squares and the Luenberger observer. The nonlinear filters
 re-exported here.
 
 Timing of the discrete filters (period `dt`, first update at t0). Inputs are
-(0) u and (1) y; the output is x_hat.
-- At t[n] the filter reads y[n] = y(t[n]) and u(t[n]). Every block updating
-  at t[n] reads the values from before the update, so u(t[n]) is the input
-  that was applied over [t[n-1], t[n]): the output of a controller fed by this
-  filter, or of any sample-and-hold. It is used to predict from t[n-1] to
-  t[n], and in the feedthrough term D u of y[n].
-- The update is predict (skipped at the first sample, where x_hat_0 and
-  P_hat_0 are the prior of x(t0)), then correct with y[n]. The corrected
-  estimate x_hat[n|n] is the output over [t[n], t[n+1]); it does not depend on
-  the inputs directly, so filters never close algebraic loops.
+(0) u and (1) y; the output is x_hat. The sampling convention is the one of
+docs/architecture.md ("Which input sample an update sees"):
+- At t[n] the filter reads u[n] = u(t[n]) and y[n] = y(t[n]), the values the
+  inputs have at the tick (a source is sampled at t[n]).
+- The update corrects the prediction x_hat[n|n-1] with y[n] (the feedthrough
+  term D u[n] uses u[n]), then predicts x_hat[n+1|n] = F(x_hat[n|n], u[n]):
+  u[n] is the input applied over [t[n], t[n+1]). This is the textbook
+  recursion x[n|n] = x[n|n-1] + K_n (y[n] - C x[n|n-1] - D u[n]),
+  x[n+1|n] = A x[n|n] + B u[n]. At the first sample x_hat_0 and P_hat_0 are
+  the prior x_hat[0|-1], P[0|-1] of x(t0).
+- The corrected estimate x_hat[n|n] is the output over [t[n], t[n+1]); it
+  does not depend on the inputs directly, so filters never close algebraic
+  loops.
 
 Each measurement is used exactly once. The discrete state is a dict
-(`x_hat`, `P_hat`, `x_pred`, `k`); `x_pred` is x_hat[n|n-1].
+(`x_hat`, `P_hat`: x_hat[n|n] and its covariance; `x_pred`: x_hat[n|n-1];
+`x_next`, `P_next`: the prediction x_hat[n+1|n] the next sample corrects).
 
 Noise models: the process noise enters as x[n+1] = F(x[n], u[n]) + G w[n] with
 Cov(w) = Q; measurements are y = h(x, u) + v with Cov(v) = R. For the
@@ -128,22 +132,21 @@ class KalmanFilterBase(LeafSystem):
         self.declare_input_port(name="u")
         self.declare_input_port(name="y")
         self.declare_discrete_state(default_value={"x_hat": x0, "P_hat": P0, "x_pred": x0,
-                                                   "k": jnp.asarray(0, jnp.int64)})
+                                                   "x_next": x0, "P_next": P0})
         self.declare_periodic_update(self._tick, period=float(dt), offset=0.0)
         key = "x_hat" if is_feedthrough else "x_pred"
         self.declare_output_port(lambda time, state, *inputs, **params: state.discrete_state[key],
                                  name="x_hat", requires_inputs=False)
 
     def _tick(self, time, state, u, y, **params):
+        """Correct x_hat[n|n-1] with y[n], then predict x_hat[n+1|n] with u[n] (the module docstring)."""
         ds = state.discrete_state
         u = jnp.reshape(jnp.asarray(u, jnp.float64), (-1,))
         y = jnp.reshape(jnp.asarray(y, jnp.float64), (-1,))
-        x_pred, P_pred = self._predict(time, ds["x_hat"], ds["P_hat"], u, params)
-        first = ds["k"] == 0
-        x_pred = jnp.where(first, ds["x_hat"], x_pred)
-        P_pred = jnp.where(first, ds["P_hat"], P_pred)
-        x_hat, P_hat = self._correct(time, x_pred, P_pred, u, y, params)
-        return {"x_hat": x_hat, "P_hat": P_hat, "x_pred": x_pred, "k": ds["k"] + 1}
+        x_pred = ds["x_next"]
+        x_hat, P_hat = self._correct(time, x_pred, ds["P_next"], u, y, params)
+        x_next, P_next = self._predict(time, x_hat, P_hat, u, params)
+        return {"x_hat": x_hat, "P_hat": P_hat, "x_pred": x_pred, "x_next": x_next, "P_next": P_next}
 
     def _predict(self, t, x, P, u, params):  # pragma: no cover - abstract
         raise NotImplementedError
@@ -241,7 +244,7 @@ _OFFSET_DOCS = {
     "y_eq": ParamDoc("Operating-point output.", type="array"),
     "c": ParamDoc("Constant drift of the discrete model per sample (zero at an equilibrium).", type="array"),
 }
-_PORTS_IN = [PortDoc("u", "Input u, (m,): the input applied over the previous sample."),
+_PORTS_IN = [PortDoc("u", "Input u[n], (m,), sampled at the tick: the input applied over [t[n], t[n+1])."),
              PortDoc("y", "Measurement y[n], (p,).")]
 _PORT_OUT = [PortDoc("x_hat", "Estimate x_hat[n|n], held over [t[n], t[n+1]).", shape="(n,)")]
 
@@ -250,10 +253,10 @@ _PORT_OUT = [PortDoc("x_hat", "Estimate x_hat[n|n], held over [t[n], t[n+1]).", 
     category="estimation",
     summary="Discrete Kalman filter for x[n+1] = A x + B u + G w, y = C x + D u + v.",
     description=(
-        "The time-varying (finite-horizon) Kalman filter. Every dt it predicts with the input applied over the "
-        "last sample, then corrects with the measurement y[n] (Joseph-form covariance update), and outputs "
-        "x_hat[n|n] until the next sample. x_hat_0 and P_hat_0 are the prior of x(t0); the first sample is "
-        "corrected only. The matrices are dynamic parameters. KalmanFilter.for_continuous_plant linearises "
+        "The time-varying (finite-horizon) Kalman filter. Every dt it corrects the prediction x_hat[n|n-1] with "
+        "the measurement y[n] (Joseph-form covariance update), outputs x_hat[n|n] until the next sample, and "
+        "predicts x_hat[n+1|n] = A x_hat[n|n] + B u[n] with the input u[n] sampled at the tick. x_hat_0 and "
+        "P_hat_0 are the prior of x(t0). The matrices are dynamic parameters. KalmanFilter.for_continuous_plant linearises "
         "and discretises a continuous plant (deviation coordinates); global_filter_for_continuous_plant does "
         "the same in absolute coordinates."
     ),
@@ -332,8 +335,8 @@ def steady_state_kalman_gain(A, C, G, Q, R) -> tuple[np.ndarray, np.ndarray]:
     description=(
         "The standard infinite-horizon Kalman filter: the gain K = P C'(C P C' + R)^-1 with P the stabilising "
         "solution of the discrete algebraic Riccati equation P = A P A' - A P C'(C P C' + R)^-1 C P A' + G Q G'. "
-        "Every dt: x_pred = A x_hat + B u, x_hat = x_pred + K (y[n] - C x_pred - D u); each measurement is used "
-        "once. K is computed at construction and stored as the dynamic parameter 'K'."
+        "Every dt: x_hat[n|n] = x_pred + K (y[n] - C x_pred - D u[n]), then x_pred = A x_hat[n|n] + B u[n] for the "
+        "next sample (u[n], y[n] sampled at the tick); each measurement is used once. K is computed at construction and stored as the dynamic parameter 'K'."
     ),
     parameters={**_LINEAR_DOCS, **_OFFSET_DOCS},
     inputs=_PORTS_IN,
@@ -493,8 +496,8 @@ class RecursiveLeastSquares(LeafSystem):
     category="estimation",
     summary="Discrete Luenberger observer with a fixed gain L.",
     description=(
-        "Every dt: x_pred = A x_hat + B u (the input applied over the last sample), x_hat = x_pred + "
-        "L (y[n] - C x_pred - D u); x_hat[n|n] is held until the next sample. The estimation error obeys "
+        "Every dt: x_hat[n|n] = x_pred + L (y[n] - C x_pred - D u[n]), held until the next sample, then "
+        "x_pred = A x_hat[n|n] + B u[n] (u[n], y[n] sampled at the tick). The estimation error obeys "
         "e[n] = (I - L C) A e[n-1], so choose L to make (I - L C) A stable; the steady-state Kalman gain of "
         "InfiniteHorizonKalmanFilter is one such L (the two blocks then coincide). A predictor gain L_p "
         "designed for A - L_p C corresponds to L = A^-1 L_p."

@@ -61,8 +61,8 @@ K_STEPS = 60
 
 
 def simulate_data():
-    """x[k] = A x[k-1] + B a[k] + G w[k-1], y[k] = C x[k] + D a[k] + v[k]: a[k] is the input
-    applied over [t[k-1], t[k]), which is what the filter reads at t[k]."""
+    """x[k] = A x[k-1] + B a[k-1] + G w[k-1], y[k] = C x[k] + D a[k] + v[k]: a[k], the value the
+    source has at t[k], is the input applied over [t[k], t[k+1])."""
     a = RNG.normal(size=(K_STEPS, 2))
     w = RNG.normal(size=(K_STEPS, 1)) * np.sqrt(Qw[0, 0])
     v = RNG.normal(size=(K_STEPS, 2)) * np.sqrt(np.diag(Rv))
@@ -70,7 +70,7 @@ def simulate_data():
     ys = []
     for k in range(K_STEPS):
         if k:
-            x = A @ x + B @ a[k] + G @ w[k - 1]
+            x = A @ x + B @ a[k - 1] + G @ w[k - 1]
         ys.append(C @ x + D @ a[k] + v[k])
     return a, np.array(ys)
 
@@ -81,7 +81,7 @@ def numpy_kalman(a, y, x0, P0, gain=None):
     xs = []
     for k in range(len(y)):
         if k:
-            x = A @ x + B @ a[k]
+            x = A @ x + B @ a[k - 1]
             P = A @ P @ A.T + G @ Qw @ G.T
         if gain is None:
             K = P @ C.T @ np.linalg.inv(C @ P @ C.T + Rv)
@@ -139,6 +139,50 @@ def test_infinite_horizon_gain_matches_dare_and_dlqe(linear_run):
         P_post = P_k - P_k @ C.T @ np.linalg.solve(C @ P_k @ C.T + Rv, C @ P_k)
         P_k = A @ P_post @ A.T + G @ Qw @ G.T
     np.testing.assert_allclose(P_k, P, atol=1e-12)
+
+
+def test_filters_predict_with_the_input_sampled_at_the_tick():
+    """x[n+1|n] = A x[n|n] + B u[n] with u[n] = sin(0.3 n) from a Sine source: the filters equal the
+    textbook recursion (time-varying and DARE gain); a recursion fed u[n+1] is far from them."""
+    A2 = np.array([[1.0, 0.1], [0.0, 0.95]])
+    B2, C2 = np.array([[0.005], [0.1]]), np.array([[1.0, 0.0]])
+    G2, Q2, R2 = np.eye(2), 1e-3 * np.eye(2), np.array([[0.01]])
+    n_steps = 80
+    u = np.sin(0.3 * np.arange(n_steps + 1))
+    rng = np.random.default_rng(7)
+    x, y = np.array([0.2, -0.1]), []
+    for k in range(n_steps):
+        y.append(C2 @ x + 0.1 * rng.normal(size=1))
+        x = A2 @ x + B2[:, 0] * u[k] + rng.normal(size=2) * np.sqrt(1e-3)
+    y = np.array(y)
+    P_dare = scipy.linalg.solve_discrete_are(A2.T, C2.T, G2 @ Q2 @ G2.T, R2)
+    K_dare = P_dare @ C2.T @ np.linalg.inv(C2 @ P_dare @ C2.T + R2)
+
+    def textbook(shift, gain=None):
+        x, P, out = np.zeros(2), np.eye(2), []
+        for k in range(n_steps):
+            K = P @ C2.T @ np.linalg.inv(C2 @ P @ C2.T + R2) if gain is None else gain
+            x = x + K @ (y[k] - C2 @ x)
+            P = (np.eye(2) - K @ C2) @ P
+            out.append(x)
+            x = A2 @ x + B2[:, 0] * u[k + shift]
+            P = A2 @ P @ A2.T + G2 @ Q2 @ G2.T
+        return np.array(out)
+
+    b = jx.DiagramBuilder()
+    us = b.add(jx.library.Sine(frequency=0.3 / DT, name="u"))
+    ys = b.add(table(y, "y"))
+    kf = b.add(KalmanFilter(DT, A2, B2, C2, None, G2, Q2, R2, np.zeros(2), np.eye(2), name="kf"))
+    ih = b.add(InfiniteHorizonKalmanFilter(DT, A2, B2, C2, None, G2, Q2, R2, np.zeros(2), name="ih"))
+    for f in (kf, ih):
+        b.connect(us.output_ports[0], f.input_ports[0])
+        b.connect(ys.output_ports[0], f.input_ports[1])
+    d = b.build()
+    res = jx.simulate(d, d.create_context(), (0.0, (n_steps - 0.5) * DT),
+                      recorded_signals={"kf": kf.output_ports[0], "ih": ih.output_ports[0]})
+    np.testing.assert_allclose(at_samples(res, "kf", n_steps), textbook(0), rtol=0, atol=1e-10)
+    np.testing.assert_allclose(at_samples(res, "ih", n_steps), textbook(0, K_dare), rtol=0, atol=1e-10)
+    assert np.abs(at_samples(res, "kf", n_steps) - textbook(1)).max() > 1e-2
 
 
 def test_luenberger_with_the_kalman_gain_is_the_steady_state_filter(linear_run):
@@ -340,7 +384,7 @@ def test_ekf_with_a_linear_model_is_the_kalman_filter(linear_run):
     ref, _ = numpy_kalman(a, y, np.zeros(3), np.eye(3))
     np.testing.assert_allclose(at_samples(res, "x", K_STEPS), ref, atol=1e-10)
     # is_feedthrough=False outputs the prediction x_hat[n|n-1], made without y[n].
-    prior = np.vstack([np.zeros(3), ref[:-1] @ A.T + a[1:] @ B.T])
+    prior = np.vstack([np.zeros(3), ref[:-1] @ A.T + a[:-1] @ B.T])
     np.testing.assert_allclose(at_samples(res, "pred", K_STEPS), prior, atol=1e-10)
 
 
@@ -384,7 +428,7 @@ def test_augmented_state_ekf_recovers_an_unknown_pole():
     x, ys = 0.0, []
     for k in range(n_steps):
         if k:
-            x = a_true * x + u[k, 0]
+            x = a_true * x + u[k - 1, 0]
         ys.append([x + 0.02 * RNG.normal()])
     f = AugmentedStateEKF(DT, 1, 1, lambda x, u, th: th * x + u, lambda x, u, th: x, np.eye(1), np.eye(1) * 1e-6,
                           np.eye(1) * 1e-8, np.eye(1) * 4e-4, np.zeros(1), np.eye(1), np.array([0.3]),
