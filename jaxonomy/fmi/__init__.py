@@ -1,0 +1,15 @@
+"""FMI 2.0 / 3.0 interop: FMUs as blocks, and diagrams as FMUs.
+
+- `ModelicaFMU(file_name, dt, ...)`: a co-simulation FMU stepped at `dt`.
+- `ModelicaFMUME(file_name, ...)`: a model-exchange FMU integrated by our solvers.
+- `build_fmu(diagram, path, ...)`: write a diagram as a co-simulation FMU.
+
+Import needs `fmpy` and export `pythonfmu` (`pip install 'jaxonomy[fmi]'`).
+See docs/fmi.md.
+"""
+
+from __future__ import annotations
+
+from .cosim import ModelicaFMU
+
+__all__ = ["ModelicaFMU"]

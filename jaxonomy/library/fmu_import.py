@@ -1,0 +1,7 @@
+"""FMU import blocks; they live in `jaxonomy.fmi` (see docs/fmi.md)."""
+
+from __future__ import annotations
+
+from ..fmi.cosim import ModelicaFMU
+
+__all__ = ["ModelicaFMU"]
