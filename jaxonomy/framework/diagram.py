@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import copy
+import math
+import warnings
 from typing import Any, Iterator
 
 from .context import DiagramContext
@@ -166,10 +168,56 @@ class Diagram(SystemBase):
         return text
 
 
+_CHECK_MODES = (None, False, True, "warn", "error")
+
+
+def _check_builder_options(validate_rates_at_connect, unit_conversion, auto_insert_rate_transitions) -> None:
+    if validate_rates_at_connect not in _CHECK_MODES:
+        raise BuilderError(
+            f"DiagramBuilder(validate_rates_at_connect={validate_rates_at_connect!r}) must be None, True, 'warn' or "
+            "'error'")
+    if unit_conversion == "auto":
+        raise BuilderError(
+            "DiagramBuilder(unit_conversion='auto') is not supported: units are not converted automatically; "
+            "pass unit_conversion='warn' or 'error' to check that connected ports declare the same units, and "
+            "scale signals with a Gain block")
+    if unit_conversion not in (None, False, "none", "warn", "error"):
+        raise BuilderError(
+            f"DiagramBuilder(unit_conversion={unit_conversion!r}) must be None, 'warn' or 'error'")
+    if auto_insert_rate_transitions not in (None, False):
+        raise BuilderError(
+            f"DiagramBuilder(auto_insert_rate_transitions={auto_insert_rate_transitions!r}) is not supported: "
+            "blocks of different rates may be connected directly (a sample-and-hold output holds its value "
+            "between ticks); drop the argument, or add a ZeroOrderHold where a signal must be resampled")
+
+
+def _report(mode, message: str) -> None:
+    """'warn' warns; True and 'error' raise `BuilderError`; None/False do nothing."""
+    if mode in (None, False, "none"):
+        return
+    if mode == "warn":
+        warnings.warn(message, UserWarning, stacklevel=3)
+        return
+    raise BuilderError(message)
+
+
+def _rates(system: SystemBase) -> set[float]:
+    """The finite periods of a leaf's periodic updates and sampled outputs (empty: not discrete)."""
+    return {p.period for p in getattr(system, "_periodic", ()) if math.isfinite(p.period)}
+
+
 class DiagramBuilder:
     """Collects systems and connections, then `build()`s a `Diagram`."""
 
-    def __init__(self, *, validate_rates_at_connect=None, unit_conversion="auto", auto_insert_rate_transitions=False):
+    def __init__(self, *, validate_rates_at_connect=None, unit_conversion=None, auto_insert_rate_transitions=False):
+        """`validate_rates_at_connect`: None (default, no check), 'warn', or True/'error'
+        (raise `BuilderError`) when `connect` joins two discrete blocks that share no
+        period. `unit_conversion`: None (default, no check), 'warn' or 'error' when the
+        two ports declare different units; 'auto' (automatic conversion) is not
+        available and raises. `auto_insert_rate_transitions` must stay False."""
+        _check_builder_options(validate_rates_at_connect, unit_conversion, auto_insert_rate_transitions)
+        self._validate_rates = validate_rates_at_connect
+        self._unit_check = unit_conversion
         self._nodes: list[SystemBase] = []
         self._connections: dict = {}
         self._exported_inputs: list[tuple[str, list[InputPort]]] = []
@@ -226,7 +274,22 @@ class DiagramBuilder:
                 f"Input port {dest.index} ('{dest.name}') of {dest.system.name} is already connected; "
                 "disconnect it first or use another input"
             )
+        self._check_connection(src, dest)
         self._connections[key] = (src.system, src.index)
+
+    def _check_connection(self, src: OutputPort, dest: InputPort) -> None:
+        """The checks `validate_rates_at_connect` and `unit_conversion` ask for."""
+        if self._unit_check not in (None, False, "none") and src.units is not None and dest.units is not None \
+                and str(src.units) != str(dest.units):
+            _report(self._unit_check,
+                    f"connect: {src.system.name}.{src.name} is in {src.units} but {dest.system.name}.{dest.name} "
+                    f"expects {dest.units}; convert the signal (a Gain block) or fix the declared units")
+        if self._validate_rates not in (None, False):
+            src_rates, dest_rates = _rates(src.system), _rates(dest.system)
+            if src_rates and dest_rates and not src_rates & dest_rates:
+                _report("error" if self._validate_rates is True else self._validate_rates,
+                        f"connect: {src.system.name} runs at period(s) {sorted(src_rates)} but {dest.system.name} "
+                        f"at {sorted(dest_rates)}; give them a common period or resample with a ZeroOrderHold")
 
     def export_input(self, port: InputPort | list[InputPort], name: str | None = None) -> int:
         self._check_not_built()

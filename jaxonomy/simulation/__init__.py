@@ -6,10 +6,10 @@ import importlib
 
 from ..framework.errors import SimulationError
 from .options import SimulatorOptions
-from .results import SimulationResults, SimulationStats
+from .results import ResultsMode, ResultsOptions, SimulationResults, SimulationStats
 from .simulator import simulate, simulate_segment
 
-__all__ = ["SimulatorOptions", "SimulationResults", "SimulationStats", "SimulationError", "simulate",
+__all__ = ["SimulatorOptions", "ResultsOptions", "ResultsMode", "SimulationResults", "SimulationStats", "SimulationError", "simulate",
            "simulate_segment", "simulate_batch", "BatchSimulationResults", "Simulator", "ODESolver",
            "ODESolverOptions", "estimate_max_major_steps", "simulate_jacfwd", "scalar_cost_simulate", "Decay",
            "event_time_gradient", "event_time_jacobian", "event_times_gradient", "multi_event_time_gradient",

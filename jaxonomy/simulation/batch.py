@@ -8,9 +8,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..framework.errors import BufferFullError, ParameterError, SimulationError
+from ..framework.errors import BufferFullError, OptionsError, ParameterError, SimulationError
 from .carry import Status
 from .options import SimulatorOptions
+from .results import ResultsOptions
 from .simulator import _resolve_recorded, get_program, prepare_inputs
 
 __all__ = ["simulate_batch", "BatchSimulationResults"]
@@ -117,11 +118,19 @@ def simulate_batch(
     - `initial_states`: `{"block": array (N, ...)}` replaces that block's
       continuous initial state per member.
     - `time_grid`: optional common output grid; default: the first run's.
+    - `results_options`: a `ResultsOptions` (`max_results_interval` caps the step
+      sizes; `fixed_results_interval` gives the output grid, like `time_grid`).
 
     Raises `ParameterError` for unknown paths or mismatched sizes and
     `SimulationError` naming the members whose run failed (budget, NaN, ...).
     """
     options = options or SimulatorOptions()
+    if results_options is not None:
+        options, time_grid = _apply_results_options(results_options, options, time_grid, t_span)
+    if not options.enable_tracing and not jax.config.jax_disable_jit:
+        with jax.disable_jit():  # the same program, run op by op (SimulatorOptions.enable_tracing)
+            return simulate_batch(diagram, t_span, param_batches, options, recorded_signals, initial_states,
+                                  time_grid)
     param_batches = dict(param_batches or {})
     initial_states = dict(initial_states or {})
     if not recorded_signals:
@@ -187,6 +196,23 @@ def simulate_batch(
     outputs = dict(zip(names, resampled))
     return BatchSimulationResults(time=grid, outputs=outputs, final_time=np.asarray(out["t"]),
                                   final_states=out["states"], num_samples=counts)
+
+
+def _apply_results_options(results_options, options, time_grid, t_span):
+    """(options, time_grid) with a `ResultsOptions` applied: `max_results_interval`
+    caps the step sizes, `fixed_results_interval` is the output grid."""
+    if not isinstance(results_options, ResultsOptions):
+        raise OptionsError(
+            f"simulate_batch(results_options=...) needs a ResultsOptions, got {type(results_options).__name__}")
+    options = results_options.simulator_options(options)
+    h = results_options.fixed_results_interval
+    if h is not None:
+        if time_grid is not None:
+            raise OptionsError("simulate_batch: pass either time_grid or ResultsOptions(fixed_results_interval=...), "
+                               "not both")
+        t0, tf = (float(t) for t in t_span)
+        time_grid = t0 + h * np.arange(int(np.floor((tf - t0) / h * (1 + 1e-12))) + 1)
+    return options, time_grid
 
 
 def _member_inputs(param_slots, state_slots, states, params, pvals, svals):

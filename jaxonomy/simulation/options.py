@@ -10,6 +10,8 @@ import dataclasses
 import difflib
 from typing import Any
 
+import numpy as np
+
 from ..framework.errors import OptionsError
 
 __all__ = ["SimulatorOptions", "SOLVER_ALIASES", "resolve_solver_name"]
@@ -69,6 +71,18 @@ class SimulatorOptions:
       time of 16 on a small model).
     - `wall_time_limit`: seconds; a host run checks it between chunks and raises
       `SimulationError` when exceeded (for servers that must stay responsive).
+    - `enable_tracing`: False runs the same program without compiling it
+      (`jax.disable_jit`): every operation runs eagerly, so breakpoints and prints
+      in block callbacks see concrete values. Slow; results are the same.
+    - `save_time_series`: as in Jaxonomy 3.1, recording follows `recorded_signals`
+      (this flag reads True when signals are recorded); True without
+      `recorded_signals` raises `OptionsError` in `simulate`.
+    - `int_time_scale`: "auto" or a positive number of seconds. Accepted for
+      Jaxonomy 3.1 code and validated; it changes nothing, because periodic
+      events sit on an exact rational time base (`schedule.py`) at any horizon,
+      finer than any integer scale (docs/compat.md).
+    - `record_event_times`: only False; True raises `OptionsError` (zero-crossing
+      times are not logged; `results.stats.event_counts` counts them).
     """
 
     math_backend: str = "jax"
@@ -89,6 +103,9 @@ class SimulatorOptions:
     zeno_event_limit: int = 100
     wall_time_limit: float | None = None
     return_context: bool = True
+    save_time_series: bool = False
+    int_time_scale: Any = "auto"
+    record_event_times: bool = False
 
     def __init__(self, **kwargs: Any):
         names = [f.name for f in dataclasses.fields(self)]
@@ -113,10 +130,20 @@ class SimulatorOptions:
     def _validate(self) -> None:
         if self.math_backend != "jax":
             raise OptionsError(
-                f"math_backend={self.math_backend!r} is not available; 'jax' is the only backend"
+                f"math_backend={self.math_backend!r} is not available; 'jax' is the only backend (for a run "
+                "without compilation pass enable_tracing=False)"
             )
-        if not self.enable_tracing:
-            raise OptionsError("enable_tracing=False is not supported: every simulation is compiled with JAX")
+        if self.int_time_scale not in ("auto", None) and not (
+                isinstance(self.int_time_scale, (int, float)) and 0 < self.int_time_scale < float("inf")):
+            raise OptionsError(f"int_time_scale={self.int_time_scale!r} must be 'auto' or a positive number of seconds")
+        if self.record_event_times:
+            raise OptionsError(
+                "record_event_times=True is not available: zero-crossing times are not logged during a run; "
+                "record the signal whose crossing you need and locate it in results, or read "
+                "results.stats.event_counts for how many events fired")
+        for name in ("save_time_series", "enable_tracing"):
+            if not isinstance(getattr(self, name), (bool, np.bool_)):
+                raise OptionsError(f"{name} must be True or False, got {getattr(self, name)!r}")
         modes = {None, "auto", "reverse", "forward", "none"}
         if self.diff_mode not in modes:
             raise OptionsError(f"diff_mode={self.diff_mode!r} must be one of {sorted(m for m in modes if m)}")

@@ -29,6 +29,7 @@ import numpy as np
 from ..framework.errors import (
     BufferFullError,
     BuildError,
+    OptionsError,
     SimulationError,
     StepBudgetExceededError,
     ZenoError,
@@ -41,7 +42,7 @@ from .carry import CarryPack, IntegerPack, Status
 from .host_output import HostOutput
 from .hybrid_loop import HybridLoop
 from .options import SimulatorOptions, resolve_solver_name
-from .results import SimulationResults, SimulationStats
+from .results import ResultsOptions, SimulationResults, SimulationStats
 
 __all__ = ["simulate", "simulate_segment", "Program", "compile_count", "get_program", "prepare_inputs"]
 
@@ -373,7 +374,33 @@ def simulate(
     """
     if t_span is None:
         t_span = tspan
+    if options is not None and options.save_time_series and not recorded_signals:
+        raise OptionsError("SimulatorOptions(save_time_series=True) needs recorded_signals={name: port}: "
+                           "simulate records the signals it is given")
+    if results_options is not None or postprocess is not True or flatten is not False:
+        return _simulate_with_results_options(system, context, t_span, options, results_options, recorded_signals,
+                                              postprocess, flatten)
     return _simulate(system, context, t_span, options, recorded_signals, None)
+
+
+def _simulate_with_results_options(system, context, t_span, options, results_options, recorded_signals,
+                                   postprocess, flatten) -> SimulationResults:
+    """`simulate` with the Jaxonomy 3.1 result arguments: `results_options` works
+    (`ResultsOptions`); `postprocess=False` and `flatten=True` raise."""
+    if postprocess is not True:
+        raise OptionsError(f"simulate(postprocess={postprocess!r}) is not supported: results always come back as "
+                           "arrays trimmed to the recorded samples; drop the argument")
+    if flatten is not False:
+        raise OptionsError(f"simulate(flatten={flatten!r}) is not supported: outputs keep each signal's shape "
+                           "(T, ...); drop the argument and reshape the arrays you need")
+    if not isinstance(results_options, ResultsOptions):
+        raise OptionsError(f"simulate(results_options=...) needs a ResultsOptions, got {type(results_options).__name__}")
+    options = results_options.simulator_options(options or _DEFAULT_OPTIONS)
+    results = _simulate(system, context, t_span, options, recorded_signals, None)
+    if results_options.fixed_results_interval is None:
+        return results
+    t0, tf = (float(t) for t in t_span)
+    return results_options.resample(results, t0, tf)
 
 
 def simulate_segment(system, context, t_span, tick_origin, options: SimulatorOptions | None = None,
@@ -463,6 +490,10 @@ def _reuse_last_host_call(system, context, t_span, options, recorded_signals, ti
 
 def _simulate(system, context, t_span, options, recorded_signals, tick_origin) -> SimulationResults:
     options = options or _DEFAULT_OPTIONS
+    if not options.enable_tracing and not jax.config.jax_disable_jit:
+        # The same program, run op by op without compiling (for debugging callbacks).
+        with jax.disable_jit():
+            return _simulate(system, context, t_span, options, recorded_signals, tick_origin)
     repeat = _reuse_last_host_call(system, context, t_span, options, recorded_signals, tick_origin)
     if repeat is not None:
         return _run_host(*repeat)
@@ -653,13 +684,13 @@ def _raise_for_status(program: Program, plan, status, carry, tf, final_states, p
         return
     if status == Status.MAX_STEPS:
         raise StepBudgetExceededError(
-            f"simulation stopped at t={t:.6g} before t_end={tf:.6g}: the budget of max_steps={program.loop.max_steps} "
+            f"simulation stopped at t={t:.6g} before the end time t_end={tf:.6g}: the budget of max_steps={program.loop.max_steps} "
             f"solver steps ran out ({int(carry.n_accepted)} accepted, {int(carry.n_rejected)} rejected); "
             "raise SimulatorOptions(max_steps=...), or loosen rtol/atol"
         )
     if status == Status.MAX_MAJOR:
         raise StepBudgetExceededError(
-            f"simulation stopped at t={t:.6g} before t_end={tf:.6g}: max_major_steps={opts.max_major_steps} "
+            f"simulation stopped at t={t:.6g} before the end time t_end={tf:.6g}: max_major_steps={opts.max_major_steps} "
             "major steps (discrete updates and events) were used up; raise SimulatorOptions(max_major_steps=...)"
         )
     if status == Status.NONFINITE:
