@@ -26,6 +26,7 @@ from .framework import (  # noqa: E402
     submodel_function,
 )
 from .backend import backend, set_backend  # noqa: E402  (the proxy itself, not the submodule)
+from . import logging  # noqa: E402,F401  (LOG_LEVEL / LOG_LEVELS apply on import)
 from .framework.errors import JaxonomyError  # noqa: E402
 from .framework.ports_decorator import ports  # noqa: E402
 from .framework.validate import validate_diagram  # noqa: E402
@@ -95,9 +96,9 @@ __all__ = [
 ]
 
 # Subpackages that pull in more code load on first use, keeping `import jaxonomy` fast.
-_LAZY_SUBMODULES = {"library", "models", "analysis", "optimization", "simulation", "framework"}
+_LAZY_SUBMODULES = {"library", "models", "analysis", "optimization", "simulation", "framework", "acausal"}
 # Subpackages of the full design (API.md) that this version does not have; asking for one says so.
-_NOT_BUILT = {"acausal": "acausal multi-domain models", "uq": "uncertainty quantification"}
+_NOT_BUILT = {"uq": "uncertainty quantification"}
 _LAZY_ATTRIBUTES = {
     "simulate_batch": ("jaxonomy.simulation.batch", "simulate_batch"),
     "BatchSimulationResults": ("jaxonomy.simulation.batch", "BatchSimulationResults"),

@@ -1,0 +1,240 @@
+"""Code generation and the `AcausalSystem` block.
+
+The compiled equations become one Python function of plain JAX, written out as
+source (sympy's `JaxPrinter` prints each expression) and executed once:
+`model(t, z, p, u) -> (rhs, outputs, ic_values)`. `z` is the state (differential
+rows first, algebraic rows after: `M = diag(1, ..., 1, 0, ..., 0)`), `p` the
+block's parameter dictionary, `u` its input values. Parameters are read from `p`
+at run time, so a new value needs no new trace and `jax.grad` flows through them.
+"""
+
+from __future__ import annotations
+
+import functools
+import warnings
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import sympy as sp
+from sympy.printing.numpy import JaxPrinter
+
+from ..framework.leaf_system import LeafSystem
+from .errors import AcausalInitializationWarning, AcausalModelError
+
+__all__ = ["AcausalSystem", "build_model"]
+
+
+class _Printer(JaxPrinter):
+    def __init__(self, names: dict) -> None:
+        super().__init__({"fully_qualified_modules": True, "inline": True, "allow_unknown_functions": False})
+        self._names = names
+
+    def _print_Symbol(self, expr) -> str:  # noqa: N802 (sympy's naming)
+        try:
+            return self._names[expr]
+        except KeyError:
+            raise AcausalModelError(f"the generated equations use the unknown symbol '{expr.name}'") from None
+
+
+def _stack(values) -> jax.Array:
+    return jnp.stack([jnp.asarray(v, dtype=jnp.float64) for v in values]) if values else jnp.zeros((0,))
+
+
+def _scalar_input(value) -> jax.Array:
+    return jnp.reshape(jnp.asarray(value, dtype=jnp.float64), ())
+
+
+class _Model:
+    """The generated function and what describes its rows."""
+
+    def __init__(self, compiler) -> None:
+        from .compiler import SemiExplicitDAE
+
+        self.compiler = compiler
+        states = list(compiler.states)
+        alg = list(compiler.implicit_vars)
+        self.z_symbols = states + alg
+        self.n_ode = len(states)
+        params = sorted(compiler.param_info.values(), key=lambda p: p.name)
+        self.params = [(p.name, p.value) for p in params]
+        inputs = [compiler.input_info[s] for s in compiler.input_info]
+        self.inputs = inputs
+        names: dict = {compiler.ev.t: "t"}
+        lines = ["def model(t, z, p, u):"]
+        for k, s in enumerate(self.z_symbols):
+            names[s] = f"x{k}"
+            lines.append(f"    x{k} = z[{k}]")
+        for k, p in enumerate(params):
+            names[p.symbol] = f"p{k}"
+            lines.append(f"    p{k} = p[{p.name!r}]")
+        for k, u in enumerate(inputs):
+            names[u.symbol] = f"u{k}"
+            lines.append(f"    u{k} = _scalar_input(u[{k}])")
+        printer = _Printer(names)
+        dep: dict = {u.symbol: {k} for k, u in enumerate(inputs)}
+
+        def deps(expr) -> set:
+            out: set = set()
+            for s in expr.free_symbols:
+                out |= dep.get(s, set())
+            return out
+
+        for k, (v, expr) in enumerate(compiler.explicit):
+            names[v] = f"v{k}"
+            lines.append(f"    v{k} = {printer.doprint(expr)}")
+            dep[v] = deps(expr)
+        # Variables removed by alias elimination are read through their representative.
+        alias = compiler.alias_map
+        rows = [sp.sympify(compiler._dermap[s]) for s in states] + list(compiler.residuals)
+        self.rhs_inputs = set().union(*[deps(r) for r in rows]) if rows else set()
+        lines.append("    rhs = _stack([" + ", ".join(printer.doprint(r) for r in rows) + "])")
+        outputs = []
+        for c in compiler.diagram.comps:
+            for o in c.outputs:
+                outputs.append((o.port_name, o.expr.xreplace(alias) if alias else o.expr))
+        self.output_names = [n for n, _ in outputs]
+        self.output_inputs = [sorted(deps(e)) for _, e in outputs]
+        lines.append("    outs = (" + "".join(printer.doprint(e) + ", " for _, e in outputs) + ")")
+        # Initial values of variables the equations no longer use (a dropped alias) hold nothing.
+        ic_items = [(s, ic, fixed, var) for s, (ic, fixed, var) in compiler._ics.items() if s in names]
+        self.ic_items = ic_items
+        lines.append("    ics = _stack([" + ", ".join(printer.doprint(s) for s, *_ in ic_items) + "])")
+        lines.append("    return rhs, outs, ics")
+        source = "\n".join(lines)
+        namespace: dict = {"jax": jax, "functools": functools, "_stack": _stack, "_scalar_input": _scalar_input,
+                           "numpy": np}
+        exec(compile(source, f"<acausal {compiler.diagram.name}>", "exec"), namespace)  # noqa: S102
+        self.fn = namespace["model"]
+        self.sed = SemiExplicitDAE(self.z_symbols, self.n_ode, source, names)
+        self.z_names = [s.name for s in self.z_symbols]
+
+    def default_parameters(self) -> dict:
+        return {n: jnp.asarray(v, dtype=jnp.float64) for n, v in self.params}
+
+    def default_inputs(self) -> tuple:
+        return tuple(jnp.asarray(u.default) for u in self.inputs)
+
+    def consistent_initial_state(self) -> np.ndarray:
+        """Initial state: fixed initial values hold, weak ones are kept where the equations allow,
+        algebraic rows are solved (warning for each weak value that had to change)."""
+        n = len(self.z_symbols)
+        index = {s: k for k, s in enumerate(self.z_symbols)}
+        guess = np.zeros(n)
+        for s, ic, _fixed, _var in self.ic_items:
+            if s in index:
+                guess[index[s]] = ic
+        n_alg = n - self.n_ode
+        simple = n_alg == 0 and all(s in index and index[s] < self.n_ode for s, *_ in self.ic_items)
+        if simple or n == 0:
+            return guess
+        from scipy.optimize import least_squares
+
+        p, u = self.default_parameters(), self.default_inputs()
+        fixed = np.array([f for _s, _ic, f, _v in self.ic_items], dtype=bool)
+        targets = np.array([ic for _s, ic, _f, _v in self.ic_items])
+
+        def parts(z):
+            rhs, _outs, ics = self.fn(0.0, z, p, u)
+            dev = ics - targets
+            return rhs[self.n_ode:], dev[np.flatnonzero(fixed)], dev[np.flatnonzero(~fixed)]
+
+        def hard(z):
+            a, b, _ = parts(z)
+            return jnp.concatenate([a, b])
+
+        def stacked(z):
+            a, b, c = parts(z)
+            return jnp.concatenate([1e4 * a, 1e4 * b, c])
+
+        f = jax.jit(stacked)
+        jf = jax.jit(jax.jacfwd(stacked))
+        sol = least_squares(lambda z: np.asarray(f(z)), guess, jac=lambda z: np.asarray(jf(z)), method="trf",
+                            xtol=1e-15, ftol=1e-15, gtol=1e-15, max_nfev=200)
+        z = sol.x
+        h = jax.jit(hard)
+        jh = jax.jit(jax.jacfwd(hard))
+        for _ in range(30):  # project onto the hard equations (minimum-norm Newton steps)
+            r = np.asarray(h(z))
+            if r.size == 0 or np.max(np.abs(r)) < 1e-13:
+                break
+            z = z - np.linalg.lstsq(np.asarray(jh(z)), r, rcond=None)[0]
+        r = np.asarray(h(z))
+        if r.size and np.max(np.abs(r)) > 1e-8:
+            fixed_names = [f"{type(v.component).__name__} '{v.component.name}' {v.local}={ic}"
+                           for _s, ic, f_, v in self.ic_items if f_]
+            raise AcausalModelError(
+                "no consistent initial state: the fixed initial values "
+                f"({', '.join(fixed_names) or 'none'}) and the equations cannot all hold (largest residual "
+                f"{np.max(np.abs(r)):.3g}); fix fewer initial values")
+        _rhs, _outs, ics = self.fn(0.0, jnp.asarray(z), p, u)
+        ics = np.asarray(ics)
+        for (s, ic, f_, var), val in zip(self.ic_items, ics):
+            if not f_ and abs(val - ic) > 1e-6 * (1 + abs(ic)):
+                warnings.warn(
+                    f"{type(var.component).__name__} '{var.component.name}': the initial value {var.local}={ic} "
+                    f"(not fixed) was changed to {val:.6g} to satisfy the model's equations; fix the initial value "
+                    "you want held (its *_fixed=True) and leave this one free",
+                    AcausalInitializationWarning, stacklevel=4)
+        return z
+
+
+def build_model(compiler) -> _Model:
+    return _Model(compiler)
+
+
+class AcausalSystem(LeafSystem):
+    """The block an `AcausalCompiler` generates: a semi-explicit DAE with a constant mass
+    matrix (rows of zeros are algebraic equations), parameters named
+    `f"{component.name}_{symbol}"`, one input port per enabled causal input, one output
+    port per sensor output (or, with no sensors, one output with the whole state)."""
+
+    def __init__(self, model: _Model, z0: np.ndarray, name: str | None = None) -> None:
+        super().__init__(name=name)
+        self._model = model
+        self.compiler = model.compiler
+        for pname, value in model.params:
+            self.declare_dynamic_parameter(pname, value)
+        for u in model.inputs:
+            self.declare_input_port(u.port_name)
+        fn = model.fn
+        n = len(model.z_symbols)
+        if n:
+            mm = None if model.n_ode == n else np.array([1.0] * model.n_ode + [0.0] * (n - model.n_ode))
+
+            def ode(time, state, *inputs, **params):
+                return fn(time, state.continuous_state, params, inputs)[0]
+
+            self.declare_continuous_state(default_value=jnp.asarray(z0, dtype=jnp.float64), ode=ode,
+                                          mass_matrix=mm, requires_inputs=bool(model.rhs_inputs))
+        for k, oname in enumerate(model.output_names):
+            def out(time, state, *inputs, _k=k, **params):
+                z = state.continuous_state if n else jnp.zeros((0,))
+                return fn(time, z, params, inputs)[1][_k]
+
+            self.declare_output_port(out, name=oname, requires_inputs=list(model.output_inputs[k]))
+        if not model.output_names:
+            if not n:
+                raise AcausalModelError(f"AcausalSystem '{self.name}': the model has no states and no sensors")
+            self.declare_continuous_state_output(name="x")
+
+    def continuous_state_layout(self) -> list[tuple[str, str]]:
+        """`(state name, "differential" | "algebraic")` for each row of the continuous state."""
+        m = self._model
+        return [(s.name, "differential" if k < m.n_ode else "algebraic") for k, s in enumerate(m.z_symbols)]
+
+    def parameter_names_for(self, comp) -> list[str]:
+        """The names of `comp`'s parameters in this block's context (`f"{comp.name}_{symbol}"`)."""
+        names = [p.name for p in comp.parameters.values()]
+        if not any(c is comp for c in self.compiler.diagram.comps):
+            raise AcausalModelError(
+                f"AcausalSystem '{self.name}': {type(comp).__name__} '{comp.name}' is not part of this model")
+        return names
+
+    def state_index(self, symbol_name: str) -> int:
+        """Row of the state named `symbol_name` (e.g. "c1_V")."""
+        names = self._model.z_names
+        if symbol_name not in names:
+            raise KeyError(f"AcausalSystem '{self.name}': no state named '{symbol_name}'; the states are {names}")
+        return names.index(symbol_name)
