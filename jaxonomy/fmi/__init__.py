@@ -11,5 +11,6 @@ See docs/fmi.md.
 from __future__ import annotations
 
 from .cosim import ModelicaFMU
+from .model_exchange import ModelicaFMUME
 
-__all__ = ["ModelicaFMU"]
+__all__ = ["ModelicaFMU", "ModelicaFMUME"]

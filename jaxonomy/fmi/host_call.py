@@ -14,6 +14,7 @@ from typing import Any, Callable
 import weakref
 
 import jax
+import jax.numpy as jnp
 
 from ..framework.errors import BlockRuntimeError
 
@@ -55,12 +56,36 @@ def host_call(fn: Callable, result_shapes: Any, owner: str, *args, pure: bool = 
 
     @call.defjvp
     def call_jvp(primals, tangents):
+        if pure:
+            return call(*primals), _central_difference(call, primals, tangents)
         raise BlockRuntimeError(
             f"{owner}: an FMU block is not differentiable (it runs native code through a host callback); "
             "take gradients with respect to parameters that do not pass through the FMU, or use finite "
             "differences")
 
     return call(*args)
+
+
+def _central_difference(f: Callable, primals, tangents):
+    """The directional derivative of `f` along the tangents of its float arguments,
+    by a central difference (for the event search's uses: the direction a guard moves
+    in, an event time's sensitivity; about 1e-7 relative accuracy)."""
+    leaves, tree = jax.tree_util.tree_flatten(primals)
+    t_leaves = jax.tree_util.tree_leaves(tangents, is_leaf=lambda x: x is None)
+    floats = [jnp.issubdtype(jnp.asarray(a).dtype, jnp.floating) for a in leaves]
+    norm = sum((jnp.sum(jnp.abs(jnp.asarray(a, jnp.float64))) for a, fl in zip(leaves, floats) if fl), 0.0)
+    tnorm = sum((jnp.sum(jnp.abs(jnp.asarray(d, jnp.float64))) for d, fl in zip(t_leaves, floats) if fl), 0.0)
+    eps = 1e-7 * (1.0 + norm) / jnp.where(tnorm > 0, tnorm, 1.0)
+
+    def shifted(sign):
+        moved = [a + (sign * eps * d).astype(jnp.asarray(a).dtype) if fl else a
+                 for a, d, fl in zip(leaves, t_leaves, floats)]
+        return f(*jax.tree_util.tree_unflatten(tree, moved))
+
+    plus, minus = shifted(1.0), shifted(-1.0)
+    return jax.tree_util.tree_map(
+        lambda p, m: ((p - m) / (2 * eps)).astype(p.dtype) if jnp.issubdtype(p.dtype, jnp.floating)
+        else jnp.zeros(p.shape, jax.dtypes.float0), plus, minus)
 
 
 def _unbatchable(fn, result_shapes, batched_error, *args):

@@ -36,7 +36,9 @@ class FmuBlockMixin:
     """Opening the FMU and declaring its ports and parameters (used by the FMU blocks)."""
 
     def _open(self, file_name: str, fmi_type: str, input_names: Sequence[str] | None,
-              output_names: Sequence[str] | None, parameters: dict | None) -> None:
+              output_names: Sequence[str] | None, parameters: dict | None, static: bool = False) -> None:
+        """Open the FMU and declare ports and parameters; `static=True` declares the
+        parameters static (set once, when the FMU is initialised at construction)."""
         owner = f"{type(self).__name__} '{self.name}'"
         self._owner = owner
         archive = open_fmu(file_name, fmi_type, owner)
@@ -85,6 +87,7 @@ class FmuBlockMixin:
         self._param_group = self._host.group(list(params.values()))
         for v in self.fmu_input_vars:
             self.declare_input_port(name=v.name)
+        self._static_values = []
         for key, var in params.items():
             given = values.get(key, values.get(var.name))
             default = var.start if given is None else given
@@ -96,7 +99,11 @@ class FmuBlockMixin:
                 raise BlockInitializationError(
                     f"{owner}: FMU parameter '{var.name}' needs a {var.type} of shape {var.shape}, got "
                     f"{default!r} ({exc})") from None
-            self.declare_dynamic_parameter(key, arr, dtype=var.dtype)
+            if static:
+                self.declare_static_parameter(key, arr)
+                self._static_values.append(arr)
+            else:
+                self.declare_dynamic_parameter(key, arr, dtype=var.dtype)
         self.fmu_path = os.path.abspath(os.fspath(file_name))
 
     def _set_parameters(self, values: Sequence[Any]) -> None:

@@ -3,5 +3,6 @@
 from __future__ import annotations
 
 from ..fmi.cosim import ModelicaFMU
+from ..fmi.model_exchange import ModelicaFMUME
 
-__all__ = ["ModelicaFMU"]
+__all__ = ["ModelicaFMU", "ModelicaFMUME"]
