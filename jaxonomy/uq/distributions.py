@@ -34,7 +34,7 @@ import scipy.stats
 __all__ = [
     "DistributionKind", "Distribution", "Uniform", "Normal", "LogNormal", "Triangular", "Exponential", "Beta",
     "Gamma", "Weibull", "Pareto", "Poisson", "Bernoulli", "Categorical", "MultivariateNormal",
-    "CorrelatedMarginals", "as_key",
+    "CorrelatedMarginals", "as_key", "host_rng",
 ]
 
 DistributionKind = Literal["aleatoric", "epistemic"]
@@ -59,6 +59,14 @@ def as_key(key: Any, who: str = "key") -> jax.Array:
 def _traced(value: Any) -> bool:
     """Parameters traced by jit/grad are not checked (their values are not known)."""
     return isinstance(value, jax.core.Tracer)
+
+
+def host_rng(key: Any, who: str = "key") -> np.random.Generator:
+    """A NumPy generator seeded by the bits of a JAX key (or int seed): host-side sampling (permutations,
+    grids) stays reproducible from the same key without dispatching JAX ops one by one."""
+    k = as_key(key, who)
+    bits = np.asarray(jax.random.key_data(k) if jnp.issubdtype(k.dtype, jax.dtypes.prng_key) else k)
+    return np.random.default_rng([int(b) for b in bits.ravel()])
 
 
 def _positive(owner: str, name: str, value: Any) -> float:

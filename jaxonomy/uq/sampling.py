@@ -18,7 +18,7 @@ import jax
 import numpy as np
 
 from ._unit import check_dists, check_n, total_dim, unit_to_samples
-from .distributions import as_key
+from .distributions import as_key, host_rng
 
 __all__ = ["sample_parameters", "latin_hypercube_sample", "latin_hypercube_centered_sample", "lhs_unit"]
 
@@ -33,10 +33,11 @@ def sample_parameters(dists: dict, n: int, key: Any) -> dict:
 
 def lhs_unit(n: int, d: int, key: Any, centered: bool = False) -> np.ndarray:
     """Latin hypercube points in [0, 1)^d: each column has exactly one point in each of the
-    n strata [i/n, (i+1)/n), at a uniform position (or the centre with `centered`)."""
-    k_perm, k_pos = jax.random.split(as_key(key))
-    perms = np.stack([np.asarray(jax.random.permutation(k, n)) for k in jax.random.split(k_perm, d)], axis=1)
-    offset = 0.5 if centered else np.asarray(jax.random.uniform(k_pos, (n, d)))
+    n strata [i/n, (i+1)/n), at a uniform position (or the centre with `centered`).
+    The permutations and positions come from a NumPy generator seeded by the key's bits."""
+    rng = host_rng(key)
+    perms = rng.permuted(np.tile(np.arange(n), (d, 1)), axis=1).T
+    offset = 0.5 if centered else rng.random((n, d))
     return (perms + offset) / n
 
 

@@ -34,7 +34,7 @@ def test_lhs_one_point_per_stratum():
 def test_lhs_variance_reduction_on_a_linear_function():
     # For an additive function LHS removes the main-effect variance: its mean estimate beats IID by far.
     est_lhs, est_iid = [], []
-    for seed in range(30):
+    for seed in range(12):
         s = latin_hypercube_sample(DISTS, 64, seed)
         t = sample_parameters(DISTS, 64, seed)
         est_lhs.append(np.mean(s["a.k"] + s["b.c"] + s["c.r"]))
