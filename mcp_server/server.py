@@ -19,7 +19,7 @@ from mcp.server import MCPServer
 from .limits import Limits
 from .runner import Workers
 from .sessions import SessionRegistry
-from .tools import catalog, fit, linearize, models, simulate, sweep
+from .tools import arguments, catalog, fit, linearize, models, simulate, sweep
 from .tools._common import AppState
 
 __all__ = ["build_server", "enable_compile_cache", "INSTRUCTIONS"]
@@ -88,6 +88,6 @@ def build_server(limits: Limits | None = None) -> MCPServer:
 
     server = MCPServer("jaxonomy", title="Jaxonomy", instructions=INSTRUCTIONS, version=__version__,
                        lifespan=lifespan, log_level="WARNING")
-    for module in (catalog, models, simulate, fit, linearize, sweep):
+    for module in (catalog, models, simulate, fit, linearize, sweep, arguments):  # arguments: last
         module.register(server)
     return server
