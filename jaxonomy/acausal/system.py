@@ -198,20 +198,19 @@ class AcausalSystem(LeafSystem):
             self.declare_dynamic_parameter(pname, value)
         for u in model.inputs:
             self.declare_input_port(u.port_name)
-        fn = model.fn
         n = len(model.z_symbols)
         if n:
             mm = None if model.n_ode == n else np.array([1.0] * model.n_ode + [0.0] * (n - model.n_ode))
 
             def ode(time, state, *inputs, **params):
-                return fn(time, state.continuous_state, params, inputs)[0]
+                return model.fn(time, state.continuous_state, params, inputs)[0]
 
             self.declare_continuous_state(default_value=jnp.asarray(z0, dtype=jnp.float64), ode=ode,
                                           mass_matrix=mm, requires_inputs=bool(model.rhs_inputs))
         for k, oname in enumerate(model.output_names):
             def out(time, state, *inputs, _k=k, **params):
                 z = state.continuous_state if n else jnp.zeros((0,))
-                return fn(time, z, params, inputs)[1][_k]
+                return model.fn(time, z, params, inputs)[1][_k]
 
             self.declare_output_port(out, name=oname, requires_inputs=list(model.output_inputs[k]))
         if not model.output_names:
