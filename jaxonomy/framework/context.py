@@ -104,6 +104,11 @@ class LeafContext:
     def cache(self) -> tuple:
         return self.state.cache
 
+    @property
+    def num_continuous_states(self) -> int:
+        """Number of scalar continuous states."""
+        return self.state.num_continuous_states
+
     def _replace(self, **changes) -> "LeafContext":
         fields = dict(time=self.time, state=self.state, parameters=dict(self.parameters))
         fields.update(changes)
@@ -193,6 +198,11 @@ class DiagramContext:
     @property
     def continuous_subcontexts(self) -> list:
         return [c for c in self.subcontexts.values() if c.state.continuous_state is not None]
+
+    @property
+    def num_continuous_states(self) -> int:
+        """Total number of scalar continuous states of all leaves."""
+        return sum(c.state.num_continuous_states for c in self.subcontexts.values())
 
     def _replace_subs(self, subs: dict, time: Any = None) -> "DiagramContext":
         return DiagramContext(self.owning_system, self.time if time is None else time, subs)

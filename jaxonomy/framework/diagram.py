@@ -154,18 +154,87 @@ class Diagram(SystemBase):
 
         get_plan(self)
 
-    def pprint(self) -> str:
+    def pprint(self, output: Any = print, fancy: bool = True) -> str:
+        """The tree of systems, one per line, passed to `output` (a print-like
+        callable such as `logger.debug`; None: not printed) and returned.
+        `fancy` draws the tree with box characters, otherwise with indentation."""
         lines = []
 
-        def walk(system: SystemBase, depth: int) -> None:
-            lines.append("  " * depth + f"{system.name} ({type(system).__name__})")
+        def walk(system: SystemBase, prefix: str, last: bool, depth: int) -> None:
+            label = f"{system.name} ({type(system).__name__})"
+            if not fancy:
+                lines.append("  " * depth + label)
+            else:
+                lines.append(prefix + ("" if depth == 0 else ("└── " if last else "├── ")) + label)
             if isinstance(system, Diagram):
-                for child in system.nodes:
-                    walk(child, depth + 1)
+                inner = prefix + ("" if depth == 0 else ("    " if last else "│   "))
+                for k, child in enumerate(system.nodes):
+                    walk(child, inner, k == len(system.nodes) - 1, depth + 1)
 
-        walk(self, 0)
+        walk(self, "", True, 0)
         text = "\n".join(lines)
+        if output is not None:
+            output(text)
         return text
+
+    # -- Jaxonomy 3.1 members ---------------------------------------------------
+    @property
+    def num_systems(self) -> int:
+        """How many systems this diagram holds directly (children, not grandchildren)."""
+        return len(self.nodes)
+
+    @property
+    def has_mass_matrix(self) -> bool:
+        """Whether any leaf declares a mass matrix other than the identity."""
+        return any(leaf.has_mass_matrix for leaf in self.leaves())
+
+    @property
+    def zero_crossing_events(self) -> "ZeroCrossingEvents":
+        """Every leaf's zero-crossing events, in leaf order (`.events`, `len`)."""
+        return ZeroCrossingEvents([event for leaf in self.leaves() for event in leaf.zero_crossing_events])
+
+    def check_types(self, context: DiagramContext) -> None:
+        """Static checks of a context for this diagram: every block's outputs and
+        derivatives evaluate with consistent shapes (`validate_diagram`, raising
+        the first error found)."""
+        from .validate import validate_diagram
+
+        validate_diagram(self, context, raise_on_error=True)
+
+    def eval_subsystem_output_port(self, context: DiagramContext, locator: tuple) -> Any:
+        """Value of output `locator = (system, port_index)` of any block inside, at the root `context`."""
+        system, index = locator
+        return system.output_ports[index].eval(context)
+
+    def eval_subsystem_input_port(self, context: DiagramContext, locator: tuple) -> Any:
+        """Value input `locator = (system, port_index)` of any block inside sees, at the root `context`."""
+        system, index = locator
+        return system.input_ports[index].eval(context)
+
+    def eval_time_derivatives(self, context: DiagramContext) -> list:
+        """One time derivative per leaf with continuous state, in leaf order, at `context`."""
+        from .plan import context_arrays, get_plan
+
+        plan = get_plan(self)
+        t, states, params = context_arrays(plan, context)
+        derivs = plan.derivatives(t, states, params, plan.fixed_external_inputs())
+        return [derivs[i] for i in range(len(plan.leaves)) if plan.has_continuous[i]]
+
+
+class ZeroCrossingEvents:
+    """A diagram's zero-crossing events: `events` (a list) and `len()`."""
+
+    def __init__(self, events: list):
+        self.events = list(events)
+
+    def __len__(self) -> int:
+        return len(self.events)
+
+    def __iter__(self):
+        return iter(self.events)
+
+    def __repr__(self) -> str:
+        return f"ZeroCrossingEvents({len(self.events)} events)"
 
 
 _CHECK_MODES = (None, False, True, "warn", "error")

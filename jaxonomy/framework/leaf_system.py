@@ -209,11 +209,18 @@ class LeafSystem(SystemBase):
             else:
                 tickets = set(prerequisites_of_calc)
                 requires_inputs = bool(tickets & {DependencyTicket.u, DependencyTicket.all_sources})
+                if not requires_inputs:  # tickets of single inputs: `input_ports[k].ticket`
+                    requires_inputs = self._input_indices(tickets)
         if requires_inputs is True:
             return None
         if requires_inputs is False:
             return ()
         return tuple(int(i) for i in requires_inputs)
+
+    def _input_indices(self, tickets: set) -> list[int] | bool:
+        """Indices of this block's inputs whose `ticket` is among `tickets` (False: none)."""
+        found = sorted(port.index for port in self.input_ports if port.ticket in tickets)
+        return found or False
 
     def declare_output_port(
         self,
@@ -273,17 +280,20 @@ class LeafSystem(SystemBase):
         if mass_matrix is not None:
             n = sum(int(np.size(a)) for a in jax.tree_util.tree_leaves(default))
             mm = np.asarray(mass_matrix, dtype=float)
-            if mm.ndim == 1:
+            given = mm.shape
+            if mm.ndim == 1 and mm.shape == (n,):
                 mm = np.diag(mm)
             if mm.shape != (n, n):
                 raise BuildError(
-                    f"{type(self).__name__} '{self.name}': mass_matrix has shape {mm.shape}, "
+                    f"{type(self).__name__} '{self.name}': mass_matrix has shape {given}, "
                     f"expected ({n}, {n}) or ({n},) for {n} states"
                 )
             if np.array_equal(mm, np.eye(n)):
                 mm = None
         if prerequisites_of_calc is not None:
-            requires_inputs = DependencyTicket.u in set(prerequisites_of_calc)
+            tickets = set(prerequisites_of_calc)
+            requires_inputs = bool(tickets & {DependencyTicket.u, DependencyTicket.all_sources}) or bool(
+                self._input_indices(tickets))
         self._continuous = ContinuousStateSpec(default, ode, mm, bool(requires_inputs))
         self._project = project
         self._structure_changed()
@@ -385,7 +395,19 @@ class LeafSystem(SystemBase):
 
     @property
     def mass_matrix(self) -> np.ndarray | None:
-        return None if self._continuous is None else self._continuous.mass_matrix
+        """The mass matrix as a full (n, n) array: the identity when none (or the
+        identity) was declared, a diagonal given as a vector as a matrix; None
+        without continuous state."""
+        if self._continuous is None:
+            return None
+        if self._continuous.mass_matrix is not None:
+            return self._continuous.mass_matrix
+        n = sum(int(np.size(a)) for a in jax.tree_util.tree_leaves(self._continuous.default))
+        return np.eye(n)
+
+    def eval_input(self, context: Any, port_index: int = 0) -> Any:
+        """The value of input `port_index` at `context` (`input_ports[port_index].eval(context)`)."""
+        return self.input_ports[port_index].eval(context)
 
     @property
     def continuous_state_default(self) -> Any:
@@ -438,11 +460,19 @@ class LeafSystem(SystemBase):
                           self.default_parameters())
         return resolve_deferred_defaults(self, ctx)
 
-    def eval_time_derivatives(self, context: LeafContext) -> Any:
-        from .plan import get_plan
+    def eval_time_derivatives(self, context: Any) -> Any:
+        """This block's time derivative at `context`: its own context, or the root
+        context of a diagram that contains it (its inputs then come through the diagram)."""
+        from .plan import context_arrays, get_plan
 
-        plan = get_plan(self)
-        return plan.derivatives_of_context(context)[0]
+        root = context.owning_system
+        if root is self:
+            return get_plan(self).derivatives_of_context(context)[0]
+        plan = get_plan(root)
+        if self.system_id not in plan.index:
+            raise BuildError(f"{type(self).__name__} '{self.name}' is not part of '{root.name}'; pass its root context")
+        t, states, params = context_arrays(plan, context)
+        return plan.derivatives(t, states, params, plan.fixed_external_inputs())[plan.index[self.system_id]]
 
 
 def _period(block: LeafSystem, period: Any) -> float:

@@ -442,6 +442,21 @@ def eval_port(port, context) -> Any:
                         [(plan.index[inner.system.system_id], inner.index)])[0]
 
 
+def eval_input_port(port, context) -> Any:
+    """Value an input port of a leaf block (or an exported diagram input) sees at `context`."""
+    root = context.owning_system
+    plan = get_plan(root)
+    system = port.system
+    if not isinstance(system, LeafSystem):
+        _, targets = system.exported_inputs[port.index]
+        return eval_input_port(targets[0], context)
+    if system.system_id not in plan.index:
+        raise BuildError(f"port {port.name} of '{system.name}' is not part of '{root.name}'; pass the root context")
+    t, states, params = context_arrays(plan, context)
+    i = plan.index[system.system_id]
+    return plan.evaluator(t, states, params, plan.fixed_external_inputs()).inputs(i, (port.index,))[port.index]
+
+
 def resolve_deferred_defaults(root: SystemBase, context, external_inputs: Sequence | None = None):
     """Fill state defaults that take the shape of a block's inputs.
 
@@ -541,7 +556,8 @@ def flat_mass_matrix(plan: EvaluationPlan, states) -> np.ndarray | None:
         if not plan.has_continuous[i]:
             continue
         n = sum(int(np.size(a)) for a in jax.tree_util.tree_leaves(states[i].continuous_state))
-        blocks.append(leaf.mass_matrix if leaf.mass_matrix is not None else np.eye(n))
+        declared = leaf._continuous.mass_matrix  # None: identity
+        blocks.append(declared if declared is not None else np.eye(n))
     import scipy.linalg
 
     return scipy.linalg.block_diag(*blocks)

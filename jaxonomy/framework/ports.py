@@ -4,12 +4,13 @@ from __future__ import annotations
 
 import contextlib
 import enum
+import itertools
 from typing import TYPE_CHECKING, Any, Callable
 
 if TYPE_CHECKING:  # pragma: no cover
     from .system_base import SystemBase
 
-__all__ = ["DependencyTicket", "PortBase", "InputPort", "OutputPort", "PortList"]
+__all__ = ["DependencyTicket", "PortTicket", "PortBase", "InputPort", "OutputPort", "PortList"]
 
 
 class DependencyTicket(enum.IntEnum):
@@ -26,6 +27,22 @@ class DependencyTicket(enum.IntEnum):
     xcdot = 10
 
 
+class PortTicket(int):
+    """A port's dependency ticket (`port.ticket`): an int above every `DependencyTicket`,
+    unique to the port. In `prerequisites_of_calc=[block.input_ports[0].ticket]` it
+    declares that a callback reads that input (and no other)."""
+
+    port: "PortBase"
+
+    def __new__(cls, value: int, port: "PortBase") -> "PortTicket":
+        ticket = super().__new__(cls, value)
+        ticket.port = port
+        return ticket
+
+
+_TICKETS = itertools.count(1000)  # ids only; nothing depends on their values
+
+
 class PortBase:
     direction = ""
 
@@ -34,6 +51,7 @@ class PortBase:
         self.index = index
         self.name = name
         self.units = units
+        self.ticket = PortTicket(next(_TICKETS), self)
 
     @property
     def locator(self) -> tuple:
@@ -49,6 +67,13 @@ class InputPort(PortBase):
     def __init__(self, system, index, name, units=None):
         super().__init__(system, index, name, units)
         self.fixed_value: Any = None
+
+    def eval(self, context: Any) -> Any:
+        """The value this input sees at `context` (the root context of a diagram
+        that contains the block, or the block's own context if it is the root)."""
+        from .plan import eval_input_port
+
+        return eval_input_port(self, context)
 
     def fix_value(self, value: Any) -> None:
         """Pin this input to a constant (for a block simulated on its own)."""

@@ -1,0 +1,175 @@
+"""Jaxonomy 3.1 compatibility: Diagram, Context, ports and LeafSystem members
+(API-GAPS.md section 4)."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jaxonomy as jx
+from jaxonomy import library as lib
+from jaxonomy.framework.errors import AlgebraicLoopError, BuildError
+from jaxonomy.framework.ports import DependencyTicket
+
+
+class TwoIn(jx.LeafSystem):
+    """y = u0 (feedthrough from input 0 only, declared with the port's ticket); u1 is not read."""
+
+    def __init__(self, **kw):
+        super().__init__(**kw)
+        self.declare_input_port()
+        self.declare_input_port()
+        self.declare_output_port(lambda t, s, u0, u1: u0, prerequisites_of_calc=[self.input_ports[0].ticket])
+
+
+class Decay(jx.LeafSystem):
+    def __init__(self, x0, mass_matrix=None, **kw):
+        super().__init__(**kw)
+        self.declare_input_port()
+        self.declare_continuous_state(default_value=jnp.asarray(x0, float), ode=lambda t, s, u: -s.continuous_state + u,
+                                      mass_matrix=mass_matrix)
+        self.declare_continuous_state_output()
+
+
+def _loop_through_input_1():
+    """TwoIn's output feeds its own input 1: a loop only if input 1 were feedthrough."""
+    b = jx.DiagramBuilder()
+    c = b.add(lib.Constant(3.0, name="c"))
+    two = b.add(TwoIn(name="two"))
+    b.connect(c.output_ports[0], two.input_ports[0])
+    b.connect(two.output_ports[0], two.input_ports[1])
+    return b.build(), c, two
+
+
+def test_port_ticket_declares_feedthrough_from_one_input():
+    d, c, two = _loop_through_input_1()
+    assert two.get_feedthrough() == [(0, 0)]
+    assert two.input_ports[0].ticket != two.input_ports[1].ticket
+    assert two.input_ports[0].ticket not in set(DependencyTicket)
+    ctx = d.create_context()  # no algebraic loop
+    assert float(two.output_ports[0].eval(ctx)) == 3.0
+
+
+def test_all_inputs_ticket_still_makes_a_loop():
+    class AllIn(TwoIn):
+        def __init__(self, **kw):
+            jx.LeafSystem.__init__(self, **kw)
+            self.declare_input_port()
+            self.declare_input_port()
+            self.declare_output_port(lambda t, s, u0, u1: u0, prerequisites_of_calc=[DependencyTicket.u])
+
+    b = jx.DiagramBuilder()
+    c = b.add(lib.Constant(3.0, name="c"))
+    a = b.add(AllIn(name="a"))
+    b.connect(c.output_ports[0], a.input_ports[0])
+    b.connect(a.output_ports[0], a.input_ports[1])
+    with pytest.raises(AlgebraicLoopError):
+        b.build().create_context()
+
+
+def _chain():
+    b = jx.DiagramBuilder()
+    c = b.add(lib.Constant(2.0, name="c"))
+    g = b.add(lib.Gain(3.0, name="g"))
+    x = b.add(Decay([1.0, 2.0], name="x"))
+    y = b.add(Decay(0.5, mass_matrix=[2.0], name="y"))
+    b.connect(c.output_ports[0], g.input_ports[0])
+    b.connect(g.output_ports[0], x.input_ports[0])
+    b.connect(g.output_ports[0], y.input_ports[0])
+    return b.build(name="chain"), c, g, x, y
+
+
+def test_input_port_eval_and_eval_input():
+    d, c, g, x, y = _chain()
+    ctx = d.create_context()
+    assert float(g.input_ports[0].eval(ctx)) == 2.0
+    assert float(x.input_ports[0].eval(ctx)) == 6.0
+    assert float(x.eval_input(ctx)) == 6.0 and float(g.eval_input(ctx, port_index=0)) == 2.0
+    locator = (g, 0)
+    assert float(jax.jit(lambda cx: d.eval_subsystem_output_port(cx, locator))(ctx)) == 6.0
+    assert float(jax.jit(lambda cx: d.eval_subsystem_input_port(cx, locator))(ctx)) == 2.0
+
+
+def test_input_port_eval_of_an_exported_input():
+    b = jx.DiagramBuilder()
+    g = b.add(lib.Gain(3.0, name="g"))
+    b.export_input(g.input_ports[0], "u")
+    b.export_output(g.output_ports[0], "y")
+    inner = b.build(name="inner")
+    b = jx.DiagramBuilder()
+    c = b.add(lib.Constant(5.0, name="c"))
+    b.add(inner)
+    b.connect(c.output_ports[0], inner.input_ports[0])
+    d = b.build()
+    ctx = d.create_context()
+    assert float(inner.input_ports[0].eval(ctx)) == 5.0
+    assert float(inner.output_ports[0].eval(ctx)) == 15.0
+
+
+def test_counts_and_mass_matrices():
+    d, c, g, x, y = _chain()
+    ctx = d.create_context()
+    assert d.num_systems == 4
+    assert ctx.num_continuous_states == 3
+    assert ctx[x.system_id].num_continuous_states == 2 and ctx[c.system_id].num_continuous_states == 0
+    assert d.has_mass_matrix and not x.has_mass_matrix and y.has_mass_matrix
+    np.testing.assert_array_equal(x.mass_matrix, np.eye(2))
+    np.testing.assert_array_equal(y.mass_matrix, [[2.0]])
+    assert c.mass_matrix is None
+    identity = Decay([0.0, 0.0], mass_matrix=np.eye(2))
+    assert not identity.has_mass_matrix
+    np.testing.assert_array_equal(identity.mass_matrix, np.eye(2))
+    np.testing.assert_array_equal(Decay([0.0, 0.0], mass_matrix=[1.0, 3.0]).mass_matrix, np.diag([1.0, 3.0]))
+    with pytest.raises(BuildError, match=r"mass_matrix has shape \(3,\), expected \(2, 2\)"):
+        Decay([0.0, 0.0], mass_matrix=[1.0, 2.0, 3.0])
+
+
+def test_eval_time_derivatives_through_the_diagram():
+    d, c, g, x, y = _chain()
+    ctx = d.create_context()
+    derivs = d.eval_time_derivatives(ctx)
+    assert len(derivs) == 2
+    np.testing.assert_allclose(derivs[0], 6.0 - np.array([1.0, 2.0]))
+    np.testing.assert_allclose(derivs[1], 6.0 - 0.5)
+    np.testing.assert_allclose(x.eval_time_derivatives(ctx), [5.0, 4.0])
+    other = Decay(0.0, name="other")
+    with pytest.raises(BuildError, match="Decay 'other' is not part of 'chain'"):
+        other.eval_time_derivatives(ctx)
+
+
+def test_pprint_takes_a_print_like_callable():
+    d, *_ = _chain()
+    seen = []
+    text = d.pprint(seen.append)
+    assert seen == [text]
+    assert text.splitlines()[0] == "chain (Diagram)" and "└── y (Decay)" in text
+    plain = d.pprint(output=None, fancy=False)
+    assert plain.splitlines()[1] == "  c (Constant)"
+
+
+def test_zero_crossing_events_collection():
+    b = jx.DiagramBuilder()
+    relay = b.add(lib.Relay(0.5, -0.5, 1.0, 0.0, 0.0, name="r"))
+    s = b.add(lib.Sine(name="s"))
+    b.connect(s.output_ports[0], relay.input_ports[0])
+    d = b.build()
+    events = d.zero_crossing_events
+    assert len(events) == len(relay.zero_crossing_events) == len(events.events) > 0
+
+
+def test_check_types_raises_the_first_error():
+    class BadShape(jx.LeafSystem):
+        def __init__(self, **kw):
+            super().__init__(**kw)
+            self.declare_continuous_state(default_value=jnp.zeros(2), ode=lambda t, s: jnp.zeros(3),
+                                          requires_inputs=False)
+
+    b = jx.DiagramBuilder()
+    b.add(BadShape(name="bad"))
+    d = b.build()
+    with pytest.raises(jx.JaxonomyError, match="bad"):
+        d.check_types(d.create_context())
+    good, *_ = _chain()
+    assert good.check_types(good.create_context()) is None
