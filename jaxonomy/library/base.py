@@ -9,6 +9,7 @@ import numpy as np
 from ..framework.errors import raise_block_error
 from ..framework.leaf_system import LeafSystem
 from ..framework.parameters import resolve
+from ..simulation.time_scales import unknown_time_scale
 
 __all__ = ["FeedthroughBlock", "SourceBlock", "ReduceBlock"]
 
@@ -34,14 +35,29 @@ class FeedthroughBlock(LeafSystem):
 
 
 class SourceBlock(LeafSystem):
-    """No input, one output: `y = func(t, **params)`."""
+    """No input, one output: `y = func(t, **params)`.
 
-    def __init__(self, func: Callable, parameters: dict[str, Any] | None = None, **kwargs):
+    `time_scale` is the shortest time over which func goes up and down again
+    (a period): a guard fed by this source is probed at least 32 times per
+    time_scale, so a step of the solver never jumps over two of its crossings
+    (`jaxonomy.simulation.time_scales`). When None, the guards are probed 1000
+    times over the run.
+    """
+
+    def __init__(self, func: Callable, parameters: dict[str, Any] | None = None, *,
+                 time_scale: float | None = None, **kwargs):
         super().__init__(**kwargs)
         for name, value in (parameters or {}).items():
             self.declare_dynamic_parameter(name, value)
+        if time_scale is not None and not float(time_scale) > 0:
+            raise_block_error(self, f"time_scale={time_scale!r} must be a positive time (or None: unknown)")
         self._func = func
+        self._time_scale = None if time_scale is None else float(time_scale)
         self.declare_output_port(lambda time, state, **params: func(time, **params), requires_inputs=False)
+
+    def signal_time_scale(self, t0, tf, **params):
+        """The time scale the loop caps its steps by when this source feeds a guard."""
+        return unknown_time_scale(t0, tf) if self._time_scale is None else self._time_scale
 
 
 class ReduceBlock(LeafSystem):

@@ -81,6 +81,9 @@ class Constant(SourceBlock):
         self.declare_dynamic_parameter("value", value, dtype=dtype)
         self.output_ports[0].units = units
 
+    def signal_time_scale(self, t0, tf, **params):
+        return None  # constant: a guard on it needs no cap
+
 
 @block_info(
     category="sources",
@@ -185,6 +188,9 @@ class Sine(SourceBlock):
     def _func(t, amplitude, frequency, phase, bias):
         return amplitude * jnp.sin(frequency * t + phase) + bias
 
+    def signal_time_scale(self, t0, tf, **params):
+        return 2 * jnp.pi / jnp.abs(params["frequency"])  # the period caps the steps of guards it feeds
+
 
 _CHIRP_UNITS = ("hz", "rad/s")
 
@@ -221,6 +227,7 @@ class Chirp(SourceBlock):
         for name, value in (("f0", f0), ("f1", f1), ("stop_time", stop_time), ("phi", phi)):
             self.declare_dynamic_parameter(name, value)
         self.declare_static_parameter("units", units_key)
+        self._units = units_key
 
     @staticmethod
     def _hz(t, f0, f1, stop_time, phi):
@@ -229,6 +236,13 @@ class Chirp(SourceBlock):
     @staticmethod
     def _rad(t, f0, f1, stop_time, phi):
         return jnp.cos(f0 * t + 0.5 * (f1 - f0) / stop_time * t * t + phi)
+
+    def signal_time_scale(self, t0, tf, **params):
+        """The shortest period over [t0, tf]: the frequency is linear in t, so its largest magnitude is at an end."""
+        f0, f1, stop = params["f0"], params["f1"], params["stop_time"]
+        fmax = jnp.maximum(jnp.abs(f0 + (f1 - f0) * t0 / stop), jnp.abs(f0 + (f1 - f0) * tf / stop))
+        cycle = 1.0 if self._units == "hz" else 2 * jnp.pi
+        return cycle / fmax
 
 
 @block_info(

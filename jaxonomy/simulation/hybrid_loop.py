@@ -28,6 +28,7 @@ from .carry import Carry, CarryPack, Status, packed_while
 from .crossings import DIRECTION_CODES, TINY, search, triggered
 from .schedule import NEVER, Schedule
 from .solvers.base import Tolerances, initial_step
+from .time_scales import guard_signal_sources, guard_step_cap
 
 __all__ = ["HybridLoop"]
 
@@ -80,6 +81,8 @@ class HybridLoop:
             h_max=min(options.max_minor_step_size or np.inf, options.max_major_step_length or np.inf),
         )
         self.max_steps = int(options.max_steps) if options.max_steps else 1_000_000
+        # Sources whose time-varying output reaches a guard: they cap the step (time_scales.py).
+        self.guard_sources = guard_signal_sources(plan)
         self.max_major = int(options.max_major_steps) if options.max_major_steps else np.iinfo(np.int64).max
 
     # -- state packing ------------------------------------------------------------
@@ -404,6 +407,8 @@ class HybridLoop:
             # No state to control the step: guards of time alone (a sine into a
             # comparator) are sampled on a fine grid so no crossing is skipped.
             h = jnp.minimum(h, (tf - t0) / _STATELESS_STEPS)
+        if self.guard_sources and t0 is not None:
+            h = jnp.minimum(h, guard_step_cap(self.plan, self.guard_sources, params, t0, tf))
         # Land exactly on t_end when the step would reach it (or nearly): the same as
         # min(h, span) with a snap, written with one comparison less for XLA.
         snap = h >= span * (1 - 1e-12)
