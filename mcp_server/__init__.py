@@ -6,7 +6,17 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 from .limits import Limits
-from .server import INSTRUCTIONS, build_server
 
 __all__ = ["build_server", "Limits", "INSTRUCTIONS"]
+
+
+def __getattr__(name: str) -> Any:
+    # Imported on first use, so the worker process (mcp_server.worker) starts without the server.
+    if name in ("build_server", "INSTRUCTIONS"):
+        from . import server
+
+        return getattr(server, name)
+    raise AttributeError(f"module 'mcp_server' has no attribute {name!r}")

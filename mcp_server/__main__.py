@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import dataclasses
 import logging
 import os
 import sys
@@ -25,6 +26,10 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument("--compile-cache", default=os.environ.get("JAXONOMY_MCP_COMPILE_CACHE"),
                         help="folder for JAX's persistent compilation cache, reused across restarts "
                              "(default: $JAXONOMY_MCP_COMPILE_CACHE; off when unset)")
+    parser.add_argument("--worker-processes", type=int,
+                        default=int(os.environ.get("JAXONOMY_MCP_WORKER_PROCESSES", "1")),
+                        help="worker processes for compile/simulate/fit work: a time-out or a crash there "
+                             "kills only the worker (default 1; 0 runs the work in threads of the server)")
     parser.add_argument("--log-level", default="WARNING", choices=["DEBUG", "INFO", "WARNING", "ERROR"],
                         help="logging level (logs go to stderr)")
     return parser
@@ -37,11 +42,14 @@ def main(argv: list[str] | None = None) -> int:
     # Anything printed while importing goes to stderr, never to the protocol stream.
     with contextlib.redirect_stdout(sys.stderr):
         os.environ.setdefault("MPLBACKEND", "Agg")
+        from .limits import Limits
         from .server import build_server, enable_compile_cache
 
         if args.compile_cache:
             enable_compile_cache(args.compile_cache)
-        server = build_server()
+            os.environ["JAXONOMY_MCP_COMPILE_CACHE"] = args.compile_cache  # worker processes use it too
+        limits = dataclasses.replace(Limits.from_env(), worker_processes=max(0, args.worker_processes))
+        server = build_server(limits, start_workers=True)
     if args.transport == "stdio":
         server.run("stdio")
     else:

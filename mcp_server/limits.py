@@ -32,7 +32,14 @@ class Limits:
     max_fit_parameters: int = 16
     max_spec_bytes: int = 1_000_000
     max_wall_time_s: float = 120.0
+    max_light_time_s: float = 30.0  # quick work: building a block, exporting, validating
+    max_call_time_s: float = 300.0  # a whole tool call, waiting for locks included (0: no limit)
     worker_threads: int = 2
+    # Persistent processes for heavy operations (killed on time-out, crash-isolated); 0 runs them in
+    # threads of this process (embedding, in-memory tests). The command line defaults to 1.
+    worker_processes: int = 0
+    max_worker_memory_mb: float = 3072.0  # resident memory of one worker process
+    worker_preload: bool = True  # a new worker imports JAX and the block library before its first call
 
     @classmethod
     def from_env(cls, environ: dict[str, str] | None = None) -> "Limits":

@@ -10,19 +10,20 @@ async with Client(build_server()) as client:
 from __future__ import annotations
 
 import contextlib
+import functools
 import logging
-import threading
+import time
 from typing import AsyncIterator
 
 from mcp.server import MCPServer
 
 from .limits import Limits
-from .runner import Workers
+from .execution import Workers, call_time_error, watchdog
 from .sessions import SessionRegistry
-from .tools import arguments, catalog, fit, linearize, models, simulate, sweep
+from .tools import catalog, fit, linearize, models, simulate, sweep
 from .tools._common import AppState
 
-__all__ = ["build_server", "enable_compile_cache", "INSTRUCTIONS"]
+__all__ = ["build_server", "enable_compile_cache", "warm_up", "JaxonomyServer", "INSTRUCTIONS"]
 
 log = logging.getLogger("jaxonomy.mcp")
 
@@ -37,19 +38,17 @@ Errors say what to change in their first line; a failed call leaves the model as
 """
 
 
-_warm_up_started = threading.Event()
+@functools.cache
+def warm_up() -> float:
+    """Load what the first simulation needs (XLA backend, plotting, SciPy) once per process, in the
+    lifespan, before the server accepts its first request; returns the seconds it took.
 
-
-def _start_warm_up() -> None:
-    """Start `_warm_up` once per process (when the first model is created, not while the catalog is browsed)."""
-    if not _warm_up_started.is_set():
-        _warm_up_started.set()
-        threading.Thread(target=_warm_up, name="jaxonomy-warm-up", daemon=True).start()
-
-
-def _warm_up() -> None:
-    """Load what the first simulation needs (XLA backend, plotting, SciPy) while the agent is still
-    building its model, so the first simulate does not pay for it."""
+    It used to run in a background thread while tools were already being called: a C extension
+    loading in that thread while a worker initialised XLA deadlocked the server on its first
+    calls. Measured on this machine (bench/soak_first_calls.py): it takes 1.0-1.5 s, all of it
+    taken off the first simulate, so it is kept, but serialised before any request.
+    """
+    start = time.perf_counter()
     try:
         import jax
         import jax.numpy as jnp
@@ -60,6 +59,24 @@ def _warm_up() -> None:
         jax.jit(lambda x: jnp.sin(x) + 1.0)(jnp.float64(0.0)).block_until_ready()
     except Exception:  # noqa: BLE001 - warming up is only an optimisation
         log.debug("warm-up failed", exc_info=True)
+    return time.perf_counter() - start
+
+
+class JaxonomyServer(MCPServer):
+    """`MCPServer` whose every tool call runs under the watchdog (`limits.max_call_time_s`): a call
+    that waits on a lock or a thread that never returns answers with an error, and the event loop
+    keeps serving other calls and pings meanwhile."""
+
+    def __init__(self, *args, limits: Limits, **kwargs):
+        super().__init__(*args, **kwargs)
+        self.limits = limits
+
+    async def call_tool(self, name, arguments, context=None):
+        try:
+            with watchdog(self.limits, name):
+                return await super().call_tool(name, arguments, context)
+        except TimeoutError:
+            raise call_time_error(self.limits, name) from None
 
 
 def enable_compile_cache(path: str) -> None:
@@ -72,22 +89,32 @@ def enable_compile_cache(path: str) -> None:
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
 
 
-def build_server(limits: Limits | None = None) -> MCPServer:
-    """A new server. One worker pool (`limits.worker_threads`) is shared by all its sessions."""
+def build_server(limits: Limits | None = None, start_workers: bool = False) -> MCPServer:
+    """A new server. One worker pool (`limits.worker_threads` threads, `limits.worker_processes`
+    processes) is shared by all its sessions; `start_workers` starts the processes in the lifespan
+    (the command line does; tests start them on first use)."""
     limits = limits or Limits.from_env()
-    workers = Workers(limits)
 
     @contextlib.asynccontextmanager
     async def lifespan(_server: MCPServer) -> AsyncIterator[AppState]:
         from jaxonomy.library.catalog import catalog as load_catalog
 
+        workers = Workers(limits)
         load_catalog()  # import every block once, before the first request
-        yield AppState(SessionRegistry(limits), workers, limits, warm_up=_start_warm_up)
+        warm_up()  # before the first request, never beside one
+        try:
+            if start_workers:
+                import anyio
+
+                await anyio.to_thread.run_sync(workers.processes.start)
+            yield AppState(SessionRegistry(limits), workers, limits)
+        finally:
+            workers.close()  # worker processes end with the server, stopped by PID
 
     from jaxonomy import __version__
 
-    server = MCPServer("jaxonomy", title="Jaxonomy", instructions=INSTRUCTIONS, version=__version__,
-                       lifespan=lifespan, log_level="WARNING")
-    for module in (catalog, models, simulate, fit, linearize, sweep, arguments):  # arguments: last
+    server = JaxonomyServer("jaxonomy", title="Jaxonomy", instructions=INSTRUCTIONS, version=__version__,
+                            lifespan=lifespan, log_level="WARNING", limits=limits)
+    for module in (catalog, models, simulate, fit, linearize, sweep):
         module.register(server)
     return server

@@ -5,14 +5,13 @@ from __future__ import annotations
 import dataclasses
 from typing import Any, Callable
 
-import anyio
 from mcp.server.mcpserver import Context, Image
 from mcp.types import CallToolResult, TextContent, ToolAnnotations
 from pydantic import BaseModel
 
 from ..errors import ToolError, translate_errors
 from ..limits import Limits
-from ..runner import Workers
+from ..execution import Workers, run_light
 from ..sessions import Session, SessionRegistry
 
 __all__ = ["AppState", "session_of", "app_of", "answer", "light", "heavy", "READ_ONLY", "ADDITIVE",
@@ -24,7 +23,7 @@ class AppState:
     registry: SessionRegistry
     workers: Workers
     limits: Limits
-    warm_up: Callable[[], None] = lambda: None  # loads what the first simulation needs, in the background
+    warm_up: Callable[[], None] = lambda: None  # no-op: server.warm_up runs in the lifespan, before any request
 
 
 def app_of(ctx: Context) -> AppState:
@@ -50,16 +49,19 @@ def answer(result: BaseModel, *images: bytes) -> CallToolResult:
     return CallToolResult(content=content, structured_content=data)
 
 
-async def light(fn: Callable[..., Any], *args: Any) -> Any:
-    """Quick Python work (building blocks) in a thread, so the event loop never waits on it."""
-    with translate_errors():
-        return await anyio.to_thread.run_sync(fn, *args)
+async def light(fn: Callable[..., Any], *args: Any, ctx: Context | None = None, what: str = "call") -> Any:
+    """Quick Python work (building blocks) in a thread, so the event loop never waits on it; under
+    `limits.max_light_time_s` (a thread that hangs is abandoned, see mcp_server/execution.py)."""
+    limit = app_of(ctx).limits.max_light_time_s if ctx is not None else Limits().max_light_time_s
+    return await run_light(limit, fn, *args, what=what)
 
 
-async def heavy(ctx: Context, fn: Callable[..., Any], *args: Any, what: str = "simulation") -> Any:
-    """Compile/simulate/fit work in the bounded worker pool, under the wall-time limit."""
+async def heavy(ctx: Context, fn: Callable[..., Any], *args: Any, what: str = "simulation",
+                affinity: str | None = None) -> Any:
+    """Compile/simulate/fit work under the wall-time limit: in the worker process (killed on time-out)
+    for plain-data functions of `mcp_server.operations`, else in the bounded thread pool."""
     with translate_errors():
-        return await app_of(ctx).workers.run(fn, *args, what=what)
+        return await app_of(ctx).workers.run(fn, *args, what=what, affinity=affinity)
 
 
 READ_ONLY = ToolAnnotations(read_only_hint=True, open_world_hint=False)

@@ -1,0 +1,134 @@
+"""The worker process: runs heavy operations for the server, and can be killed without harming it.
+
+Started by `mcp_server.execution.ProcessPool` as `python -m mcp_server.worker FD LIMIT_MB PRELOAD`, it
+reads `(module, function, args, kwargs)` from the connection on file descriptor FD, calls the
+function (a top-level function of plain, picklable data) and sends back `("ok", result)` or
+`("error", kind, message)`. Nothing of the server's state lives here except what the functions
+cache themselves (compiled models), so a crash, an out-of-memory kill or a time-out costs only
+that cache: the server starts a fresh worker and answers the call with an error.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import importlib
+import os
+import signal
+import sys
+import traceback
+from multiprocessing.connection import Connection
+from typing import Any
+
+__all__ = ["main", "classify", "worker_operation"]
+
+# Error kinds the server turns into ToolErrors with the message as it is (library errors
+# already say what to do); everything else is reported as an internal failure of the computation.
+USER_ERRORS = ("ToolError", "ModelSpecError", "ValidationError", "BudgetError", "FileAccessError")
+
+
+def worker_operation(fn):
+    """Mark a top-level function of plain picklable data as safe to run in the worker process
+    (`mcp_server.execution.Workers.run` sends it there)."""
+    fn.__jaxonomy_worker__ = True
+    return fn
+
+
+def classify(exc: BaseException) -> str:
+    """'user' for errors whose message is written for the caller, 'memory', or 'internal'."""
+    errors = sys.modules.get("jaxonomy.framework.errors")  # loaded whenever a library error can exist
+    if isinstance(exc, MemoryError):
+        return "memory"
+    if (errors is not None and isinstance(exc, errors.JaxonomyError)) or type(exc).__name__ in USER_ERRORS:
+        return "user"
+    if isinstance(exc, (KeyError, ValueError, TypeError, IndexError)):
+        return "argument"
+    return "internal"
+
+
+def _message(exc: BaseException) -> str:
+    if isinstance(exc, KeyError) and exc.args:
+        return str(exc.args[0])
+    return str(exc)
+
+
+def _die_with_parent() -> None:
+    """Ask Linux to kill this process when the server dies (PR_SET_PDEATHSIG); elsewhere the closed
+    connection ends the loop instead."""
+    try:
+        libc = ctypes.CDLL("libc.so.6", use_errno=True)
+        libc.prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG = 1
+    except OSError:
+        pass
+
+
+def _limit_memory(limit_mb: float) -> None:
+    """An address-space cap (resource.RLIMIT_AS) as a second line behind the server's resident-memory
+    watch: an allocation past it fails inside this process, never inside the server."""
+    if limit_mb <= 0:
+        return
+    try:
+        import resource
+
+        cap = int(limit_mb * 2**20)
+        resource.setrlimit(resource.RLIMIT_AS, (cap, cap))
+    except (ImportError, ValueError, OSError):
+        pass
+
+
+def _serve(conn: Connection) -> None:
+    while True:
+        try:
+            message = conn.recv()
+        except (EOFError, OSError):
+            return
+        module, name, args, kwargs = message
+        try:
+            fn = getattr(importlib.import_module(module), name)
+            reply: tuple[Any, ...] = ("ok", fn(*args, **kwargs))
+        except BaseException as exc:  # noqa: BLE001 - every failure is reported to the server
+            kind = classify(exc)
+            if kind == "internal":
+                traceback.print_exc(file=sys.stderr)
+            reply = ("error", kind, type(exc).__name__, _message(exc))
+        try:
+            conn.send(reply)
+        except Exception as exc:  # noqa: BLE001 - an unpicklable result
+            conn.send(("error", "internal", type(exc).__name__, f"the result could not be sent back: {exc}"))
+
+
+def _preload() -> None:
+    import jax
+    import jax.numpy as jnp
+
+    import jaxonomy  # noqa: F401
+    from jaxonomy.library.catalog import catalog
+
+    cache = os.environ.get("JAXONOMY_MCP_COMPILE_CACHE")
+    if cache:  # the server's persistent XLA cache, shared with this worker
+        from jax.experimental.compilation_cache import compilation_cache
+
+        compilation_cache.set_cache_dir(cache)
+        jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
+
+    catalog()
+    jax.jit(lambda x: jnp.sin(x) + 1.0)(jnp.float64(0.0)).block_until_ready()
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    fd, limit_mb = int(argv[0]), float(argv[1])
+    preload = len(argv) < 3 or argv[2] != "0"
+    _die_with_parent()
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the server decides when this process ends
+    _limit_memory(limit_mb)
+    os.environ.setdefault("MPLBACKEND", "Agg")
+    conn = Connection(fd)
+    if preload:  # what every operation needs, loaded before saying ready so the first call does not pay
+        _preload()
+    conn.send(("ready", os.getpid()))
+    _serve(conn)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
