@@ -20,7 +20,7 @@ from mcp.server import MCPServer
 from .limits import Limits
 from .execution import Workers, call_time_error, watchdog
 from .sessions import SessionRegistry
-from .tools import catalog, fit, linearize, models, simulate, sweep
+from .tools import arguments, catalog, fit, linearize, models, simulate, sweep
 from .tools._common import AppState
 
 __all__ = ["build_server", "enable_compile_cache", "warm_up", "JaxonomyServer", "INSTRUCTIONS"]
@@ -115,6 +115,6 @@ def build_server(limits: Limits | None = None, start_workers: bool = False) -> M
 
     server = JaxonomyServer("jaxonomy", title="Jaxonomy", instructions=INSTRUCTIONS, version=__version__,
                             lifespan=lifespan, log_level="WARNING", limits=limits)
-    for module in (catalog, models, simulate, fit, linearize, sweep):
+    for module in (catalog, models, simulate, fit, linearize, sweep, arguments):  # arguments: last
         module.register(server)
     return server
