@@ -43,6 +43,10 @@ def _stack(values) -> jax.Array:
 
 
 def _scalar_input(value) -> jax.Array:
+    # An output that does not read an input gets None for it (the engine collects only what
+    # a callback declares); NaN makes any wrong dependence show instead of reading 0.
+    if value is None:
+        return jnp.asarray(jnp.nan)
     return jnp.reshape(jnp.asarray(value, dtype=jnp.float64), ())
 
 
