@@ -10,6 +10,7 @@ import numpy as np
 
 from ..framework.errors import BufferFullError, OptionsError, ParameterError, SimulationError
 from .carry import Status
+from .errors import remap_errors
 from .options import SimulatorOptions
 from .results import ResultsOptions
 from .simulator import _resolve_recorded, get_program, prepare_inputs
@@ -101,6 +102,7 @@ def _resample(times: np.ndarray, counts: np.ndarray, grid: np.ndarray, signals: 
     return out
 
 
+@remap_errors
 def simulate_batch(
     diagram,
     t_span,

@@ -29,6 +29,7 @@ import numpy as np
 from ..framework.errors import (
     BufferFullError,
     BuildError,
+    JaxonomyError,
     OptionsError,
     SimulationError,
     StepBudgetExceededError,
@@ -39,6 +40,7 @@ from ..framework.plan import context_arrays, context_from_arrays, flat_mass_matr
 from ..framework.ports import OutputPort
 from ..precision import require_float64
 from .carry import CarryPack, IntegerPack, Status
+from .errors import as_simulation_error, verbose_traceback
 from .host_output import HostOutput
 from .hybrid_loop import HybridLoop
 from .options import SimulatorOptions, resolve_solver_name
@@ -371,16 +373,26 @@ def simulate(
 
     Raises `StepBudgetExceededError`, `SimulationError` (non-finite state,
     step-size underflow), `ZenoError`, or `BufferFullError` (traced mode only).
+    Any other exception (say an IndexError in a block callback) comes out as a
+    `SimulationError` naming the innermost block (`simulation/errors.py`; also an
+    instance of the original class); `JAXONOMY_VERBOSE_TRACEBACK=1` lets it through.
     """
     if t_span is None:
         t_span = tspan
     if options is not None and options.save_time_series and not recorded_signals:
         raise OptionsError("SimulatorOptions(save_time_series=True) needs recorded_signals={name: port}: "
                            "simulate records the signals it is given")
-    if results_options is not None or postprocess is not True or flatten is not False:
-        return _simulate_with_results_options(system, context, t_span, options, results_options, recorded_signals,
-                                              postprocess, flatten)
-    return _simulate(system, context, t_span, options, recorded_signals, None)
+    try:
+        if results_options is not None or postprocess is not True or flatten is not False:
+            return _simulate_with_results_options(system, context, t_span, options, results_options,
+                                                  recorded_signals, postprocess, flatten)
+        return _simulate(system, context, t_span, options, recorded_signals, None)
+    except JaxonomyError:
+        raise
+    except Exception as exc:  # a foreign error (a block callback's IndexError...): name the block
+        if verbose_traceback():
+            raise
+        raise as_simulation_error(exc) from exc
 
 
 def _simulate_with_results_options(system, context, t_span, options, results_options, recorded_signals,
@@ -409,7 +421,14 @@ def simulate_segment(system, context, t_span, tick_origin, options: SimulatorOpt
     periodic updates declared relative to the start tick at tick_origin + offset +
     k*period, and one-shot updates before `t_span[0]` do not fire again. Chaining
     segments gives the run that one `simulate` from `tick_origin` would."""
-    return _simulate(system, context, t_span, options, recorded_signals, tick_origin)
+    try:
+        return _simulate(system, context, t_span, options, recorded_signals, tick_origin)
+    except JaxonomyError:
+        raise
+    except Exception as exc:
+        if verbose_traceback():
+            raise
+        raise as_simulation_error(exc) from exc
 
 
 class _LastHostCall:
