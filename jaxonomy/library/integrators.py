@@ -34,7 +34,9 @@ _FREE = 1.0
 _COMMON_DOCS = {
     "initial_state": "x(t0); fixes the shape of the state (a scalar stays a scalar). Also the reset value when "
                      "enable_external_reset is off.",
-    "enable_reset": "Add the input 'reset_trigger': the state is reset on each rising edge (false to true).",
+    "enable_reset": "Add the input 'reset_trigger'. Integrator: a level reset (the state is set to the reset value "
+                    "at the rising edge and held there while the trigger stays true). IntegratorDiscrete: the "
+                    "state is reset at each rising edge.",
     "enable_limits": "Keep the state within [lower_limit, upper_limit].",
     "lower_limit": "Lower limit (scalar or per element); None for none.",
     "upper_limit": "Upper limit (scalar or per element); None for none.",
@@ -45,7 +47,8 @@ _COMMON_DOCS = {
 
 _PORTS = [
     PortDoc("in_0", "Rate of change u (broadcast to the state's shape)."),
-    PortDoc("reset_trigger", "Boolean; a rising edge resets the state (only with enable_reset)."),
+    PortDoc("reset_trigger", "Boolean; resets the state (a level reset in Integrator, a rising edge in "
+                             "IntegratorDiscrete; only with enable_reset)."),
     PortDoc("reset_value", "Value to reset to (only with enable_external_reset)."),
     PortDoc("hold", "Boolean; true freezes the state (only with enable_hold)."),
 ]
@@ -128,11 +131,14 @@ class _IntegratorBase(LeafSystem):
     category="dynamics",
     summary="Integrates its input: x' = u, y = x.",
     description=(
-        "Continuous integrator with optional reset (rising edge of 'reset_trigger'; to 'reset_value' or to "
-        "initial_state), per-element limits and a hold input. Reaching a limit and leaving it again are located "
-        "events, as are resets and hold changes, so the solver never steps across them. Zeno protection: when "
-        "two resets come closer than zeno_tolerance the integrator stops integrating (and, with "
-        "reset_on_enter_zeno, resets once more) until the reset trigger falls."
+"Continuous integrator with optional reset, per-element limits and a hold input. The reset is a level "
+        "reset, as Simulink's: at the rising edge of 'reset_trigger' the state is set to the reset value "
+        "('reset_value', or initial_state) and held there while the trigger stays true; when it falls the state "
+        "is set to the reset value read then (the same value unless 'reset_value' moved) and integrates from "
+        "there. A trigger already true at t0 holds initial_state. Reaching a limit and leaving it again are "
+        "located events, as are the trigger's edges and hold changes, so the solver never steps across them. "
+        "Zeno protection: when two rising edges come closer than zeno_tolerance the integrator keeps its state "
+        "(or, with reset_on_enter_zeno, resets once more) and stops integrating until the reset trigger falls."
     ),
     parameters={
         **_COMMON_DOCS,
@@ -175,8 +181,8 @@ class Integrator(_IntegratorBase):
         if enable_reset:
             self.declare_zero_crossing(self._trigger_guard, self._reset, direction="negative_then_non_negative",
                                        name="reset")
-            self.declare_zero_crossing(self._zeno_exit_guard, self._zeno_exit,
-                                       direction="positive_then_non_positive", name="zeno_exit")
+            self.declare_zero_crossing(self._trigger_guard, self._release, direction="positive_then_non_positive",
+                                       name="release")
         if enable_hold:
             self.declare_zero_crossing(lambda t, s, *u, **p: jnp.where(_truthy(self._input(u, "hold")), 1.0, -1.0),
                                        direction="crosses_zero", name="hold")
@@ -191,6 +197,8 @@ class Integrator(_IntegratorBase):
         # Held on a limit until the release event: the step that contains the release then
         # integrates exactly nothing, so the state at the event is the limit itself.
         frozen = (flags != 0) | zeno
+        if "trigger" in self._port:  # level reset: held at the reset value while the trigger is true
+            frozen = frozen | _truthy(self._input(inputs, "trigger"))
         if "hold" in self._port:
             frozen = frozen | _truthy(self._input(inputs, "hold"))
         return jnp.where(frozen, 0.0, u)
@@ -248,8 +256,6 @@ class Integrator(_IntegratorBase):
     def _trigger_guard(self, time, state, *inputs, **params):
         return jnp.where(_truthy(self._input(inputs, "trigger")), 1.0, -1.0)
 
-    def _zeno_exit_guard(self, time, state, *inputs, **params):
-        return jnp.where(state.discrete_state[2], self._trigger_guard(time, state, *inputs, **params), 1.0)
 
     def _reset(self, time, state, *inputs, **params):
         flags, last, zeno = state.discrete_state
@@ -264,9 +270,16 @@ class Integrator(_IntegratorBase):
         return state.with_continuous_state(x).with_discrete_state(
             IntegratorState(flags, jnp.asarray(time, float), zeno | entering))
 
-    def _zeno_exit(self, time, state, *inputs, **params):
-        flags, _, _ = state.discrete_state
-        return state.with_discrete_state(IntegratorState(flags, jnp.asarray(-jnp.inf), jnp.asarray(False)))
+    def _release(self, time, state, *inputs, **params):
+        """The trigger fell: leave Zeno hold (state kept), or take the reset value read now and integrate on."""
+        flags, last, zeno = state.discrete_state
+        x = state.continuous_state
+        if "value" in self._port:
+            x = jnp.where(zeno, x, self._clip(self._reset_target(inputs, params), params))
+        if self._limits:
+            flags = self._flags_at(x, self._u(inputs), params)
+        return state.with_continuous_state(x).with_discrete_state(
+            IntegratorState(flags, jnp.where(zeno, -jnp.inf, last), jnp.asarray(False)))
 
 
 @block_info(

@@ -9,6 +9,7 @@ import pytest
 
 import jaxonomy as jx
 from jaxonomy.framework.errors import ParameterError
+from jaxonomy.library import Comparator, Constant, Sine
 from jaxonomy.library.base import SourceBlock
 from jaxonomy.library.integrators import Integrator, IntegratorDiscrete
 
@@ -83,13 +84,14 @@ def test_reset_to_external_value_hold_and_zeno():
     res = jx.simulate(diagram, diagram.create_context(), (0.0, 4.0), options=TIGHT, recorded_signals=recorded)
 
     counts = res.stats.event_counts
-    assert counts["integ.reset"] == 4 and counts["integ.hold"] == 2
+    assert counts["integ.reset"] == 4 and counts["integ.hold"] == 2 and counts["integ.release"] == 3
     times = jump_times(res)
-    for expected in (0.5, 1.2, 1.5, 1.7, 2.5, 3.5):
+    for expected in (0.5, 1.0, 1.2, 1.5, 1.7, 2.0, 2.5, 3.0, 3.5):
         assert np.min(np.abs(times - expected)) < 1e-9
-    # x: t until 0.5, reset to 2, held over (1.2, 1.7) where the reset at 1.5 still applies.
+    # Level reset: held at 2 while the trigger is up ((0.5, 1), (1.5, 2), (2.5, 3), (3.5, 4)),
+    # integrating in between except over the hold (1.2, 1.7).
     ctx_x = float(res.context[integ.system_id].continuous_state)
-    assert ctx_x == pytest.approx(2.0 + (4.0 - 3.5), abs=1e-9)
+    assert ctx_x == pytest.approx(2.0, abs=1e-9)
     at = lambda name, t: res.outputs[name][np.searchsorted(res.time, t, side="right") - 1]  # noqa: E731
     t, x = res.time, res.outputs["x"]
 
@@ -97,20 +99,52 @@ def test_reset_to_external_value_hold_and_zeno():
         return (t > lo + 1e-9) & (t < hi - 1e-9)
 
     np.testing.assert_allclose(x[rows(0.0, 0.5)], t[rows(0.0, 0.5)], atol=1e-9)
-    np.testing.assert_allclose(x[rows(0.5, 1.2)], 2.0 + t[rows(0.5, 1.2)] - 0.5, atol=1e-9)
+    np.testing.assert_array_equal(x[rows(0.5, 1.0)], 2.0)
+    np.testing.assert_allclose(x[rows(1.0, 1.2)], 1.0 + t[rows(1.0, 1.2)], atol=1e-9)
     # The solver's state at the hold switches comes from a step that straddles them (a framework
-    # limitation, see .requests/library-b.md), so the held value is only good to ~1e-4 here.
-    np.testing.assert_allclose(x[rows(1.2, 1.5)], 2.7, atol=1e-3)
-    np.testing.assert_array_equal(x[rows(1.5, 1.7)], 2.0)
-    np.testing.assert_allclose(x[rows(1.7, 2.5)], 2.0 + t[rows(1.7, 2.5)] - 1.7, atol=1e-3)
-    np.testing.assert_allclose(x[rows(2.5, 3.5)], 2.0 + t[rows(2.5, 3.5)] - 2.5, atol=1e-9)
-    # Zeno: resets at 1.0 and 1.05 are 0.05 s apart, so integration stops at 1.05 until the
-    # trigger falls at 3.5; with reset_on_enter_zeno the second reset still applies.
-    assert counts["zeno.reset"] == 2 and counts["zeno.zeno_exit"] == 1
-    assert at("z", 2.0) == pytest.approx(0.05, abs=1e-8)
+    # limitation), so the held value is only good to ~1e-4 here.
+    np.testing.assert_allclose(x[rows(1.2, 1.5)], 2.2, atol=1e-3)
+    np.testing.assert_array_equal(x[rows(1.5, 2.0)], 2.0)
+    for lo in (2.0, 3.0):
+        np.testing.assert_allclose(x[rows(lo, lo + 0.5)], 2.0 + t[rows(lo, lo + 0.5)] - lo, atol=1e-9)
+        np.testing.assert_array_equal(x[rows(lo + 0.5, lo + 1.0)], 2.0)
+    # Zeno: rising edges at 1.0 and 1.05 are 0.05 s apart, so integration stops at 1.05 (x = 0.03:
+    # reset to 0 and held over (1.0, 1.02), then 0.03 s of integration) until the trigger falls at
+    # 3.5; with reset_on_enter_zeno the second reset still applies.
+    assert counts["zeno.reset"] == 2 and counts["zeno.release"] == 2
+    assert at("z", 2.0) == pytest.approx(0.03, abs=1e-8)
     assert at("zr", 2.0) == pytest.approx(0.0, abs=1e-8)
-    assert float(res.context[zeno.system_id].continuous_state) == pytest.approx(0.05 + 0.5, abs=1e-8)
+    assert float(res.context[zeno.system_id].continuous_state) == pytest.approx(0.03 + 0.5, abs=1e-8)
     assert float(res.context[zeno_reset.system_id].continuous_state) == pytest.approx(0.5, abs=1e-8)
+
+
+def test_level_reset_holds_the_state_while_the_trigger_is_true():
+    """u = 1, trigger sin(t) >= 0.9, x0 = 0.25: x = 0.25 + t up to asin(0.9), held at 0.25 until
+    pi - asin(0.9), then 0.25 + (t - pi + asin(0.9)); x(3) = 1.228 (an edge reset gave 2.13)."""
+    builder = jx.DiagramBuilder()
+    one = builder.add(Constant(1.0, name="one"))
+    sine = builder.add(Sine(name="sine"))
+    level = builder.add(Constant(0.9, name="level"))
+    trig = builder.add(Comparator(operator=">=", name="trig"))
+    integ = builder.add(Integrator(0.25, enable_reset=True, name="integ"))
+    builder.connect(sine.output_ports[0], trig.input_ports[0])
+    builder.connect(level.output_ports[0], trig.input_ports[1])
+    builder.connect(one.output_ports[0], integ.input_ports[0])
+    builder.connect(trig.output_ports[0], integ.input_ports[1])
+    diagram = builder.build()
+    res = jx.simulate(diagram, diagram.create_context(), (0.0, 3.0), options=TIGHT,
+                      recorded_signals={"x": integ.output_ports[0]})
+    t1, t2 = np.arcsin(0.9), np.pi - np.arcsin(0.9)
+
+    def closed_form(t):
+        return np.where(t < t1, 0.25 + t, np.where(t <= t2, 0.25, 0.25 + t - t2))
+
+    assert float(res.context[integ.system_id].continuous_state) == pytest.approx(0.25 + 3.0 - t2, abs=1e-9)
+    assert 0.25 + 3.0 - t2 == pytest.approx(1.228, abs=5e-4)
+    t, x = res.time, res.outputs["x"]
+    away = (np.abs(t - t1) > 1e-9) & (np.abs(t - t2) > 1e-9)
+    np.testing.assert_allclose(x[away], closed_form(t[away]), atol=1e-9)
+    assert res.stats.event_counts["integ.reset"] == 1 and res.stats.event_counts["integ.release"] == 1
 
 
 def test_gradient_through_limit_events_matches_analytic_and_finite_differences():
