@@ -11,6 +11,7 @@ See docs/fmi.md.
 from __future__ import annotations
 
 from .cosim import ModelicaFMU
+from .export import FmuBuildError, build_fmu
 from .model_exchange import ModelicaFMUME
 
-__all__ = ["ModelicaFMU", "ModelicaFMUME"]
+__all__ = ["ModelicaFMU", "ModelicaFMUME", "build_fmu", "FmuBuildError"]

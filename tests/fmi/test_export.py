@@ -1,0 +1,111 @@
+"""build_fmu: the exported FMU, loaded and validated by fmpy, against our own simulate of the diagram."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import fmpy
+import numpy as np
+import pytest
+from fmpy.validation import validate_fmu
+
+pytest.importorskip("pythonfmu", reason="FMU export needs pythonfmu (pip install 'jaxonomy[fmi]')")
+
+import jaxonomy as jx  # noqa: E402
+from jaxonomy.fmi import build_fmu  # noqa: E402
+from jaxonomy.fmi.export import FmuBuildError  # noqa: E402
+from jaxonomy.library import Gain, Integrator, VanDerPol  # noqa: E402
+
+
+_RUNNER = """
+import json, sys
+import numpy as np, fmpy
+args = json.loads(sys.argv[1])
+if args.get("input"):
+    names = ["time"] + list(args["input"]["names"])
+    u = np.array([tuple(r) for r in args["input"]["rows"]], dtype=[(n, float) for n in names])
+    args["input"] = u
+r = fmpy.simulate_fmu(args.pop("path"), **args)
+np.save(sys.argv[2], np.stack([r[n] for n in r.dtype.names]))
+"""
+
+
+def _simulate_elsewhere(tmp_path, path, **kw):
+    """fmpy.simulate_fmu on the exported FMU in another process, as a tool would: its binary runs our
+    Python inside the host process, and unloading it from the process that built it can crash at exit."""
+    out = tmp_path / "result.npy"
+    proc = subprocess.run([sys.executable, "-c", _RUNNER, json.dumps({"path": str(path), **kw}), str(out)],
+                          capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    return np.load(out)
+
+
+def _linear():
+    b = jx.DiagramBuilder()
+    g = b.add(Gain(2.0, name="g"))
+    i = b.add(Integrator(1.0, name="i"))
+    b.connect(g.output_ports[0], i.input_ports[0])
+    b.export_input(g.input_ports[0], "u")
+    b.export_output(i.output_ports[0], "y")
+    return b.build(name="lin")
+
+
+def test_round_trip_through_fmpy(tmp_path):
+    diagram = _linear()
+    path = build_fmu(diagram, tmp_path / "lin.fmu")
+    assert validate_fmu(path) == []
+    md = fmpy.read_model_description(path)
+    assert md.fmiVersion == "2.0" and md.coSimulation is not None
+    causality = {v.name: v.causality for v in md.modelVariables}
+    assert causality["u"] == "input" and causality["y"] == "output" and causality["g.gain"] == "parameter"
+    t_ref, y_ref = _simulate_elsewhere(tmp_path, path, stop_time=1.0, output_interval=0.1, output=["y"],
+                                       input={"names": ["u"], "rows": [[0.0, 1.5], [2.0, 1.5]]},
+                                       start_values={"g.gain": 3.0})
+    # Our own run of the same diagram, the input fixed at 1.5 and the gain at 3.
+    ours = diagram.with_parameters({"g.gain": 3.0})
+    ours.input_ports[0].fix_value(1.5)
+    res = jx.simulate(ours, ours.create_context(), (0.0, 1.0), recorded_signals={"y": ours.output_ports[0]})
+    ours.input_ports[0].unfix()
+    assert len(t_ref) == 11
+    np.testing.assert_allclose(np.interp(t_ref, res.time, res.outputs["y"]), y_ref, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(y_ref, 1.0 + 4.5 * t_ref, rtol=0, atol=1e-12)
+
+
+@pytest.mark.slow
+def test_van_der_pol_round_trip(tmp_path):
+    b = jx.DiagramBuilder()
+    v = b.add(VanDerPol(mu=1.0, x0=(2.0, 0.0), name="vdp"))
+    from jaxonomy.library import Demux
+
+    d = b.add(Demux(2, name="d"))
+    b.connect(v.output_ports[0], d.input_ports[0])
+    b.export_output(d.output_ports[0], "x0")
+    diagram = b.build(name="vdp_model")
+    opts = jx.SimulatorOptions(rtol=1e-10, atol=1e-12)
+    path = build_fmu(diagram, tmp_path / "vdp.fmu", options=opts)
+    assert validate_fmu(path) == []
+    t_ref, x_ref = _simulate_elsewhere(tmp_path, path, stop_time=5.0, output_interval=0.1, output=["x0"],
+                                       start_values={"vdp.mu": 1.5})
+    ours = diagram.with_parameters({"vdp.mu": 1.5})
+    res = jx.simulate(ours, ours.create_context(), (0.0, 5.0), options=opts,
+                      recorded_signals={"x0": ours.output_ports[0]})
+    from scipy.interpolate import CubicSpline
+
+    # One run against one run in steps of 0.1 (the solver restarts at each): equal to the tolerance.
+    np.testing.assert_allclose(CubicSpline(res.time, res.outputs["x0"])(t_ref), x_ref, atol=1e-6)
+
+
+def test_export_errors(tmp_path):
+    diagram = _linear()
+    with pytest.raises(FmuBuildError, match="fmi_version='3.0' is not available .*use fmi_version='2.0'"):
+        build_fmu(diagram, tmp_path / "a.fmu", fmi_version="3.0")
+    with pytest.raises(FmuBuildError, match="fmi_type='ModelExchange' is not available"):
+        build_fmu(diagram, tmp_path / "a.fmu", fmi_type="ModelExchange")
+    with pytest.raises(FmuBuildError, match="must end in .fmu"):
+        build_fmu(diagram, tmp_path / "a.zip")
+    b = jx.DiagramBuilder()
+    b.add(Integrator(1.0, name="i"))
+    with pytest.raises(FmuBuildError, match="exports no outputs; export at least one"):
+        build_fmu(b.build(name="none"), tmp_path / "b.fmu")
