@@ -96,9 +96,9 @@ __all__ = [
 ]
 
 # Subpackages that pull in more code load on first use, keeping `import jaxonomy` fast.
-_LAZY_SUBMODULES = {"library", "models", "analysis", "optimization", "simulation", "framework", "acausal"}
+_LAZY_SUBMODULES = {"library", "models", "analysis", "optimization", "simulation", "framework", "acausal", "uq"}
 # Subpackages of the full design (API.md) that this version does not have; asking for one says so.
-_NOT_BUILT = {"uq": "uncertainty quantification"}
+_NOT_BUILT: dict[str, str] = {}
 _LAZY_ATTRIBUTES = {
     "simulate_batch": ("jaxonomy.simulation.batch", "simulate_batch"),
     "BatchSimulationResults": ("jaxonomy.simulation.batch", "BatchSimulationResults"),

@@ -42,7 +42,6 @@ def test_backend_is_the_proxy_not_the_module():
     assert float(jx.backend.cos(0.0)) == 1.0
 
 
-@pytest.mark.parametrize("name", ["uq"])
-def test_subpackages_not_built_say_so(name):
-    with pytest.raises(AttributeError, match=f"jaxonomy.{name} .* is not part of this version"):
-        getattr(jx, name)
+@pytest.mark.parametrize("name", ["acausal", "uq"])
+def test_subpackages_load_on_first_use(name):
+    assert getattr(jx, name).__name__ == f"jaxonomy.{name}"
