@@ -26,6 +26,9 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument("--compile-cache", default=os.environ.get("JAXONOMY_MCP_COMPILE_CACHE"),
                         help="folder for JAX's persistent compilation cache, reused across restarts "
                              "(default: $JAXONOMY_MCP_COMPILE_CACHE; off when unset)")
+    parser.add_argument("--data-dir", action="append", default=[], metavar="DIR",
+                        help="a folder whose files blocks may read (DataSource file_name); repeatable, added "
+                             "to $JAXONOMY_MCP_DATA_DIRS. Default: none, so requests read no files")
     parser.add_argument("--worker-processes", type=int,
                         default=int(os.environ.get("JAXONOMY_MCP_WORKER_PROCESSES", "1")),
                         help="worker processes for compile/simulate/fit work: a time-out or a crash there "
@@ -49,7 +52,7 @@ def main(argv: list[str] | None = None) -> int:
             enable_compile_cache(args.compile_cache)
             os.environ["JAXONOMY_MCP_COMPILE_CACHE"] = args.compile_cache  # worker processes use it too
         limits = dataclasses.replace(Limits.from_env(), worker_processes=max(0, args.worker_processes))
-        server = build_server(limits, start_workers=True)
+        server = build_server(limits, start_workers=True, data_dirs=args.data_dir)
     if args.transport == "stdio":
         server.run("stdio")
     else:

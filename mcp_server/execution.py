@@ -33,6 +33,7 @@ from typing import Any, Callable, Iterator
 import anyio
 
 from .errors import ToolError, translate_errors
+from .files import ENV_DATA_DIRS, FilePolicy
 from .limits import Limits
 from .worker import worker_operation
 
@@ -68,12 +69,14 @@ class WorkerCrashed(Exception):
 class _Child:
     """One worker process and its connection."""
 
-    def __init__(self, memory_limit_mb: float, preload: bool = True):
+    def __init__(self, memory_limit_mb: float, preload: bool = True, env: dict[str, str] | None = None):
         self.memory_limit_mb = memory_limit_mb
         parent_sock, child_sock = socket.socketpair()
         self.conn = Connection(os.dup(parent_sock.fileno()))
         parent_sock.close()
+        extra_env = env or {}
         env = dict(os.environ)
+        env.update(extra_env)
         env.setdefault("MPLBACKEND", "Agg")
         # The worker imports operations exactly as the server does.
         env["PYTHONPATH"] = os.pathsep.join(p for p in sys.path if p and os.path.isdir(p))
@@ -150,9 +153,11 @@ class ProcessPool:
     is replaced by a fresh one on the next call.
     """
 
-    def __init__(self, size: int, memory_limit_mb: float, start_timeout_s: float = 120.0, preload: bool = True):
+    def __init__(self, size: int, memory_limit_mb: float, start_timeout_s: float = 120.0, preload: bool = True,
+                 env: dict[str, str] | None = None):
         self.size = max(1, int(size))
         self.preload = preload
+        self.env = dict(env or {})
         self.memory_limit_mb = memory_limit_mb
         self.start_timeout_s = start_timeout_s
         self._children: list[_Child | None] = [None] * self.size
@@ -176,7 +181,7 @@ class ProcessPool:
                 if child is not None:
                     child.kill()
                     self.restarts += 1
-                child = _Child(self.memory_limit_mb, self.preload)
+                child = _Child(self.memory_limit_mb, self.preload, self.env)
                 self._children[i] = child
         if not child.ready:
             child.wait_ready(self.start_timeout_s)
@@ -233,11 +238,16 @@ class ProcessPool:
 class Workers:
     """Where heavy and light work runs, shared by every session of a server."""
 
-    def __init__(self, limits: Limits):
+    def __init__(self, limits: Limits, files: FilePolicy | None = None):
         self.limits = limits
+        self.files = files or FilePolicy()
         self._limiter: anyio.CapacityLimiter | None = None
+        # The worker reads files under the same policy as the server.
+        env = {ENV_DATA_DIRS: os.pathsep.join(self.files.data_dirs),
+               "JAXONOMY_MCP_MAX_DATA_FILE_MB": str(self.files.max_bytes / 2**20),
+               "JAXONOMY_MCP_DATA_READ_TIMEOUT_S": str(self.files.timeout_s)}
         self.processes = ProcessPool(limits.worker_processes, limits.max_worker_memory_mb,
-                                     preload=limits.worker_preload)
+                                     preload=limits.worker_preload, env=env)
 
     @property
     def limiter(self) -> anyio.CapacityLimiter:

@@ -31,6 +31,8 @@ class Limits:
     max_fit_iterations: int = 500
     max_fit_parameters: int = 16
     max_spec_bytes: int = 1_000_000
+    max_data_file_mb: float = 16.0  # one data file a block reads (only from the data directories)
+    data_read_timeout_s: float = 10.0
     max_wall_time_s: float = 120.0
     max_light_time_s: float = 30.0  # quick work: building a block, exporting, validating
     max_call_time_s: float = 300.0  # a whole tool call, waiting for locks included (0: no limit)

@@ -19,6 +19,7 @@ from mcp.server import MCPServer
 
 from .limits import Limits
 from .execution import Workers, call_time_error, watchdog
+from .files import FilePolicy, installed
 from .sessions import SessionRegistry
 from .tools import arguments, catalog, fit, linearize, models, simulate, sweep
 from .tools._common import AppState
@@ -71,9 +72,11 @@ class JaxonomyServer(MCPServer):
         super().__init__(*args, **kwargs)
         self.limits = limits
 
+    files: FilePolicy = FilePolicy()  # what blocks may read (mcp_server/files.py)
+
     async def call_tool(self, name, arguments, context=None):
         try:
-            with watchdog(self.limits, name):
+            with watchdog(self.limits, name), installed(self.files):
                 return await super().call_tool(name, arguments, context)
         except TimeoutError:
             raise call_time_error(self.limits, name) from None
@@ -89,17 +92,21 @@ def enable_compile_cache(path: str) -> None:
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
 
 
-def build_server(limits: Limits | None = None, start_workers: bool = False) -> MCPServer:
+def build_server(limits: Limits | None = None, start_workers: bool = False,
+                 data_dirs: tuple[str, ...] | list[str] = ()) -> MCPServer:
     """A new server. One worker pool (`limits.worker_threads` threads, `limits.worker_processes`
     processes) is shared by all its sessions; `start_workers` starts the processes in the lifespan
-    (the command line does; tests start them on first use)."""
+    (the command line does; tests start them on first use). Blocks read files only from `data_dirs`
+    and `JAXONOMY_MCP_DATA_DIRS` (none by default; see mcp_server/files.py)."""
     limits = limits or Limits.from_env()
+    files = FilePolicy.from_env(data_dirs, max_bytes=int(limits.max_data_file_mb * 2**20),
+                                timeout_s=limits.data_read_timeout_s)
 
     @contextlib.asynccontextmanager
     async def lifespan(_server: MCPServer) -> AsyncIterator[AppState]:
         from jaxonomy.library.catalog import catalog as load_catalog
 
-        workers = Workers(limits)
+        workers = Workers(limits, files)
         load_catalog()  # import every block once, before the first request
         warm_up()  # before the first request, never beside one
         try:
@@ -115,6 +122,7 @@ def build_server(limits: Limits | None = None, start_workers: bool = False) -> M
 
     server = JaxonomyServer("jaxonomy", title="Jaxonomy", instructions=INSTRUCTIONS, version=__version__,
                             lifespan=lifespan, log_level="WARNING", limits=limits)
+    server.files = files
     for module in (catalog, models, simulate, fit, linearize, sweep, arguments):  # arguments: last
         module.register(server)
     return server

@@ -96,6 +96,17 @@ def _serve(conn: Connection) -> None:
             conn.send(("error", "internal", type(exc).__name__, f"the result could not be sent back: {exc}"))
 
 
+def _install_file_policy() -> None:
+    """Blocks read files only as the server allows (its data directories, size and time limits)."""
+    from mcp_server.files import FilePolicy, data_dirs_from_env
+
+    from jaxonomy.library.data_source import file_reader
+
+    policy = FilePolicy(data_dirs_from_env(), int(float(os.environ.get("JAXONOMY_MCP_MAX_DATA_FILE_MB", "16")) * 2**20),
+                        float(os.environ.get("JAXONOMY_MCP_DATA_READ_TIMEOUT_S", "10")))
+    file_reader.set(policy.read)
+
+
 def _preload() -> None:
     import jax
     import jax.numpy as jnp
@@ -123,6 +134,7 @@ def main(argv: list[str] | None = None) -> int:
     _limit_memory(limit_mb)
     os.environ.setdefault("MPLBACKEND", "Agg")
     conn = Connection(fd)
+    _install_file_policy()
     if preload:  # what every operation needs, loaded before saying ready so the first call does not pay
         _preload()
     conn.send(("ready", os.getpid()))

@@ -1,16 +1,23 @@
-"""Signals played back from data: `DataSource` (CSV, .npy, .npz files) and `SimulationResultsSource`.
+"""Signals played back from data: `DataSource` (CSV, .npy, .npz files, or inline samples) and
+`SimulationResultsSource`.
 
 The output is a function of time computed from the samples (zero-order hold
 or linear interpolation). Each switch of a zero-order-hold output is an event
 the solver stops at: for evenly spaced samples (starting at t >= 0) a periodic
 update on the absolute clock lands on the sample times exactly; otherwise a
 zero crossing on the sample index locates them by bisection.
+
+Files are read through `file_reader` when it is set (the MCP server sets a reader that allows
+only its data directories, regular files and a size limit: mcp_server/files.py); plain Python
+use leaves it unset and reads any path the process can read.
 """
 
 from __future__ import annotations
 
+import contextvars
+import io
 import os
-from typing import Any
+from typing import Any, Callable
 
 import jax.numpy as jnp
 import numpy as np
@@ -21,7 +28,12 @@ from ..framework.metadata import ParamDoc, PortDoc, block_info
 from ..framework.parameters import resolve
 from ..framework.errors import block_error as _error
 
-__all__ = ["DataSource", "SimulationResultsSource"]
+__all__ = ["DataSource", "SimulationResultsSource", "file_reader"]
+
+#: How DataSource reads `file_name`: None reads the path directly; a function path -> bytes enforces a
+#: policy (it raises an OSError saying why a path may not be read).
+file_reader: contextvars.ContextVar[Callable[[str], bytes] | None] = contextvars.ContextVar(
+    "jaxonomy_data_file_reader", default=None)
 
 INTERPOLATIONS = ("zero_order_hold", "linear")
 EXTRAPOLATIONS = ("hold", "zero", "nan")
@@ -29,15 +41,22 @@ EXTRAPOLATIONS = ("hold", "zero", "nan")
 
 def _read_table(block: LeafSystem, file_name: str, header_as_first_row: bool) -> tuple[np.ndarray, list[str]]:
     """The file's numeric table (rows = samples) and its column names ('' when unnamed)."""
-    if not os.path.exists(file_name):
-        raise _error(block, f"file_name={file_name!r} does not exist")
+    reader = file_reader.get()
     ext = os.path.splitext(file_name)[1].lower()
+    source: Any = file_name
+    if reader is not None:
+        try:
+            source = io.BytesIO(reader(file_name))
+        except OSError as exc:
+            raise _error(block, f"file_name={file_name!r}: {exc}") from None
+    elif not os.path.exists(file_name):
+        raise _error(block, f"file_name={file_name!r} does not exist")
     try:
         if ext == ".npy":
-            table = np.load(file_name, allow_pickle=False)
+            table = np.load(source, allow_pickle=False)
             names: list[str] = []
         elif ext == ".npz":
-            with np.load(file_name, allow_pickle=False) as archive:
+            with np.load(source, allow_pickle=False) as archive:
                 keys = list(archive.keys())
                 arrays = [np.asarray(archive[k]) for k in keys]
             if len(arrays) == 1:
@@ -49,29 +68,39 @@ def _read_table(block: LeafSystem, file_name: str, header_as_first_row: bool) ->
                                         f"{[a.shape for a in arrays]}")
                 table, names = np.stack(arrays, axis=1), keys
         elif ext in (".csv", ".txt", ""):
+            if isinstance(source, str):
+                with open(source, "rb") as f:
+                    source = io.BytesIO(f.read())
+            text = source.getvalue().decode("utf-8")
             names = []
             if header_as_first_row:
-                with open(file_name, encoding="utf-8") as f:
-                    names = [n.strip().strip('"') for n in f.readline().strip().split(",")]
-            table = np.genfromtxt(file_name, delimiter=",", skip_header=1 if header_as_first_row else 0,
+                names = [n.strip().strip('"') for n in text.split("\n", 1)[0].strip().split(",")]
+            table = np.genfromtxt(io.StringIO(text), delimiter=",", skip_header=1 if header_as_first_row else 0,
                                   dtype=float)
         else:
             raise _error(block, f"file_name={file_name!r} has extension {ext!r}; use .csv, .npy or .npz")
     except ParameterError:
         raise
-    except (OSError, ValueError) as exc:
+    except (OSError, ValueError, EOFError) as exc:
         raise _error(block, f"file_name={file_name!r} could not be read: {exc}") from None
-    table = np.asarray(table, dtype=float)
+    return _checked_table(block, f"file_name={file_name!r}", table), names
+
+
+def _checked_table(block: LeafSystem, what: str, table: Any) -> np.ndarray:
+    try:
+        table = np.asarray(table, dtype=float)
+    except (TypeError, ValueError, OverflowError) as exc:
+        raise _error(block, f"{what} is not a table of numbers ({exc}); give rows of equal length") from None
     if table.ndim == 1:
         table = table[:, None]
     if table.ndim != 2 or table.shape[0] == 0:
-        raise _error(block, f"file_name={file_name!r} holds an array of shape {table.shape}; expected a 2-D "
+        raise _error(block, f"{what} holds an array of shape {table.shape}; expected a 2-D "
                             "table with one row per sample")
     if np.isnan(table).any():
         row = int(np.argwhere(np.isnan(table))[0][0])
-        raise _error(block, f"file_name={file_name!r}: row {row} has a missing or non-numeric value "
+        raise _error(block, f"{what}: row {row} has a missing or non-numeric value "
                             "(set header_as_first_row=True if the first row holds column names)")
-    return table, names
+    return table
 
 
 def _columns(block: LeafSystem, name: str, spec: Any, names: list[str], n_columns: int) -> list[int]:
@@ -157,17 +186,22 @@ class _SampledSignal(LeafSystem):
 
 @block_info(
     category="data",
-    summary="Plays back columns of a CSV, .npy or .npz file as a signal of time.",
+    summary="Plays back columns of a CSV, .npy or .npz file (or of inline samples) as a signal of time.",
     description=(
         "Reads a table with one row per sample. Times come from the column time_column when "
         "time_samples_as_column is true, else they are k * sampling_interval. The output is the column(s) "
         "in data_columns (or the single column), held ('zero_order_hold') or linearly interpolated between "
         "samples; a single column gives a scalar, several a vector. Outside the samples: 'hold' the end "
         "value, 'zero' or 'nan'. Columns are given by index or, with a header row (or .npz keys), by name: "
-        "'2', '1:3' (end excluded), '1,3', 'x,y' or a list. Switches of a held output are events."
+        "'2', '1:3' (end excluded), '1,3', 'x,y' or a list. Switches of a held output are events. Instead "
+        "of a file, data gives the table inline (a list of rows, with column_names for names). Over MCP, "
+        "files are read only from the server's data directories (none unless configured)."
     ),
     parameters={
-        "file_name": "Path of the .csv, .npy or .npz file.",
+        "file_name": ParamDoc("Path of the .csv, .npy or .npz file (or give data).", type="str"),
+        "data": ParamDoc("The table inline, one row per sample, e.g. [[0, 1.0], [1, 2.5]] (instead of a "
+                         "file).", type="array"),
+        "column_names": ParamDoc("Names of the inline data's columns, e.g. ['time', 'value'].", type="array"),
         "data_columns": ParamDoc("Columns to output.", type="str"),
         "column": ParamDoc("A single column to output; overrides data_columns when given.", type="str"),
         "extrapolation": ParamDoc("Output outside the sampled times.", choices=EXTRAPOLATIONS),
@@ -183,16 +217,27 @@ class _SampledSignal(LeafSystem):
     example_args={"file_name": "data.csv"},
 )
 class DataSource(_SampledSignal):
-    def __init__(self, file_name, data_columns="1", column=None, extrapolation="hold", header_as_first_row=False,
+    def __init__(self, file_name=None, data_columns="1", column=None, extrapolation="hold", header_as_first_row=False,
                  interpolation="zero_order_hold", sampling_interval=1.0, time_column="0",
-                 time_samples_as_column=False, **kwargs):
+                 time_samples_as_column=False, data=None, column_names=None, **kwargs):
         super().__init__(**kwargs)
         if interpolation not in INTERPOLATIONS:
             raise _error(self, f"interpolation={interpolation!r} is not one of {list(INTERPOLATIONS)}")
         if extrapolation not in EXTRAPOLATIONS:
             raise _error(self, f"extrapolation={extrapolation!r} is not one of {list(EXTRAPOLATIONS)}")
-        file_name = os.fspath(resolve(file_name))
-        table, names = _read_table(self, file_name, bool(header_as_first_row))
+        if (file_name is None) == (data is None):
+            raise _error(self, "give either file_name (a .csv, .npy or .npz file) or data (the rows inline), "
+                               "not both" if data is not None else "give file_name (a .csv, .npy or .npz file) "
+                               "or data (the rows inline, e.g. [[0, 1.0], [1, 2.5]])")
+        if data is not None:
+            table = _checked_table(self, "data", resolve(data))
+            names = [str(n) for n in (column_names or [])]
+            if names and len(names) != table.shape[1]:
+                raise _error(self, f"column_names has {len(names)} names for {table.shape[1]} columns of data")
+            file_name = ""
+        else:
+            file_name = os.fspath(resolve(file_name))
+            table, names = _read_table(self, file_name, bool(header_as_first_row))
         n_rows, n_cols = table.shape
         spec_name, spec = ("column", column) if column is not None else ("data_columns", data_columns)
         cols = _columns(self, spec_name, spec, names, n_cols)
