@@ -148,7 +148,7 @@ def simulate_batch(
             diagram, path.rpartition(".")[2])
         i = plan.index[leaf.system_id]
         ref = params[i][pname]
-        arr = jnp.asarray(np.asarray(values, dtype=np.asarray(ref).dtype))
+        arr = _batch_array(values, np.asarray(ref).dtype)
         if arr.shape[1:] != jnp.shape(ref):
             raise ParameterError(
                 f"simulate_batch: '{path}' has shape {jnp.shape(ref)} per member, got {arr.shape[1:]} after the batch axis"
@@ -162,7 +162,7 @@ def simulate_batch(
         ref = states[i].continuous_state
         if ref is None:
             raise ParameterError(f"simulate_batch: block '{block_name}' has no continuous state to batch")
-        arr = jnp.asarray(np.asarray(values, dtype=float))
+        arr = _batch_array(values, np.float64)
         if arr.shape[1:] != jnp.shape(ref):
             raise ParameterError(
                 f"simulate_batch: initial state of '{block_name}' has shape {jnp.shape(ref)}, got {arr.shape[1:]}"
@@ -215,6 +215,15 @@ def _apply_results_options(results_options, options, time_grid, t_span):
         t0, tf = (float(t) for t in t_span)
         time_grid = t0 + h * np.arange(int(np.floor((tf - t0) / h * (1 + 1e-12))) + 1)
     return options, time_grid
+
+
+def _batch_array(values, dtype):
+    """A `jax.Array` keeps its placement (e.g. a batch sharded over local devices by
+    `jaxonomy.uq.sharding`, which the compiled program then runs in place); anything
+    else goes to the default device."""
+    if isinstance(values, jax.Array):
+        return values.astype(dtype)
+    return jnp.asarray(np.asarray(values, dtype=dtype))
 
 
 def _member_inputs(param_slots, state_slots, states, params, pvals, svals):
