@@ -18,7 +18,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import sympy as sp
-from sympy.printing.numpy import JaxPrinter
+from sympy.printing.numpy import JaxPrinter, NumPyPrinter
 
 from ..framework.leaf_system import LeafSystem
 from .errors import AcausalInitializationWarning, AcausalModelError
@@ -26,7 +26,9 @@ from .errors import AcausalInitializationWarning, AcausalModelError
 __all__ = ["AcausalSystem", "build_model"]
 
 
-class _Printer(JaxPrinter):
+class _Names:
+    """Prints each symbol as the Python name the generated function gives it."""
+
     def __init__(self, names: dict) -> None:
         super().__init__({"fully_qualified_modules": True, "inline": True, "allow_unknown_functions": False})
         self._names = names
@@ -36,6 +38,22 @@ class _Printer(JaxPrinter):
             return self._names[expr]
         except KeyError:
             raise AcausalModelError(f"the generated equations use the unknown symbol '{expr.name}'") from None
+
+
+class _Printer(_Names, JaxPrinter):
+    pass
+
+
+class _NumPyPrinter(_Names, NumPyPrinter):
+    pass
+
+
+def _np_stack(values) -> np.ndarray:
+    return np.array([float(v) for v in values], dtype=float)
+
+
+def _np_scalar_input(value) -> float:
+    return float(np.reshape(np.asarray(value, dtype=float), ()))
 
 
 def _stack(values) -> jax.Array:
@@ -76,7 +94,6 @@ class _Model:
         for k, u in enumerate(inputs):
             names[u.symbol] = f"u{k}"
             lines.append(f"    u{k} = _scalar_input(u[{k}])")
-        printer = _Printer(names)
         dep: dict = {u.symbol: {k} for k, u in enumerate(inputs)}
 
         def deps(expr) -> set:
@@ -87,30 +104,42 @@ class _Model:
 
         for k, (v, expr) in enumerate(compiler.explicit):
             names[v] = f"v{k}"
-            lines.append(f"    v{k} = {printer.doprint(expr)}")
             dep[v] = deps(expr)
         # Variables removed by alias elimination are read through their representative.
         alias = compiler.alias_map
         rows = [sp.sympify(compiler._dermap[s]) for s in states] + list(compiler.residuals)
         self.rhs_inputs = set().union(*[deps(r) for r in rows]) if rows else set()
-        lines.append("    rhs = _stack([" + ", ".join(printer.doprint(r) for r in rows) + "])")
         outputs = []
         for c in compiler.diagram.comps:
             for o in c.outputs:
                 outputs.append((o.port_name, o.expr.xreplace(alias) if alias else o.expr))
         self.output_names = [n for n, _ in outputs]
         self.output_inputs = [sorted(deps(e)) for _, e in outputs]
-        lines.append("    outs = (" + "".join(printer.doprint(e) + ", " for _, e in outputs) + ")")
         # Initial values of variables the equations no longer use (a dropped alias) hold nothing.
         ic_items = [(s, ic, fixed, var) for s, (ic, fixed, var) in compiler._ics.items() if s in names]
         self.ic_items = ic_items
-        lines.append("    ics = _stack([" + ", ".join(printer.doprint(s) for s, *_ in ic_items) + "])")
-        lines.append("    return rhs, outs, ics")
-        source = "\n".join(lines)
-        namespace: dict = {"jax": jax, "functools": functools, "_stack": _stack, "_scalar_input": _scalar_input,
-                           "numpy": np}
+
+        def emit(printer) -> str:
+            body = list(lines)
+            for k, (_v, expr) in enumerate(compiler.explicit):
+                body.append(f"    v{k} = {printer.doprint(expr)}")
+            body.append("    rhs = _stack([" + ", ".join(printer.doprint(r) for r in rows) + "])")
+            body.append("    outs = (" + "".join(printer.doprint(e) + ", " for _, e in outputs) + ")")
+            body.append("    ics = _stack([" + ", ".join(printer.doprint(s) for s, *_ in ic_items) + "])")
+            body.append("    return rhs, outs, ics")
+            return "\n".join(body)
+
+        source = emit(_Printer(names))
+        namespace: dict = {"jax": jax, "functools": functools, "_stack": _stack, "_scalar_input": _scalar_input}
         exec(compile(source, f"<acausal {compiler.diagram.name}>", "exec"), namespace)  # noqa: S102
         self.fn = namespace["model"]
+        # The same function in NumPy, for the initialisation's few evaluations at build time
+        # (JAX run eagerly would compile each operation).
+        np_namespace: dict = {"numpy": np, "functools": functools, "_stack": _np_stack,
+                              "_scalar_input": _np_scalar_input}
+        exec(compile(emit(_NumPyPrinter(names)), f"<acausal {compiler.diagram.name} (numpy)>", "exec"),  # noqa: S102
+             np_namespace)
+        self.np_fn = np_namespace["model"]
         self.sed = SemiExplicitDAE(self.z_symbols, self.n_ode, source, names)
         self.z_names = [s.name for s in self.z_symbols]
 
@@ -133,38 +162,45 @@ class _Model:
         simple = n_alg == 0 and all(s in index and index[s] < self.n_ode for s, *_ in self.ic_items)
         if simple or n == 0:
             return guess
-        from scipy.optimize import least_squares
-
-        p, u = self.default_parameters(), self.default_inputs()
+        p = {n: np.asarray(v, dtype=float) for n, v in self.params}
+        u = tuple(u.default for u in self.inputs)
         fixed = np.array([f for _s, _ic, f, _v in self.ic_items], dtype=bool)
         targets = np.array([ic for _s, ic, _f, _v in self.ic_items])
-
-        def parts(z):
-            rhs, _outs, ics = self.fn(0.0, z, p, u)
-            dev = ics - targets
-            return rhs[self.n_ode:], dev[np.flatnonzero(fixed)], dev[np.flatnonzero(~fixed)]
+        fn = self.np_fn
 
         def hard(z):
-            a, b, _ = parts(z)
-            return jnp.concatenate([a, b])
+            rhs, _outs, ics = fn(0.0, z, p, u)
+            return np.concatenate([rhs[self.n_ode:], (ics - targets)[fixed]])
 
         def stacked(z):
-            a, b, c = parts(z)
-            return jnp.concatenate([1e4 * a, 1e4 * b, c])
+            rhs, _outs, ics = fn(0.0, z, p, u)
+            dev = ics - targets
+            return np.concatenate([1e4 * rhs[self.n_ode:], 1e4 * dev[fixed], dev[~fixed]])
 
-        f = jax.jit(stacked)
-        jf = jax.jit(jax.jacfwd(stacked))
-        sol = least_squares(lambda z: np.asarray(f(z)), guess, jac=lambda z: np.asarray(jf(z)), method="trf",
-                            xtol=1e-15, ftol=1e-15, gtol=1e-15, max_nfev=200)
-        z = sol.x
-        h = jax.jit(hard)
-        jh = jax.jit(jax.jacfwd(hard))
+        def jac(f, z):
+            f0 = f(z)
+            out = np.empty((f0.size, z.size))
+            for k in range(z.size):
+                h = 1e-7 * (1.0 + abs(z[k]))
+                zp, zm = z.copy(), z.copy()
+                zp[k] += h
+                zm[k] -= h
+                out[:, k] = (f(zp) - f(zm)) / (2 * h)
+            return out
+
+        # Gauss-Newton on the weighted stack (hard rows weigh 1e4): linear models converge in one step.
+        z = guess.copy()
+        for _ in range(50):
+            step = np.linalg.lstsq(jac(stacked, z), stacked(z), rcond=None)[0]
+            z = z - step
+            if np.max(np.abs(step)) <= 1e-13 * (1 + np.max(np.abs(z))):
+                break
         for _ in range(30):  # project onto the hard equations (minimum-norm Newton steps)
-            r = np.asarray(h(z))
+            r = hard(z)
             if r.size == 0 or np.max(np.abs(r)) < 1e-13:
                 break
-            z = z - np.linalg.lstsq(np.asarray(jh(z)), r, rcond=None)[0]
-        r = np.asarray(h(z))
+            z = z - np.linalg.lstsq(jac(hard, z), r, rcond=None)[0]
+        r = hard(z)
         if r.size and np.max(np.abs(r)) > 1e-8:
             fixed_names = [f"{type(v.component).__name__} '{v.component.name}' {v.local}={ic}"
                            for _s, ic, f_, v in self.ic_items if f_]
@@ -172,8 +208,7 @@ class _Model:
                 "no consistent initial state: the fixed initial values "
                 f"({', '.join(fixed_names) or 'none'}) and the equations cannot all hold (largest residual "
                 f"{np.max(np.abs(r)):.3g}); fix fewer initial values")
-        _rhs, _outs, ics = self.fn(0.0, jnp.asarray(z), p, u)
-        ics = np.asarray(ics)
+        _rhs, _outs, ics = fn(0.0, z, p, u)
         for (s, ic, f_, var), val in zip(self.ic_items, ics):
             if not f_ and abs(val - ic) > 1e-6 * (1 + abs(ic)):
                 warnings.warn(

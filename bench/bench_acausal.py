@@ -1,0 +1,109 @@
+"""Acausal compile and simulate times: an RC ladder of N sections and a DC motor.
+
+The ladder: N sections of series R = 1 and shunt C = 1/N, driven by a 1 V source,
+simulated over [0, 5] (the issue's anchor problem). Printed beside the anchor
+numbers of the existing package measured on this kind of machine (2 cores, other
+jobs running). Run: `.venv/bin/python bench/bench_acausal.py [N ...]`.
+"""
+
+from __future__ import annotations
+
+import statistics
+import sys
+import time
+
+import numpy as np
+
+import jaxonomy as jx
+from jaxonomy.acausal import AcausalCompiler, AcausalDiagram, EqnEnv
+from jaxonomy.acausal import electrical as elec
+from jaxonomy.acausal import rotational as rot
+
+# The existing package on this kind of machine (issue text): compile, first simulate, every further simulate.
+ANCHOR = {1: (4.1, 10.4, 5.1), 5: (12.4, 17.3, 9.8), 20: (31.7, 15.3, 24.9)}
+
+
+def rc_ladder(n: int):
+    ev, ad = EqnEnv(), AcausalDiagram()
+    vs, g = elec.VoltageSource(ev, name="vs", v=1.0), elec.Ground(ev, name="g")
+    ad.connect(vs, "n", g, "p")
+    prev = (vs, "p")
+    for k in range(1, n + 1):
+        r = elec.Resistor(ev, name=f"r{k}", R=1.0)
+        c = elec.Capacitor(ev, name=f"c{k}", C=1.0 / n)
+        ad.connect(prev[0], prev[1], r, "p")
+        ad.connect(r, "n", c, "p")
+        ad.connect(c, "n", g, "p")
+        prev = (r, "n")
+    vm = elec.VoltageSensor(ev, name="vm")
+    ad.connect(vm, "p", prev[0], prev[1])
+    ad.connect(vm, "n", g, "p")
+    return ev, ad
+
+
+def dc_motor():
+    ev, ad = EqnEnv(), AcausalDiagram()
+    vs, g = elec.VoltageSource(ev, name="vs", v=12.0), elec.Ground(ev, name="g")
+    motor = elec.IdealMotor(ev, name="motor", R=1.0, K=0.1, L=1e-3, J=0.01)
+    load, fix = rot.Inertia(ev, name="load", I=0.02), rot.FixedAngle(ev, name="fix")
+    damper = rot.Damper(ev, name="b", D=0.001)
+    speed = rot.MotionSensor(ev, name="speed", enable_flange_b=False)
+    ad.connect(vs, "p", motor, "p")
+    ad.connect(motor, "n", vs, "n")
+    ad.connect(vs, "n", g, "p")
+    ad.connect(motor, "shaft", load, "flange")
+    ad.connect(motor, "housing", fix, "flange")
+    ad.connect(damper, "flange_a", fix, "flange")
+    ad.connect(damper, "flange_b", load, "flange")
+    ad.connect(speed, "flange_a", load, "flange")
+    return ev, ad
+
+
+def measure(build, param: str, t_end: float = 5.0, method: str = "auto") -> dict:
+    ev, ad = build()
+    t0 = time.perf_counter()
+    compiler = AcausalCompiler(ev, ad)
+    block = compiler(name="plant")
+    compile_s = time.perf_counter() - t0
+    builder = jx.DiagramBuilder()
+    builder.add(block)
+    diagram = builder.build()
+    ctx = diagram.create_context()
+    opts = jx.SimulatorOptions(ode_solver_method=method)
+    t0 = time.perf_counter()
+    jx.simulate(diagram, ctx, (0.0, t_end), options=opts)
+    first_s = time.perf_counter() - t0
+    warm = []
+    base = float(np.asarray(block.dynamic_parameters[param]))
+    for k in range(5):
+        c2 = ctx.with_parameter(f"plant.{param}", base * (1.0 + 0.01 * (k + 1)))
+        t0 = time.perf_counter()
+        res = jx.simulate(diagram, c2, (0.0, t_end), options=opts)
+        np.asarray(res.context[block.system_id].continuous_state)
+        warm.append(time.perf_counter() - t0)
+    return {"compile": compile_s, "stages": dict(compiler.stage_times), "first": first_s,
+            "warm": statistics.median(warm), "states": len(block.continuous_state_layout())}
+
+
+def main(argv: list[str]) -> None:
+    sizes = [int(a) for a in argv] or [1, 5, 20, 50]
+    print(f"jaxonomy {jx.__version__}; times in s (wall); noisy: shared 2-core machine")
+    print("| model | states | compile | (processing / pantelides / dummy / BLT / codegen / init / block) | "
+          "first simulate | warm re-simulate (new R) | anchor compile / first / further |")
+    print("|---|---|---|---|---|---|---|")
+    rows = [(f"RC ladder N={n}", (lambda n=n: rc_ladder(n)), "r1_R", ANCHOR.get(n)) for n in sizes]
+    rows.append(("DC motor + load", dc_motor, "motor_R", None))
+    for label, build, param, anchor in rows:
+        m = measure(build, param)
+        st = m["stages"]
+        stages = " / ".join(f"{st.get(k, 0.0):.3f}" for k in ("diagram_processing", "pantelides",
+                                                                 "dummy_derivatives", "blt", "codegen",
+                                                                 "initialization", "leaf_system"))
+        anc = " / ".join(f"{a:.1f}" for a in anchor) if anchor else "-"
+        ratio = f" ({m['compile'] / anchor[0]:.2f}x)" if anchor else ""
+        print(f"| {label} | {m['states']} | {m['compile']:.2f}{ratio} | {stages} | {m['first']:.2f} | "
+              f"{1e3 * m['warm']:.1f} ms | {anc} |", flush=True)
+
+
+if __name__ == "__main__":
+    main(sys.argv[1:])
