@@ -84,6 +84,7 @@ class ModelicaFMU(FmuBlockMixin, LeafSystem):
         self.declare_periodic_update(self._tick, period=dt, offset=0.0)
         self._k = 0  # host side: ticks done in the current run
         self._t = 0.0  # host side: the FMU's current time
+        self._steps = 0
         self._last_y: list = []
 
     # -- the periodic update ----------------------------------------------------
@@ -113,6 +114,7 @@ class ModelicaFMU(FmuBlockMixin, LeafSystem):
 
     def _host_init(self, t, u, p):
         host, t = self._host, float(t)
+        self._steps = 0
         self._t = self._start_time
         host.instantiate()
         self._set_parameters(p)
@@ -148,11 +150,16 @@ class ModelicaFMU(FmuBlockMixin, LeafSystem):
         return tuple(self._last_y)
 
     def _do_step(self) -> None:
-        res = self._host.call("doStep", currentCommunicationPoint=self._t, communicationStepSize=self._dt)
-        if self.version == "3.0" and res is not None and res[1]:
-            raise BlockRuntimeError(f"{self._owner}: the FMU asked to terminate the simulation at "
-                                    f"t={self._t + self._dt:g}{self._host.log_text()}")
-        self._t += self._dt
+        # The FMU's time as fmpy counts it: start + n * dt (no drift from repeated sums).
+        if self.version == "2.0":
+            self._host.do_step_fmi2(self._t, self._dt)
+        else:
+            res = self._host.call("doStep", currentCommunicationPoint=self._t, communicationStepSize=self._dt)
+            if res is not None and res[1]:
+                raise BlockRuntimeError(f"{self._owner}: the FMU asked to terminate the simulation at "
+                                        f"t={self._t + self._dt:g}{self._host.log_text()}")
+        self._steps += 1
+        self._t = self._start_time + self._steps * self._dt
 
 
 def _reader(i: int):

@@ -11,6 +11,7 @@ is garbage-collected or `close()`d, and after a failed call.
 from __future__ import annotations
 
 import collections
+import ctypes
 import dataclasses
 import weakref
 from typing import Any, Sequence
@@ -89,19 +90,32 @@ def variables_of(md: Any) -> tuple[dict[str, FmuVariable], list[str]]:
     return out, skipped
 
 
-class _Group:
-    """Variables read or written with one FMI call per accessor."""
+# The C type of each accessor's values (FMI 2 Booleans are ints, FMI 3 ones C bools).
+_CTYPES2 = {"Real": ctypes.c_double, "Integer": ctypes.c_int, "Boolean": ctypes.c_int}
+_CTYPES3 = {"Float64": ctypes.c_double, "Float32": ctypes.c_float, "Int8": ctypes.c_int8, "UInt8": ctypes.c_uint8,
+            "Int16": ctypes.c_int16, "UInt16": ctypes.c_uint16, "Int32": ctypes.c_int32, "UInt32": ctypes.c_uint32,
+            "Int64": ctypes.c_int64, "UInt64": ctypes.c_uint64, "Boolean": ctypes.c_bool}
 
-    def __init__(self, variables: Sequence[FmuVariable]):
+
+class _Group:
+    """Variables read or written with one FMI call per accessor, through
+    ctypes buffers made once (fmpy's getters build them on every call)."""
+
+    def __init__(self, variables: Sequence[FmuVariable], version: str):
         self.variables = list(variables)
         by: dict[str, list[int]] = collections.defaultdict(list)
         for i, v in enumerate(self.variables):
             by[v.accessor].append(i)
+        ctypes_of = _CTYPES2 if version == "2.0" else _CTYPES3
         self.calls = []
         for accessor, idx in by.items():
             vrs = [self.variables[i].value_reference for i in idx]
             sizes = [self.variables[i].size for i in idx]
-            self.calls.append((accessor, idx, vrs, sizes, int(sum(sizes))))
+            total = int(sum(sizes))
+            vr_buf = (ctypes.c_uint32 * len(vrs))(*vrs)
+            values = (ctypes_of[accessor] * total)()
+            view = np.ctypeslib.as_array(values) if total else np.zeros(0)
+            self.calls.append((accessor, idx, vrs, sizes, total, vr_buf, values, view))
 
 
 def _release(fmu, flags: dict, archive: FmuArchive, callbacks: Any = None) -> None:
@@ -227,35 +241,52 @@ class HostFmu:
         return "; the FMU's log says:\n  " + "\n  ".join(self.log)
 
     def group(self, variables: Sequence[FmuVariable]) -> _Group:
-        return _Group(variables)
+        return _Group(variables, self.version)
+
+    def _raw(self, name: str):
+        return self.fmu._functions[name]
 
     def get(self, group: _Group) -> list[np.ndarray]:
         out: list[Any] = [None] * len(group.variables)
-        for accessor, idx, vrs, sizes, total in group.calls:
+        prefix = "fmi2Get" if self.version == "2.0" else "fmi3Get"
+        for accessor, idx, vrs, sizes, total, vr_buf, values, view in group.calls:
             if self.version == "2.0":
-                values = self.call("get" + accessor, vrs)
+                status = self._raw(prefix + accessor)(self.fmu.component, vr_buf, len(vrs), values)
             else:
-                values = self.call("get" + accessor, vrs, total)
+                status = self._raw(prefix + accessor)(self.fmu.component, vr_buf, len(vrs), values, total)
+            if status > 1:
+                self._failed(prefix + accessor, status)
             pos = 0
             for i, n in zip(idx, sizes):
                 v = group.variables[i]
-                out[i] = np.asarray(values[pos:pos + n], dtype=v.dtype).reshape(v.shape)
+                out[i] = view[pos:pos + n].astype(v.dtype).reshape(v.shape)
                 pos += n
         return out
 
-    def set(self, group: _Group, values: Sequence[Any]) -> None:
-        for accessor, idx, vrs, sizes, total in group.calls:
-            flat: list = []
-            for i in idx:
-                v = group.variables[i]
-                arr = np.asarray(values[i]).reshape(-1)
-                if v.dtype == np.bool_:
-                    flat.extend(bool(a) for a in arr)
-                elif np.issubdtype(v.dtype, np.floating):
-                    flat.extend(float(a) for a in arr)
-                else:
-                    flat.extend(int(a) for a in arr)
-            self.call("set" + accessor, vrs, flat)
+    def set(self, group: _Group, values_in: Sequence[Any]) -> None:
+        prefix = "fmi2Set" if self.version == "2.0" else "fmi3Set"
+        for accessor, idx, vrs, sizes, total, vr_buf, values, view in group.calls:
+            pos = 0
+            for i, n in zip(idx, sizes):
+                view[pos:pos + n] = np.asarray(values_in[i]).reshape(-1)
+                pos += n
+            if self.version == "2.0":
+                status = self._raw(prefix + accessor)(self.fmu.component, vr_buf, len(vrs), values)
+            else:
+                status = self._raw(prefix + accessor)(self.fmu.component, vr_buf, len(vrs), values, total)
+            if status > 1:
+                self._failed(prefix + accessor, status)
+
+    def do_step_fmi2(self, t: float, dt: float) -> None:
+        status = self._raw("fmi2DoStep")(self.fmu.component, t, dt, 1)
+        if status > 1:
+            self._failed("fmi2DoStep", status)
+
+    def _failed(self, function: str, status: int):
+        err = BlockRuntimeError(f"{self.owner}: FMI call {function} failed with status {_label(status)}"
+                                f"{self.log_text()}")
+        self.free_after_error()
+        raise err
 
 
 def _label(status: int) -> str:
