@@ -15,7 +15,7 @@ See docs/acausal.md.
 
 from __future__ import annotations
 
-from . import electrical, rotational, thermal, translational
+from . import battery, electrical, hydraulic, rotational, thermal, translational
 from .compiler import AcausalCompiler, SemiExplicitDAE
 from .core import Component, EqnEnv
 from .diagram import AcausalDiagram
@@ -25,5 +25,5 @@ from .system import AcausalSystem
 __all__ = [
     "AcausalCompiler", "AcausalSystem", "AcausalDiagram", "EqnEnv", "Component", "SemiExplicitDAE",
     "AcausalCompilerError", "AcausalModelError", "AcausalInitializationWarning", "electrical",
-    "rotational", "translational", "thermal",
+    "rotational", "translational", "thermal", "hydraulic", "battery",
 ]
