@@ -16,6 +16,7 @@ from typing import Any, NamedTuple
 import jax.numpy as jnp
 import numpy as np
 
+from ..framework.allocation import check_elements
 from ..framework.leaf_system import LeafSystem
 from ..framework.metadata import ParamDoc, PortDoc, block_info
 from ..framework.parameters import resolve
@@ -38,6 +39,8 @@ class _SampledDelay(LeafSystem):
     """Shared machinery: the ring buffer, its update and the interpolated read-out."""
 
     def _declare_buffer(self, dt: float, length: int, initial_output) -> None:
+        check_elements(self, f"a history of {int(length)} samples (delay / dt)", 2.0 * length,
+                       "Use a larger dt or a shorter delay")
         self._length = int(length)
         self.declare_static_parameters(dt=dt, history_length=self._length)
         self.declare_dynamic_parameter("initial_output", initial_output)
@@ -223,6 +226,7 @@ class ShiftRegister(LeafSystem):
         if n < 1:
             raise _error(self, f"n_steps={n_steps!r} must be at least 1")
         sample = _signal_default(self, "initial_value", initial_value, signal_shape)
+        check_elements(self, f"n_steps={n}", float(n) * max(1, int(np.prod(sample.shape))), "Use fewer steps")
         self.declare_static_parameters(n_steps=n, dt=dt)
         register = jnp.broadcast_to(sample, (n,) + sample.shape)
         self.declare_input_port()
@@ -267,6 +271,7 @@ class MaskedDelayBuffer(LeafSystem):
         if n < 1:
             raise _error(self, f"max_steps={max_steps!r} must be at least 1")
         sample = _signal_default(self, "signal_shape", None, signal_shape)
+        check_elements(self, f"max_steps={n}", float(n) * (1 + int(np.prod(sample.shape))), "Use fewer steps")
         self.declare_static_parameters(max_steps=n, dt=dt)
         empty = MaskedBuffer(jnp.zeros((n,) + sample.shape), jnp.zeros((n,), bool))
         self.declare_input_port()

@@ -27,6 +27,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax.flatten_util import ravel_pytree
 
+from ..framework.allocation import check_elements
 from ..framework.errors import ParameterError
 from ..framework.leaf_system import LeafSystem
 from ..framework.metadata import ParamDoc, PortDoc, block_info
@@ -83,6 +84,10 @@ class MLP(LeafSystem):
             raise ParameterError(f"MLP '{self.name}': activation_str={activation_str!r} is not one of "
                                  f"{list(ACTIVATIONS)}")
         self._activation = ACTIVATIONS[activation_str]
+        sizes = self.layer_sizes
+        check_elements(self, f"width_size={self.width_size}, depth={self.depth}",
+                       float(sum((a + 1) * b for a, b in zip(sizes[:-1], sizes[1:]))),
+                       "Use a narrower or shallower network")
         self.declare_static_parameters(in_size=self.in_size, out_size=self.out_size, width_size=self.width_size,
                                        depth=self.depth, seed=seed, activation_str=activation_str)
         flat, self._unravel = ravel_pytree(self._init_layers(seed))
