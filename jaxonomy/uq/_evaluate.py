@@ -15,7 +15,7 @@ def sample_size(samples: dict, who: str) -> int:
 
 
 def evaluate_qoi(diagram: Any, t_span: Any, qoi_fn: Callable, samples: dict, options: Any,
-                 recorded_signals: Any, who: str) -> np.ndarray:
+                 recorded_signals: Any, who: str, batch_runner: Callable | None = None) -> np.ndarray:
     """`qoi_fn(samples)` when `diagram` is None, else `qoi_fn(simulate_batch(diagram, ...))`; checked to be
     a finite (N,) array (a non-finite value is reported by sample index, never dropped)."""
     if not callable(qoi_fn):
@@ -28,7 +28,7 @@ def evaluate_qoi(diagram: Any, t_span: Any, qoi_fn: Callable, samples: dict, opt
 
         if t_span is None:
             raise ValueError(f"{who}: t_span is needed to simulate the diagram, e.g. t_span=(0.0, 10.0)")
-        results = simulate_batch(diagram, t_span, param_batches=samples, options=options,
+        results = (batch_runner or simulate_batch)(diagram, t_span, param_batches=samples, options=options,
                                  recorded_signals=recorded_signals)
         y = qoi_fn(results)
     y = np.asarray(y, dtype=float)

@@ -82,12 +82,13 @@ def morris_sample(dists: dict, r: int, levels: int, key: Any) -> tuple[dict, np.
 
 def morris_screening(diagram: Any, t_span: Any, distributions: dict, qoi_fn: Callable, n_trajectories: int = 10,
                      levels: int = 4, options: Any = None, recorded_signals: dict | None = None, key: Any = None,
-                     fused: bool = True) -> dict:
+                     fused: bool = True, *, batch_runner: Callable | None = None) -> dict:
     """Morris screening of `qoi_fn` (modes as `sobol_indices`).
 
     Returns `{name: {"mu_star", "sigma", "mu"}}` (floats). `fused=True` runs all r (k + 1) points as one
     batch, `fused=False` one batch per trajectory, with the same results. Raises `ValueError` for odd or
-    small `levels`, fewer than 2 trajectories, or a joint/discrete distribution."""
+    small `levels`, fewer than 2 trajectories, or a joint/discrete distribution. `batch_runner` replaces
+    `simulate_batch` (same signature), e.g. `jaxonomy.uq.sharding.sharded_simulate_batch`."""
     who = "morris_screening"
     dists = check_dists(distributions, who)
     _check_scalar(dists, who)
@@ -97,11 +98,12 @@ def morris_screening(diagram: Any, t_span: Any, distributions: dict, qoi_fn: Cal
     x, deltas, perms = morris_unit_trajectories(k, r, levels, as_key(key, f"{who}: key"))
     samples = _to_values(dists, x.reshape(-1, k), levels)
     if fused:
-        y = evaluate_qoi(diagram, t_span, qoi_fn, samples, options, recorded_signals, who).reshape(r, k + 1)
+        y = evaluate_qoi(diagram, t_span, qoi_fn, samples, options, recorded_signals, who, batch_runner)
+        y = y.reshape(r, k + 1)
     else:
         y = np.stack([evaluate_qoi(diagram, t_span, qoi_fn, {n: v[t * (k + 1):(t + 1) * (k + 1)]
                                                               for n, v in samples.items()},
-                                   options, recorded_signals, who) for t in range(r)])
+                                   options, recorded_signals, who, batch_runner) for t in range(r)])
     effects = np.empty((r, k))
     rows = np.arange(r)
     for j in range(k):

@@ -73,7 +73,8 @@ def jansen_indices(y_a: np.ndarray, y_b: np.ndarray, y_ab: np.ndarray) -> tuple[
 
 def sobol_indices(diagram: Any, t_span: Any, distributions: dict, qoi_fn: Callable, n_samples: int = 1024,
                   options: Any = None, recorded_signals: dict | None = None, key: Any = None, fused: bool = True,
-                  n_bootstrap: int | None = None, ci_level: float = 0.95, *, sampling: str = "iid") -> dict:
+                  n_bootstrap: int | None = None, ci_level: float = 0.95, *, sampling: str = "iid",
+                  batch_runner: Callable | None = None) -> dict:
     """First- and total-order Sobol indices of `qoi_fn` for each distribution.
 
     - `diagram=None`: `qoi_fn(sample_dict)` returns an (N,) array;
@@ -84,7 +85,8 @@ def sobol_indices(diagram: Any, t_span: Any, distributions: dict, qoi_fn: Callab
     `"total_order_ci"` `(lo, hi)` percentile intervals at `ci_level` from `n_bootstrap` resamples of
     the N rows when `n_bootstrap` is given. `key=None` means `PRNGKey(0)`. `sampling` is
     `saltelli_sample`'s: "iid" (the contract's) or "sobol" (quasi-random A and B, far smaller
-    error at the same N; the bootstrap intervals then overstate it).
+    error at the same N; the bootstrap intervals then overstate it). `batch_runner` replaces
+    `simulate_batch` (same signature), e.g. `jaxonomy.uq.sharding.sharded_simulate_batch`.
     Raises `ValueError` naming the bad argument; a non-finite QoI is reported by sample index.
     """
     who = "sobol_indices"
@@ -98,10 +100,12 @@ def sobol_indices(diagram: Any, t_span: Any, distributions: dict, qoi_fn: Callab
     a, b, ab = saltelli_sample(dists, n, k_sample, sampling=sampling)
     groups = [a, b, *ab]
     if fused:
-        y = evaluate_qoi(diagram, t_span, qoi_fn, concat_samples(groups), options, recorded_signals, who)
+        y = evaluate_qoi(diagram, t_span, qoi_fn, concat_samples(groups), options, recorded_signals, who,
+                         batch_runner)
         y = y.reshape(len(groups), n)
     else:
-        y = np.stack([evaluate_qoi(diagram, t_span, qoi_fn, g, options, recorded_signals, who) for g in groups])
+        y = np.stack([evaluate_qoi(diagram, t_span, qoi_fn, g, options, recorded_signals, who, batch_runner)
+                      for g in groups])
     y_a, y_b, y_ab = y[0], y[1], y[2:]
     first, total = jansen_indices(y_a, y_b, y_ab)
     out = {name: {"first_order": float(first[i]), "total_order": float(total[i])} for i, name in enumerate(dists)}
