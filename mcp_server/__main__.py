@@ -54,9 +54,13 @@ def main(argv: list[str] | None = None) -> int:
         limits = dataclasses.replace(Limits.from_env(), worker_processes=max(0, args.worker_processes))
         server = build_server(limits, start_workers=True, data_dirs=args.data_dir)
     if args.transport == "stdio":
-        server.run("stdio")
+        import anyio
+
+        from .transport import run_stdio
+
+        anyio.run(run_stdio, server, limits.max_request_bytes)  # every line answered, size-capped
     else:
-        server.run("streamable-http", host=args.host, port=args.port)
+        server.run("streamable-http", host=args.host, port=args.port, max_request_body_size=limits.max_request_bytes)
     return 0
 
 

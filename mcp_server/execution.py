@@ -38,6 +38,7 @@ from .limits import Limits
 from .worker import worker_operation
 
 __all__ = ["Workers", "ProcessPool", "WorkerCrashed", "worker_operation", "runs_in_process", "watchdog",
+           "allocation_budget",
            "run_light", "resident_mb"]
 
 log = logging.getLogger("jaxonomy.mcp")
@@ -245,7 +246,8 @@ class Workers:
         # The worker reads files under the same policy as the server.
         env = {ENV_DATA_DIRS: os.pathsep.join(self.files.data_dirs),
                "JAXONOMY_MCP_MAX_DATA_FILE_MB": str(self.files.max_bytes / 2**20),
-               "JAXONOMY_MCP_DATA_READ_TIMEOUT_S": str(self.files.timeout_s)}
+               "JAXONOMY_MCP_DATA_READ_TIMEOUT_S": str(self.files.timeout_s),
+               "JAXONOMY_MCP_ELEMENT_BUDGET": str(limits.element_budget)}
         self.processes = ProcessPool(limits.worker_processes, limits.max_worker_memory_mb,
                                      preload=limits.worker_preload, env=env)
 
@@ -325,6 +327,19 @@ def _guarded(fn: Callable[..., Any], args: tuple, kwargs: dict) -> Any:
         text = str(exc).strip().splitlines()[0][:400] if str(exc).strip() else ""
         raise ToolError(f"the computation failed ({type(exc).__name__}: {text}); run validate_model to find the "
                         "block at fault, then fix its parameters or connections") from exc
+
+
+@contextlib.contextmanager
+def allocation_budget(elements: int) -> Iterator[None]:
+    """Within this block (and threads started from it), blocks allocate at most `elements` float64 values
+    for one parameter-sized array (jaxonomy.framework.allocation)."""
+    from jaxonomy.framework.allocation import element_budget
+
+    token = element_budget.set(int(elements))
+    try:
+        yield
+    finally:
+        element_budget.reset(token)
 
 
 @contextlib.contextmanager

@@ -31,6 +31,7 @@ class Limits:
     max_fit_iterations: int = 500
     max_fit_parameters: int = 16
     max_spec_bytes: int = 1_000_000
+    max_request_bytes: int = 8_000_000  # one message on the transport (stdio line, HTTP body)
     max_data_file_mb: float = 16.0  # one data file a block reads (only from the data directories)
     data_read_timeout_s: float = 10.0
     max_wall_time_s: float = 120.0
@@ -42,6 +43,11 @@ class Limits:
     worker_processes: int = 0
     max_worker_memory_mb: float = 3072.0  # resident memory of one worker process
     worker_preload: bool = True  # a new worker imports JAX and the block library before its first call
+
+    @property
+    def element_budget(self) -> int:
+        """float64 elements one block may allocate: the session's memory budget."""
+        return int(self.max_memory_mb_per_session * 2**20 / 8)
 
     @classmethod
     def from_env(cls, environ: dict[str, str] | None = None) -> "Limits":

@@ -18,7 +18,7 @@ from typing import AsyncIterator
 from mcp.server import MCPServer
 
 from .limits import Limits
-from .execution import Workers, call_time_error, watchdog
+from .execution import Workers, allocation_budget, call_time_error, watchdog
 from .files import FilePolicy, installed
 from .sessions import SessionRegistry
 from .tools import arguments, catalog, fit, linearize, models, simulate, sweep
@@ -76,7 +76,7 @@ class JaxonomyServer(MCPServer):
 
     async def call_tool(self, name, arguments, context=None):
         try:
-            with watchdog(self.limits, name), installed(self.files):
+            with watchdog(self.limits, name), installed(self.files), allocation_budget(self.limits.element_budget):
                 return await super().call_tool(name, arguments, context)
         except TimeoutError:
             raise call_time_error(self.limits, name) from None

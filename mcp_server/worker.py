@@ -105,6 +105,11 @@ def _install_file_policy() -> None:
     policy = FilePolicy(data_dirs_from_env(), int(float(os.environ.get("JAXONOMY_MCP_MAX_DATA_FILE_MB", "16")) * 2**20),
                         float(os.environ.get("JAXONOMY_MCP_DATA_READ_TIMEOUT_S", "10")))
     file_reader.set(policy.read)
+    budget = os.environ.get("JAXONOMY_MCP_ELEMENT_BUDGET")
+    if budget:  # the session's memory budget for one block's arrays, as in the server
+        from jaxonomy.framework.allocation import element_budget
+
+        element_budget.set(int(budget))
 
 
 def _preload() -> None:

@@ -15,6 +15,7 @@ import shutil
 import signal
 import subprocess
 import sys
+import tempfile
 import time
 from typing import Any
 
@@ -33,17 +34,15 @@ class StdioServer:
     def __init__(self, *extra: str, env: dict[str, str] | None = None, memory_limit_mb: float | None = None):
         full_env = dict(os.environ, PYTHONPATH=str(ROOT), JAX_PLATFORMS="cpu", MPLBACKEND="Agg")
         full_env.update(env or {})
-        preexec = None
-        if memory_limit_mb:
-            cap = int(memory_limit_mb * 2**20)
-
-            def preexec() -> None:  # the whole server (and its workers) under one address-space cap
-                import resource
-
-                resource.setrlimit(resource.RLIMIT_AS, (cap, cap))
-
-        self.proc = subprocess.Popen(server_command(*extra), stdin=subprocess.PIPE, stdout=subprocess.PIPE,
-                                     stderr=subprocess.PIPE, env=full_env, cwd=str(ROOT), preexec_fn=preexec)
+        command = server_command(*extra)
+        if memory_limit_mb:  # the whole server (and its workers) under one address-space cap
+            prlimit = shutil.which("prlimit")
+            if prlimit is None:
+                raise RuntimeError("prlimit (util-linux) is needed to cap the server's memory")
+            command = [prlimit, f"--as={int(memory_limit_mb * 2**20)}", "--", *command]
+        self._stderr = tempfile.TemporaryFile()  # a file, not a pipe: a chatty server never blocks on it
+        self.proc = subprocess.Popen(command, stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                                     stderr=self._stderr, env=full_env, cwd=str(ROOT))
         self.pid = self.proc.pid
         self._buffer = b""
         self._next_id = 0
@@ -103,6 +102,10 @@ class StdioServer:
         return self.request("tools/call", {"name": name, "arguments": arguments}, timeout)
 
     # -- lifetime --------------------------------------------------------------
+    def stderr_tail(self, chars: int = 4000) -> str:
+        self._stderr.seek(0)
+        return self._stderr.read().decode("utf-8", "replace")[-chars:]
+
     def alive(self) -> bool:
         return self.proc.poll() is None
 
@@ -123,8 +126,7 @@ class StdioServer:
             os.kill(self.pid, signal.SIGKILL)
             self.proc.wait(timeout=10)
         self._selector.close()
-        for stream in (self.proc.stdout, self.proc.stderr):
-            stream.close()
+        self.proc.stdout.close()
 
     def __enter__(self) -> "StdioServer":
         return self
@@ -157,7 +159,8 @@ def first_calls(server: StdioServer, timeout: float) -> dict[str, float]:
     for name, arguments in steps:
         t0 = time.monotonic()
         answer = server.call_tool(name, arguments, timeout)
-        assert answer is not None, f"{name} got no answer within {timeout:g} s (server alive: {server.alive()})"
+        assert answer is not None, (f"{name} got no answer within {timeout:g} s (server alive: {server.alive()}); "
+                                    f"stderr: {server.stderr_tail()}")
         result = answer.get("result", {})
         assert not result.get("isError"), f"{name} failed: {text_of(answer)}"
         times[name if name not in times else f"{name}2"] = time.monotonic() - t0

@@ -1,0 +1,174 @@
+"""Reproductions from the security review, each against a real `jaxonomy-mcp` over stdio.
+
+The server runs in a subprocess under an address-space cap, with a short wall-time limit and a
+small worker-memory cap, and is stopped by PID. After every hostile request the server must be
+alive and answer `list_blocks`. Its resident memory is printed before and after (pytest -s).
+
+The rows that only need blocks or the transport run by default; the rows that compile or run
+big models are `slow` (pytest -m slow tests/security).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+
+import pytest
+
+from stdio_client import StdioServer, text_of
+
+ENV = {"JAXONOMY_MCP_MAX_WALL_TIME_S": "20", "JAXONOMY_MCP_MAX_WORKER_MEMORY_MB": "1500",
+       "JAXONOMY_MCP_MAX_REQUEST_BYTES": "2000000"}
+SERVER_MEMORY_CAP_MB = 12_000  # address space of the server (its worker inherits a tighter one)
+ANSWER_S = 120.0
+
+
+@pytest.fixture(scope="module")
+def server(tmp_path_factory):
+    data = tmp_path_factory.mktemp("data")
+    (data / "table.csv").write_text("time,value\n0,1\n1,2\n")
+    os.mkfifo(data / "fifo.csv")
+    (data / "zero.csv").symlink_to("/dev/zero")
+    with StdioServer("--data-dir", str(data), env=ENV, memory_limit_mb=SERVER_MEMORY_CAP_MB) as srv:
+        assert srv.initialize(ANSWER_S) is not None
+        srv.memory = [("start", srv.resident_mb())]
+        yield srv
+        srv.memory.append(("end", srv.resident_mb()))
+        print("\nserver resident MB:", srv.memory)
+        srv.stop()
+
+
+def _alive(server) -> None:
+    answer = server.call_tool("list_blocks", {"query": "Gain"}, ANSWER_S)
+    assert answer is not None and not answer["result"].get("isError"), "list_blocks did not answer"
+
+
+def _model(server) -> str:
+    answer = server.call_tool("create_model", {"name": "hostile"}, ANSWER_S)
+    return answer["result"]["structuredContent"]["model_id"]
+
+
+def _add(server, mid, block_type, name, parameters) -> dict:
+    answer = server.call_tool("add_block", {"model_id": mid, "block_type": block_type, "name": name,
+                                            "parameters": parameters}, ANSWER_S)
+    assert answer is not None, f"add_block {block_type} got no answer"
+    return answer
+
+
+def _error_text(answer) -> str:
+    assert answer["result"].get("isError"), text_of(answer)
+    return text_of(answer)
+
+
+def test_unparseable_lines_get_json_rpc_errors(server):
+    server.send_raw(b"[" * 5000 + b"]" * 5000 + b"\n")
+    answer = server.read_message(ANSWER_S)
+    assert answer["error"]["code"] == -32700 and "nested" in answer["error"]["message"]
+    server.send_raw(b'{"jsonrpc": "2.0", "id": 77, "method": "tools/call", "params": {"name": "create_model", '
+                    b'"arguments": {"name": "\\ud800"}}}\n')
+    answer = server.read_message(ANSWER_S)
+    assert answer["id"] == 77 and answer["error"]["code"] == -32600 and "lone surrogate" in answer["error"]["message"]
+    server.send_raw(b"{not json\n")
+    answer = server.read_message(ANSWER_S)
+    assert answer["error"]["code"] == -32700 and answer["error"]["message"].startswith("Parse error")
+    server.send_raw(b'\xff\xfe\n')
+    assert server.read_message(ANSWER_S)["error"]["code"] == -32700
+    _alive(server)
+
+
+def test_a_request_above_the_size_limit_is_refused_while_streaming(server):
+    before = server.resident_mb()
+    big = json.dumps({"jsonrpc": "2.0", "id": 5, "method": "tools/call",
+                      "params": {"name": "create_model", "arguments": {"name": "x" * 20_000_000}}})
+    server.send_raw(big.encode() + b"\n")
+    answer = server.read_message(ANSWER_S)
+    assert answer["error"]["code"] == -32600 and "longer than the server's limit of 2000000 bytes" in \
+        answer["error"]["message"]
+    assert server.resident_mb() - before < 100  # never held whole
+    _alive(server)
+
+
+def test_files_outside_devices_and_fifos_are_refused(server):
+    mid = _model(server)
+    base = {"header_as_first_row": True, "data_columns": "value", "time_samples_as_column": True,
+            "time_column": "time"}
+    text = _error_text(_add(server, mid, "DataSource", "e", dict(base, file_name="/etc/passwd")))
+    assert "outside the server's data directories" in text and "not a model-level parameter" not in text
+    assert "outside" in _error_text(_add(server, mid, "DataSource", "z", dict(base, file_name="zero.csv")))
+    assert "not a regular file" in _error_text(_add(server, mid, "DataSource", "f", dict(base, file_name="fifo.csv")))
+    _alive(server)
+    answer = _add(server, mid, "DataSource", "ok", dict(base, file_name="table.csv"))
+    assert not answer["result"].get("isError"), text_of(answer)
+    server.memory.append(("after files", server.resident_mb()))
+
+
+@pytest.mark.parametrize("block_type, parameters, needle", [
+    ("ShiftRegister", {"n_steps": 1_000_000_000, "dt": 0.1}, "n_steps=1000000000 needs"),
+    ("MaskedDelayBuffer", {"max_steps": 1_000_000_000, "dt": 0.1}, "max_steps=1000000000 needs"),
+    ("TransportDelay", {"dt": 1e-9, "delay_seconds": 1.0}, "a history of"),
+    ("MLP", {"in_size": 1, "out_size": 1, "width_size": 100_000, "depth": 10}, "width_size=100000, depth=10 needs"),
+])
+def test_parameter_sized_allocations_are_refused_before_they_are_made(server, block_type, parameters, needle):
+    mid = _model(server)
+    text = _error_text(_add(server, mid, block_type, "big", parameters))
+    assert needle in text and "the limit here is 33,554,432" in text  # 256 MB session budget
+    _alive(server)
+    server.memory.append((block_type, server.resident_mb()))
+
+
+def _simulate_big_integrator(server) -> dict:
+    mid = _model(server)
+    _add(server, mid, "Constant", "c", {"value": [1.0] * 10_000})
+    _add(server, mid, "Integrator", "x", {"initial_state": [0.0] * 10_000})
+    server.call_tool("connect", {"model_id": mid, "source": "c.out_0", "target": "x.in_0"}, ANSWER_S)
+    server.call_tool("set_solver", {"model_id": mid, "max_step": 0.01}, ANSWER_S)
+    return server.call_tool("simulate", {"model_id": mid, "stop_time": 1000.0, "plot": False}, ANSWER_S)
+
+
+@pytest.mark.slow
+def test_a_huge_recording_is_refused_or_stopped_and_the_server_survives(server):
+    answer = _simulate_big_integrator(server)
+    assert answer is not None
+    assert answer["result"].get("isError"), "a 10^4-state run of 10^5 steps should not fit the budget"
+    _alive(server)
+    server.memory.append(("integrator 1e4", server.resident_mb()))
+
+
+@pytest.mark.slow
+def test_a_big_sweep_is_refused_or_stopped_and_the_server_survives(server):
+    mid = _model(server)
+    _add(server, mid, "Constant", "c", {"value": [1.0] * 10_000})
+    _add(server, mid, "Gain", "g", {"gain": [1.0] * 10_000})
+    server.call_tool("connect", {"model_id": mid, "source": "c.out_0", "target": "g.in_0"}, ANSWER_S)
+    values = [[float(i)] * 10_000 for i in range(64)]
+    answer = server.call_tool("sweep", {"model_id": mid, "parameter": "g.gain", "values": values,
+                                        "signals": ["g.out_0"], "stop_time": 1000.0}, ANSWER_S)
+    assert answer is not None
+    _alive(server)
+    server.memory.append(("sweep 64x1e4", server.resident_mb()))
+
+
+@pytest.mark.slow
+def test_linearizing_a_big_model_is_stopped_and_its_memory_freed(server):
+    mid = _model(server)
+    n = 1500
+    states = [f"x{i}" for i in range(n)]
+    equations = [f"-x{i} + 0.1*x{(i + 1) % n}" for i in range(n)]
+    _add(server, mid, "ExpressionODE", "ode", {"states": states, "equations": equations})
+    answer = server.call_tool("linearize", {"model_id": mid, "inputs": [], "outputs": ["ode.out_0"]}, ANSWER_S)
+    assert answer is not None
+    _alive(server)
+    server.memory.append(("linearize 1500", server.resident_mb()))
+    assert server.resident_mb() < 2000
+
+
+@pytest.mark.slow
+def test_a_long_compile_is_stopped_at_the_wall_time_limit(server):
+    mid = _model(server)
+    states = [f"x{i}" for i in range(12)]
+    equations = [" + ".join(f"sin({0.01 * k}*x{(i + k) % 12})" for k in range(100)) for i in range(12)]
+    _add(server, mid, "ExpressionODE", "ode", {"states": states, "equations": equations})
+    answer = server.call_tool("simulate", {"model_id": mid, "stop_time": 10.0, "plot": False}, ANSWER_S)
+    assert answer is not None
+    _alive(server)
+    server.memory.append(("formula compile", server.resident_mb()))
