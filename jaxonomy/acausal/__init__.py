@@ -10,20 +10,39 @@ c, gnd = elec.Capacitor(ev, name="c", C=1.0), elec.Ground(ev, name="gnd")
 ad.connect(vs, "p", r, "n"); ad.connect(r, "p", c, "p"); ad.connect(c, "n", vs, "n"); ad.connect(vs, "n", gnd, "p")
 block = AcausalCompiler(ev, ad)(name="rc")
 ```
-See docs/acausal.md.
+Names load on first use, so that the library catalog can register `AcausalModel`
+without importing sympy. See docs/acausal.md.
 """
 
 from __future__ import annotations
 
-from . import battery, electrical, hydraulic, rotational, thermal, translational
-from .compiler import AcausalCompiler, SemiExplicitDAE
-from .core import Component, EqnEnv
-from .diagram import AcausalDiagram
+import importlib
+
 from .errors import AcausalCompilerError, AcausalInitializationWarning, AcausalModelError
-from .system import AcausalSystem
+
+_DOMAINS = ("electrical", "rotational", "translational", "thermal", "hydraulic", "battery")
+_NAMES = {
+    "AcausalCompiler": "compiler",
+    "SemiExplicitDAE": "compiler",
+    "AcausalSystem": "system",
+    "AcausalDiagram": "diagram",
+    "EqnEnv": "core",
+    "Component": "core",
+    "AcausalModel": "spec",
+    "component_types": "spec",
+    "describe_component": "spec",
+}
 
 __all__ = [
     "AcausalCompiler", "AcausalSystem", "AcausalDiagram", "EqnEnv", "Component", "SemiExplicitDAE",
-    "AcausalCompilerError", "AcausalModelError", "AcausalInitializationWarning", "electrical",
-    "rotational", "translational", "thermal", "hydraulic", "battery",
+    "AcausalCompilerError", "AcausalModelError", "AcausalInitializationWarning", "AcausalModel",
+    "component_types", "describe_component", *_DOMAINS,
 ]
+
+
+def __getattr__(name: str):
+    if name in _DOMAINS:
+        return importlib.import_module(f"{__name__}.{name}")
+    if name in _NAMES:
+        return getattr(importlib.import_module(f"{__name__}.{_NAMES[name]}"), name)
+    raise AttributeError(f"module 'jaxonomy.acausal' has no attribute {name!r}")

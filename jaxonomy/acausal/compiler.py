@@ -670,7 +670,8 @@ class AcausalCompiler:
 
     # ---------------------------------------------------------- stage 3
     def generate_acausal_system(self, name: str = "acausal_system"):
-        from .system import AcausalSystem, build_model
+        from .codegen import build_model
+        from .system import AcausalSystem
 
         self.index_reduction()
         start = _time.perf_counter()

@@ -36,6 +36,7 @@ _MODULES = (
     "math_extra",
     "cost",
     "neural",
+    "acausal_model",
 )
 
 __all__: list[str] = []
