@@ -28,6 +28,7 @@ A chain of events (each reset map feeding the next segment) is handled by
 
 from __future__ import annotations
 
+import inspect
 from collections.abc import Callable, Sequence
 from typing import Any, NamedTuple, TypeVar
 
@@ -104,6 +105,32 @@ def _check_state_like(xdot: PyTree, x: PyTree) -> None:
                          "the right-hand side must have the structure and shapes of the state")
 
 
+def _state_fn(state_at_event_fn: Any, ode_rhs_fn: RhsFn | None) -> StateFn:
+    """`state_at_event_fn` in the `(t, params) -> x` form. Jaxonomy 3.1's forms are
+    accepted too: a one-argument `params -> x`, or a constant state pytree (both
+    need `ode_rhs_fn`, since they do not give the state as a function of time)."""
+    if not callable(state_at_event_fn):
+        if ode_rhs_fn is None:
+            raise OptionsError("state_at_event_fn is a constant state, so ode_rhs_fn is needed for the velocity at "
+                               "the event; pass ode_rhs_fn(t, x, params)")
+        return lambda t, p: state_at_event_fn
+    try:
+        sig = inspect.signature(state_at_event_fn)
+    except (TypeError, ValueError):  # no signature (some builtins): the documented (t, params) form
+        return state_at_event_fn
+    kinds = [q.kind for q in sig.parameters.values()]
+    if inspect.Parameter.VAR_POSITIONAL in kinds:
+        return state_at_event_fn
+    positional = [q for q in sig.parameters.values()
+                  if q.kind in (q.POSITIONAL_ONLY, q.POSITIONAL_OR_KEYWORD) and q.default is q.empty]
+    if len(positional) != 1:
+        return state_at_event_fn
+    if ode_rhs_fn is None:
+        raise OptionsError("state_at_event_fn(params) takes no time, so ode_rhs_fn is needed for the velocity at "
+                           "the event; pass ode_rhs_fn(t, x, params), or write state_at_event_fn(t, params)")
+    return lambda t, p: state_at_event_fn(p)
+
+
 def _ift_parts(guard_fn: GuardFn, ode_rhs_fn: RhsFn | None, state_at_event_fn: StateFn, t: jax.Array,
                params: PyTree) -> tuple[PyTree, jax.Array]:
     """(dg/dp at fixed t, dg/dt along the trajectory) of a scalar guard at `t`."""
@@ -161,7 +188,9 @@ def event_time_gradient(
       take the velocity from `state_at_event_fn` by differentiating it in `t`;
     - `t_event`: the event time t* (a scalar, e.g. located by `simulate`);
     - `state_at_event_fn(t, params) -> x`: the state along the trajectory,
-      differentiable in `params` (and in `t` when `ode_rhs_fn` is None);
+      differentiable in `params` (and in `t` when `ode_rhs_fn` is None). As in
+      Jaxonomy 3.1 it may also be `params -> x` (one argument) or a constant
+      state; both need `ode_rhs_fn` (`OptionsError` otherwise);
     - `params`: a pytree (a dict of arrays, a flat array, a float); integer
       leaves are treated as floats.
 
@@ -192,6 +221,7 @@ def event_time_gradient(
     (0.100964, -0.05146)
     """
     params = _as_float_tree(params)
+    state_at_event_fn = _state_fn(state_at_event_fn, ode_rhs_fn)
     t = _scalar_time(t_event, "t_event", "for several events use event_times_gradient or event_time_jacobian")
     dg_dp, dg_dt = _ift_parts(guard_fn, ode_rhs_fn, state_at_event_fn, t, params)
     denom = _safe_denominator(dg_dt, eps)
@@ -234,6 +264,7 @@ def event_time_jacobian(
     (2, 2)
     """
     params = _as_float_tree(params)
+    state_at_event_fn = _state_fn(state_at_event_fn, ode_rhs_fn)
     t_all = jnp.asarray(t_event, dtype=jnp.result_type(float))
     shape = t_all.shape
     x = state_at_event_fn(t_all.reshape(-1)[0], params)
