@@ -151,9 +151,9 @@ _EXAMPLE = {
                 "the context: '<component>_<symbol>' (e.g. 'r1_R'). See docs/acausal.md.",
     parameters={
         "components": ParamDoc("List of {'type': 'domain.Class' (e.g. 'electrical.Resistor'), 'name': identifier, "
-                               "'parameters': {...}}.", type="json"),
+                               "'parameters': {...}}.", type="list"),
         "connections": ParamDoc("List of ['component.port', 'component.port'] pairs joining physical ports "
-                                "(e.g. ['r1.n', 'c1.p']).", type="json"),
+                                "(e.g. ['r1.n', 'c1.p']).", type="list"),
     },
     inputs=[PortDoc("{name}", "A causal input of a component ('<component>_<symbol>').", "()")],
     outputs=[PortDoc("{name}", "A sensor output ('<component>_<quantity>'), or 'x', the state, with no sensor.")],
