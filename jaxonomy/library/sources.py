@@ -3,10 +3,16 @@
 Every discontinuity a source introduces is an event the solver stops at. Edges
 at known times (a Step, Pulse edges, Sawtooth resets, DiscreteClock samples)
 are periodic updates on the absolute clock (`absolute_time=True`) of a small
-discrete state, so the output takes its left value up to the edge and its right
-value from the edge on, and no solver step straddles an edge. Until the first
-update after t0 the output follows the same closed form, evaluated just left
-of t, so a run may start at any t0.
+discrete state, so inside a simulation the output takes its left value up to
+the edge (the solver step that ends there, and the updates of other blocks at
+that instant, see it) and its right value from the edge on, and no solver step
+straddles an edge.
+
+Outside a simulation the output is the closed form at the context's time,
+right-continuous as the block descriptions state: `Step(2, -1, 0.7)` evaluated
+at `ctx.with_time(0.7)` gives -1. A one-shot update at t0 copies the closed
+form at t0 into the state, so the simulator never reads the closed form
+between ticks and a run may start at any t0.
 """
 
 from __future__ import annotations
@@ -47,10 +53,15 @@ class _Held(NamedTuple):
     value: Any
 
 
-def _just_before(time):
-    # Closed forms are evaluated just left of t so that at an edge they give the left value;
-    # the update at the edge then switches to the right value.
-    return time - 1e-9 * jnp.maximum(1.0, jnp.abs(time))
+def _at(time):
+    # Closed forms are right-continuous: at an edge they give the right value. A nanosecond's
+    # margin keeps an edge time that rounds (0.3 / 0.1 = 2.9999999999999996) on its right side.
+    return time + 1e-9 * jnp.maximum(1.0, jnp.abs(time))
+
+
+def _declare_start(block: LeafSystem, callback) -> None:
+    # A one-shot update at t0 (relative time, so it fires whatever t0 is) that latches the closed form.
+    block.declare_periodic_update(callback, period=float("inf"), offset=0.0)
 
 
 def _dtype(block: LeafSystem, dtype):
@@ -111,8 +122,9 @@ class Step(LeafSystem):
         if math.isnan(self.step_time):
             _fail(self, "step_time=nan must be a time")
         self.declare_static_parameter("step_time", self.step_time)
-        self._late = self.step_time + 1e-9 * max(1.0, abs(self.step_time))
-        self.declare_discrete_state(default_value=False)
+        # (ticked, after): whether an update has run, and whether the step has happened.
+        self.declare_discrete_state(default_value=_Held(False, False))
+        _declare_start(self, lambda time, state, **p: _Held(True, self._after(time)))
         if math.isfinite(self.step_time):
             self.declare_periodic_update(self._flip, period=float("inf"), offset=self.step_time,
                                          absolute_time=True)
@@ -120,12 +132,14 @@ class Step(LeafSystem):
 
     @staticmethod
     def _flip(time, state, **params):
-        return True
+        return _Held(True, True)
+
+    def _after(self, time):
+        return _at(time) >= self.step_time
 
     def _output(self, time, state, **params):
-        # The flag gives the exact edge at the event; the time test covers runs started after step_time
-        # (a one-shot update in the past never fires).
-        after = state.discrete_state | (time > self._late)
+        ticked, after = state.discrete_state
+        after = jnp.where(ticked, after, self._after(time))
         return jnp.where(after, params["end_value"], params["start_value"])
 
 
@@ -283,6 +297,7 @@ class Pulse(LeafSystem):
             self.declare_periodic_update(self._fall, period=period, offset=(delay + self._high) % period,
                                          absolute_time=True)
         self.declare_discrete_state(default_value=_Held(False, False))
+        _declare_start(self, lambda time, state, **p: _Held(True, self._is_high(time)))
         self.declare_output_port(self._output, requires_inputs=False)
 
     @staticmethod
@@ -294,7 +309,7 @@ class Pulse(LeafSystem):
         return _Held(True, False)
 
     def _is_high(self, time):
-        t = _just_before(time)
+        t = _at(time)
         phase = jnp.mod(t - self._delay, self._period)
         return (t >= self._delay) & (phase < self._high)
 
@@ -333,14 +348,17 @@ class Sawtooth(LeafSystem):
         self.period, self._delay = 1.0 / frequency, delay
         # The discrete state holds the time of the latest reset.
         self.declare_discrete_state(default_value=_Held(False, 0.0))
+        _declare_start(self, lambda time, state, **p: _Held(True, self._last_reset(time)))
         self.declare_periodic_update(lambda time, state, **p: _Held(True, time), period=self.period,
                                      offset=delay % self.period, absolute_time=True)
         self.declare_output_port(self._output, requires_inputs=False)
 
+    def _last_reset(self, time):
+        return self._delay + self.period * jnp.floor((_at(time) - self._delay) / self.period)
+
     def _output(self, time, state, **params):
         ticked, last = state.discrete_state
-        first = self._delay + self.period * jnp.floor((_just_before(time) - self._delay) / self.period)
-        return params["amplitude"] * (time - jnp.where(ticked, last, first)) / self.period
+        return params["amplitude"] * (time - jnp.where(ticked, last, self._last_reset(time))) / self.period
 
 
 @block_info(
@@ -388,14 +406,18 @@ class DiscreteClock(LeafSystem):
         self.declare_static_parameters(dt=dt, start_time=start)
         self._dt, self._start = dt, start
         self.declare_discrete_state(default_value=_Held(False, start))
+        _declare_start(self, lambda time, state, **p: _Held(True, self._latest_sample(time)))
         self.declare_periodic_update(lambda time, state, **p: _Held(True, time), period=dt, offset=start,
                                      absolute_time=True)
         self.declare_output_port(self._output, requires_inputs=False)
 
+    def _latest_sample(self, time):
+        k = jnp.maximum(jnp.floor((_at(time) - self._start) / self._dt), 0.0)
+        return jnp.asarray(self._start + k * self._dt, jnp.float64)
+
     def _output(self, time, state, **params):
         ticked, sample = state.discrete_state
-        k = jnp.maximum(jnp.floor((_just_before(time) - self._start) / self._dt), 0.0)
-        return jnp.asarray(jnp.where(ticked, sample, self._start + k * self._dt), dtype=self._dtype)
+        return jnp.asarray(jnp.where(ticked, sample, self._latest_sample(time)), dtype=self._dtype)
 
 
 @block_info(

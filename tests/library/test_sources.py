@@ -280,3 +280,25 @@ def test_blocks_construct_from_metadata_examples():
         assert len(block.output_ports) == len(info.outputs)
         assert len(block.input_ports) == len(info.inputs)
         eval(info.example, vars(S))  # the documented example runs
+
+
+@pytest.mark.parametrize("block, closed_form, times", [
+    (S.Step(start_value=2.0, end_value=-1.0, step_time=0.7), lambda t: 2.0 if t < 0.7 else -1.0,
+     [0.0, 0.69, 0.7, 0.71, 3.0]),
+    (S.Pulse(amplitude=2.0, pulse_width=0.25, period=2.0, phase_delay=0.3),
+     lambda t: 2.0 if t >= 0.3 and (t - 0.3 + 1e-12) % 2.0 < 0.5 else 0.0, [0.0, 0.3, 0.5, 0.8, 1.0, 2.3, 2.8]),
+    (S.Sawtooth(amplitude=2.0, frequency=0.5, phase_delay=0.5), lambda t: 2.0 * ((t - 0.5 + 1e-12) % 2.0) / 2.0,
+     [0.0, 0.5, 1.0, 2.5, 4.0]),
+    (S.DiscreteClock(dt=0.25, start_time=0.5), lambda t: 0.5 + 0.25 * max(np.floor((t - 0.5 + 1e-12) / 0.25), 0.0),
+     [0.0, 0.5, 0.6, 0.75, 1.0, 1.3]),
+    (S.Ramp(start_value=1.0, slope=2.0, start_time=0.5), lambda t: 1.0 + 2.0 * max(t - 0.5, 0.0), [0.0, 0.5, 1.0]),
+])
+def test_a_source_evaluated_at_a_contexts_time_gives_its_value_at_that_time(block, closed_form, times):
+    ctx = block.create_context()
+    for t in times:
+        assert float(block.output_ports[0].eval(ctx.with_time(t))) == pytest.approx(closed_form(t), abs=1e-9), t
+    # Inside a run started at each of those times, the first recorded value is the same.
+    for t in times[1:3]:
+        res = jx.simulate(block, ctx.with_time(t), (t, t + 0.01), recorded_signals={"y": block.output_ports[0]})
+        assert float(res.outputs["y"][-1 if np.isclose(closed_form(t), closed_form(t + 0.005)) else 0]) \
+            == pytest.approx(closed_form(t), abs=1e-9)
