@@ -20,7 +20,7 @@ import importlib
 
 from .errors import AcausalCompilerError, AcausalInitializationWarning, AcausalModelError
 
-_DOMAINS = ("electrical", "rotational", "translational", "thermal", "hydraulic", "battery")
+_DOMAINS = ("electrical", "rotational", "translational", "thermal", "hydraulic", "battery", "component_library")
 _NAMES = {
     "AcausalCompiler": "compiler",
     "SemiExplicitDAE": "compiler",

@@ -153,3 +153,18 @@ class FlowSensorBase(_Mech):
         a, b = self._flange("flange_a"), self._flange("flange_b")
         self.add_eqs(sp.Eq(a.potential, b.potential), sp.Eq(a.flow, -b.flow))
         self.declare_output(out, a.flow)
+
+
+class FrictionBase(_Mech):
+    """Smooth Coulomb + breakaway + viscous friction between flange_a and flange_b."""
+
+    def __init__(self, ev, name, Fc, Vbrk, C, Fbrk, symbols: tuple) -> None:
+        super().__init__(ev, name)
+        fc = self.declare_parameter(symbols[0], Fc, nonnegative=True)
+        vb = self.declare_parameter(symbols[1], Vbrk, positive=True)
+        c = self.declare_parameter(symbols[2], 0.0 if C is None else C, nonnegative=True)
+        fb = self.declare_parameter(symbols[3], Fc if Fbrk is None else Fbrk, nonnegative=True)
+        a, b = self._flange("flange_a"), self._flange("flange_b")
+        v = self.der(b.potential) - self.der(a.potential)
+        flow = sp.tanh(v / (vb / 10)) * (fc + (fb - fc) * sp.exp(-(v / vb) ** 2)) + c * v
+        self.add_eqs(sp.Eq(b.flow, flow), sp.Eq(a.flow, -b.flow))

@@ -11,7 +11,7 @@ from . import _mechanics as m
 from .core import EqnEnv
 
 __all__ = ["Inertia", "Spring", "Damper", "TorqueSource", "SpeedSource", "FixedAngle", "MotionSensor",
-           "TorqueSensor", "GearRatio"]
+           "TorqueSensor", "GearRatio", "Friction", "IdealWheel", "LeadScrew"]
 
 
 class _Rot:
@@ -105,3 +105,38 @@ class GearRatio(_Rot, m._Mech):
             raise AcausalModelError(f"GearRatio '{self.name}': ratio must not be 0")
         a, b = self._flange("flange_a"), self._flange("flange_b")
         self.add_eqs(sp.Eq(a.potential, r * b.potential), sp.Eq(b.flow, -r * a.flow))
+
+
+class Friction(_Rot, m.FrictionBase):
+    """Smooth friction on `flange_a`/`flange_b` (relative speed w = w_b - w_a):
+    `tau = tanh(w / (0.1 Wbrk)) (Tc + (Tbrk - Tc) exp(-(w / Wbrk)^2)) + C w` (Tbrk defaults to
+    Tc, C to 0): Coulomb torque Tc, a breakaway peak Tbrk near zero speed, viscous C."""
+
+    def __init__(self, ev: EqnEnv, name: str | None = None, Tc: float = 1.0, Wbrk: float = 0.1, C: float | None = None,
+                 Tbrk: float | None = None) -> None:
+        super().__init__(ev, name, Tc, Wbrk, C, Tbrk, ("Tc", "Wbrk", "C", "Tbrk"))
+
+
+class IdealWheel(_Rot, m._Mech):
+    """Rolling without slip: rotational `"flange"` to translational `"flange_t"`,
+    `x = r phi`, `f r = -tau` at the translational side."""
+
+    def __init__(self, ev: EqnEnv, name: str | None = None, r: float = 1.0) -> None:
+        super().__init__(ev, name)
+        rr = self.declare_parameter("r", r, positive=True)
+        fl = self._flange("flange")
+        ft = self.declare_port("flange_t", "translational", "x", "f")
+        self.add_eqs(sp.Eq(ft.potential, rr * fl.potential), sp.Eq(fl.flow, -rr * ft.flow))
+
+
+class LeadScrew(_Rot, m._Mech):
+    """Screw of `pitch` metres per turn: rotational `"flange"` to translational `"flange_t"`,
+    `x = pitch phi / (2 pi)`, `tau = -pitch f / (2 pi)` (lossless)."""
+
+    def __init__(self, ev: EqnEnv, name: str | None = None, pitch: float = 0.01) -> None:
+        super().__init__(ev, name)
+        p = self.declare_parameter("pitch", pitch, positive=True)
+        fl = self._flange("flange")
+        ft = self.declare_port("flange_t", "translational", "x", "f")
+        self.add_eqs(sp.Eq(ft.potential, p * fl.potential / (2 * sp.pi)),
+                     sp.Eq(fl.flow, -p * ft.flow / (2 * sp.pi)))

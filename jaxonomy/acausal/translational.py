@@ -5,11 +5,13 @@ from __future__ import annotations
 
 from typing import Any
 
+import sympy as sp
+
 from . import _mechanics as m
 from .core import EqnEnv
 
 __all__ = ["Mass", "Spring", "Damper", "ForceSource", "SpeedSource", "FixedPosition", "MotionSensor",
-           "ForceSensor"]
+           "ForceSensor", "Friction", "HardStop"]
 
 
 class _Tr:
@@ -90,3 +92,29 @@ class ForceSensor(_Tr, m.FlowSensorBase):
 
     def __init__(self, ev: EqnEnv, name: str | None = None) -> None:
         super().__init__(ev, name, "f")
+
+
+class Friction(_Tr, m.FrictionBase):
+    """Smooth friction, as rotational `Friction` with force `Fc`, breakaway `Fbrk` at speeds
+    below `Vbrk`, viscous `C`."""
+
+    def __init__(self, ev: EqnEnv, name: str | None = None, Fc: float = 1.0, Vbrk: float = 0.1, C: float | None = None,
+                 Fbrk: float | None = None) -> None:
+        super().__init__(ev, name, Fc, Vbrk, C, Fbrk, ("Fc", "Vbrk", "C", "Fbrk"))
+
+
+class HardStop(_Tr, m._Mech):
+    """A contact that engages when flange_b comes closer than `gap` to flange_a
+    (`x_b - x_a < gap`): then `f = K (gap - (x_b - x_a)) + D (v_a - v_b)` pushes them apart
+    (0 otherwise). The contact is not an event: use BDF, whose step control resolves it."""
+
+    def __init__(self, ev: EqnEnv, name: str | None = None, gap: float = 0.0, K: float = 1e5,
+                 D: float = 100.0) -> None:
+        super().__init__(ev, name)
+        g = self.declare_parameter("gap", gap)
+        k = self.declare_parameter("K", K, nonnegative=True)
+        d = self.declare_parameter("D", D, nonnegative=True)
+        a, b = self._flange("flange_a"), self._flange("flange_b")
+        pen = g - (b.potential - a.potential)
+        force = sp.Piecewise((k * pen + d * (self.der(a.potential) - self.der(b.potential)), pen > 0), (0, True))
+        self.add_eqs(sp.Eq(b.flow, -force), sp.Eq(a.flow, force))
