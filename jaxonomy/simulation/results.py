@@ -93,8 +93,9 @@ class SimulationResults(NamedTuple):
 
     A plain (host) run returns NumPy arrays: `time`, `outputs` and the leaves of
     the final context come from the one array the compiled run hands back
-    (`simulation/host_output.py`; float64 ones are read-only views of it), and
-    are ready when `simulate` returns.
+    (`simulation/host_output.py`), and are ready when `simulate` returns.
+    `time` and `outputs` are writable copies; the final context's float64 leaves
+    are read-only views of that array.
     Under `jax.jit`, `grad` or `vmap` they are JAX arrays.
     """
 

@@ -507,6 +507,26 @@ def _reuse_last_host_call(system, context, t_span, options, recorded_signals, ti
             last.ext, origin)
 
 
+def _under_reverse_mode(leaves) -> bool:
+    """Whether a value is being traced for reverse-mode differentiation: jax.grad and jax.vjp
+    linearize (a LinearizeTracer; in older JAX a JVPTracer whose tangent is being staged)."""
+    for leaf in leaves:
+        seen = 0
+        while isinstance(leaf, jax.core.Tracer) and seen < 8:
+            name = type(leaf).__name__
+            if name == "LinearizeTracer":
+                return True
+            if name == "JVPTracer" and type(getattr(leaf, "tangent", None)).__name__ == "JaxprTracer":
+                return True
+            leaf = getattr(leaf, "primal", getattr(leaf, "val", None))
+            seen += 1
+    return False
+
+
+def _system_label(system) -> str:
+    return f"{type(system).__name__} '{getattr(system, 'name', '')}'"
+
+
 def _simulate(system, context, t_span, options, recorded_signals, tick_origin) -> SimulationResults:
     options = options or _DEFAULT_OPTIONS
     if not options.enable_tracing and not jax.config.jax_disable_jit:
@@ -524,6 +544,12 @@ def _simulate(system, context, t_span, options, recorded_signals, tick_origin) -
         isinstance(leaf, jax.core.Tracer) for leaf in flat[0])
     traced = traced or any(isinstance(t, jax.core.Tracer) for t in (t0, tf, origin)) or _is_traced(ext)
     if traced:
+        if not options.reverse_mode and _under_reverse_mode(flat[0] + [t0, tf, origin]):
+            raise OptionsError(
+                f"simulate of {_system_label(system)} is being differentiated in reverse mode (jax.grad, jax.vjp, jax.jacrev "
+                "or jax.linearize), which the default loop does not support: pass options=SimulatorOptions("
+                "enable_autodiff=True) (optionally with max_major_steps=N to bound the loop). Forward mode "
+                "(jax.jvp, jax.jacfwd) needs no option.")
         mode = "reverse" if options.reverse_mode else "forward"
     else:
         mode = "host"
@@ -548,7 +574,10 @@ def _run_host(program: Program, run, blank, leaves, plan, context, names, t0, tf
     time = outputs = None
     if layout.n_buffers:
         time, rows = layout.buffers(host, layout.rows(host))
-        outputs = dict(zip(names, rows))
+        # Writable copies (as NumPy users expect: `res.outputs["y"][0] = ...`), not
+        # read-only views of the device buffer; a few hundred ns for a typical run.
+        time = time.copy()
+        outputs = dict(zip(names, [r.copy() for r in rows]))
     return _host_results(program, plan, context, tf, params, ext, layout, host, status, time, outputs)
 
 

@@ -194,3 +194,17 @@ def test_builder_rate_check():
         jx.DiagramBuilder(validate_rates_at_connect="maybe")
     with pytest.raises(BuilderError, match="auto_insert_rate_transitions=True\\) is not supported"):
         jx.DiagramBuilder(auto_insert_rate_transitions=True)
+
+
+def test_result_arrays_are_writable(ramp):
+    d, _, i = ramp
+    rec = {"x": i.output_ports[0]}
+    res = jx.simulate(d, d.create_context(), (0.0, 1.0), recorded_signals=rec)
+    res.outputs["x"][0] = 42.0
+    res.time[0] = -1.0
+    again = jx.simulate(d, d.create_context(), (0.0, 1.0), recorded_signals=rec)  # the reused host call
+    assert again.outputs["x"][0] == 0.0 and again.time[0] == 0.0
+    long = jx.simulate(d, d.create_context(), (0.0, 1.0), recorded_signals=rec,
+                       options=jx.SimulatorOptions(buffer_length=3))  # several chunks, concatenated
+    long.outputs["x"][1] = 7.0
+    np.testing.assert_allclose(long.outputs["x"][2:], 2.0 * long.time[2:], atol=1e-12)
