@@ -19,9 +19,16 @@ def submodel_function(system, output_ports: Sequence | None = None, input_ports:
     default to the system's output ports. The result is a tuple, or a single
     value when one port is asked for. The function can be jitted, differentiated
     and vmapped.
+
+    Raises `ValueError` when there are no output ports to compute, and the
+    function raises `TypeError` ("expected N input(s)") when called with more
+    inputs than the system has, or fewer while a missing one has no fixed value.
     """
     plan = get_plan(system)
     ports = list(system.output_ports if output_ports is None else output_ports)
+    if not ports:
+        raise ValueError(f"submodel_function: '{system.name}' has no output ports to compute; pass output_ports=[...] "
+                         "or export an output")
     located = []
     for port in ports:
         inner = port
@@ -33,7 +40,14 @@ def submodel_function(system, output_ports: Sequence | None = None, input_ports:
     if input_ports is not None and list(input_ports) != list(system.input_ports)[: len(input_ports)]:
         raise BuildError("submodel_function: input_ports must be the system's own input ports, in order")
 
+    n_inputs = len(system.input_ports)
+
     def f(context, *inputs):
+        if len(inputs) > n_inputs or any(v is None for v in plan.fixed_external_inputs()[len(inputs):]):
+            missing = [p.name for k, p in enumerate(system.input_ports)
+                       if k >= len(inputs) and plan.fixed_external_inputs()[k] is None]
+            raise TypeError(f"submodel_function of '{system.name}': expected {n_inputs} input(s), got {len(inputs)}"
+                            + (f"; pass values for {missing} (or fix_value them)" if missing else ""))
         t, states, params = context_arrays(plan, context)
         fixed = plan.fixed_external_inputs()
         ext = tuple(inputs) + tuple(fixed[len(inputs):])

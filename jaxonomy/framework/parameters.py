@@ -90,10 +90,17 @@ def parameters(static: list[str] | tuple[str, ...] = (), dynamic: list[str] | tu
         @jx.parameters(dynamic=["gain"])
         def __init__(self, gain, **kwargs): ...
     ```
-    Dynamic arguments that are `None` are skipped.
+    Dynamic arguments that are `None` are skipped. As in Jaxonomy 3.1 it also
+    decorates a class: it then wraps the class's `__init__` and records the
+    names in `cls.__parameters__ = {"static": [...], "dynamic": [...]}`.
     """
 
-    def decorator(init: Callable) -> Callable:
+    def decorator(target: Callable) -> Callable:
+        if inspect.isclass(target):
+            target.__init__ = decorator(target.__init__)
+            target.__parameters__ = {"static": list(static), "dynamic": list(dynamic)}
+            return target
+        init = target
         signature = inspect.signature(init)
 
         @functools.wraps(init)

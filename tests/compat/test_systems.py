@@ -173,3 +173,50 @@ def test_check_types_raises_the_first_error():
         d.check_types(d.create_context())
     good, *_ = _chain()
     assert good.check_types(good.create_context()) is None
+
+
+def test_parameters_as_a_class_decorator():
+    @jx.parameters(static=["n"], dynamic=["gain"])
+    class Scaled(jx.LeafSystem):
+        def __init__(self, n=2, gain=1.5, **kw):
+            super().__init__(**kw)
+            self.declare_output_port(lambda t, s, gain: gain * jnp.ones(n), requires_inputs=False)
+
+    blk = Scaled(n=3, gain=2.0)
+    assert Scaled.__parameters__ == {"static": ["n"], "dynamic": ["gain"]}
+    assert blk.static_parameters == {"n": 3} and float(blk.dynamic_parameters["gain"]) == 2.0
+    np.testing.assert_allclose(blk.output_ports[0].eval(blk.create_context()), [2.0, 2.0, 2.0])
+
+
+def test_submodel_function_arity_and_output_errors():
+    b = jx.DiagramBuilder()
+    g = b.add(lib.Gain(3.0, name="g"))
+    b.export_input(g.input_ports[0], "u")
+    b.export_output(g.output_ports[0], "y")
+    d = b.build(name="inner")
+    ctx = d.create_context()
+    f = jx.submodel_function(d)
+    assert float(f(ctx, 2.0)) == 6.0
+    with pytest.raises(TypeError, match=r"expected 1 input\(s\), got 2"):
+        f(ctx, 1.0, 2.0)
+    with pytest.raises(TypeError, match=r"expected 1 input\(s\), got 0; pass values for \['u'\]"):
+        f(ctx)
+    with pytest.raises(ValueError, match="has no output ports"):
+        jx.submodel_function(d, output_ports=[])
+
+
+def test_output_port_with_a_list_of_inputs_gets_none_for_the_others():
+    class Pick(jx.LeafSystem):
+        def __init__(self, **kw):
+            super().__init__(**kw)
+            self.declare_input_port()
+            self.declare_input_port()
+            self.declare_output_port(lambda t, s, u0, u1: u1 * 2.0 if u0 is None else u0, requires_inputs=[1])
+
+    b = jx.DiagramBuilder()
+    c0, c1 = b.add(lib.Constant(1.0, name="c0"), lib.Constant(5.0, name="c1"))
+    p = b.add(Pick(name="p"))
+    b.connect(c0.output_ports[0], p.input_ports[0])
+    b.connect(c1.output_ports[0], p.input_ports[1])
+    d = b.build()
+    assert float(p.output_ports[0].eval(d.create_context())) == 10.0
