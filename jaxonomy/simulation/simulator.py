@@ -546,8 +546,8 @@ def _simulate(system, context, t_span, options, recorded_signals, tick_origin) -
     if traced:
         if not options.reverse_mode and _under_reverse_mode(flat[0] + [t0, tf, origin]):
             raise OptionsError(
-                f"simulate of {_system_label(system)} is being differentiated in reverse mode (jax.grad, jax.vjp, jax.jacrev "
-                "or jax.linearize), which the default loop does not support: pass options=SimulatorOptions("
+                f"simulate of {_system_label(system)} is being differentiated in reverse mode (jax.grad, jax.vjp, "
+                "jax.jacrev or jax.linearize), which the default loop does not support: pass options=SimulatorOptions("
                 "enable_autodiff=True) (optionally with max_major_steps=N to bound the loop). Forward mode "
                 "(jax.jvp, jax.jacfwd) needs no option.")
         mode = "reverse" if options.reverse_mode else "forward"

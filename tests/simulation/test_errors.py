@@ -201,3 +201,24 @@ def test_recording_under_jit_fills_its_buffer_then_raises():
     assert jnp.allclose(x[:n], time[:n])  # x = t
     with pytest.raises(Exception, match=r"recording buffer is full; raise SimulatorOptions\(buffer_length"):
         jax.block_until_ready(run(50))
+
+
+def test_reverse_mode_without_enable_autodiff_names_the_option():
+    blk = jx.library.Integrator(1.0, name="x")
+    b = jx.DiagramBuilder()
+    g, i = b.add(jx.library.Gain(-2.0, name="g")), b.add(blk)
+    b.connect(i.output_ports[0], g.input_ports[0])
+    b.connect(g.output_ports[0], i.input_ports[0])
+    d = b.build()
+
+    def final(k, options=None):
+        ctx = d.create_context().with_parameters({"g.gain": k})
+        return jx.simulate(d, ctx, (0.0, 1.0), options=options).context[i.system_id].continuous_state
+
+    with pytest.raises(errors.OptionsError, match=r"Diagram 'root' is being differentiated in reverse mode .*"
+                                                  r"pass options=SimulatorOptions\(enable_autodiff=True\)"):
+        jax.grad(final)(-2.0)
+    # Forward mode needs no option, and with the option reverse mode gives exp(k) (x' = k x, x(0) = 1).
+    assert float(jax.jacfwd(final)(-2.0)) == pytest.approx(float(jnp.exp(-2.0)), rel=1e-5)
+    grad = jax.grad(lambda k: final(k, jx.SimulatorOptions(enable_autodiff=True)))(-2.0)
+    assert float(grad) == pytest.approx(float(jnp.exp(-2.0)), rel=1e-5)
