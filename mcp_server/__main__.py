@@ -26,6 +26,20 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument("--compile-cache", default=os.environ.get("JAXONOMY_MCP_COMPILE_CACHE"),
                         help="folder for JAX's persistent compilation cache, reused across restarts "
                              "(default: $JAXONOMY_MCP_COMPILE_CACHE; off when unset)")
+    parser.add_argument("--token-file", default=os.environ.get("JAXONOMY_MCP_TOKEN_FILE"),
+                        help="streamable-http: 'name token' lines; every request needs 'Authorization: Bearer "
+                             "TOKEN' and models belong to the token's name (also $JAXONOMY_MCP_TOKENS). Required "
+                             "for a --host other than loopback")
+    parser.add_argument("--allowed-host", action="append", default=[], metavar="HOST[:PORT]",
+                        help="streamable-http: a Host header to accept besides the bind address (DNS-rebinding "
+                             "protection); repeatable")
+    parser.add_argument("--allowed-origin", action="append", default=[], metavar="ORIGIN",
+                        help="streamable-http: an Origin header to accept (browsers); repeatable")
+    parser.add_argument("--stateless", action="store_true",
+                        help="streamable-http without sessions: each principal (token) has one set of models; "
+                             "needs --token-file, or --single-user")
+    parser.add_argument("--single-user", action="store_true",
+                        help="allow --stateless without tokens: every client shares one set of models")
     parser.add_argument("--data-dir", action="append", default=[], metavar="DIR",
                         help="a folder whose files blocks may read (DataSource file_name); repeatable, added "
                              "to $JAXONOMY_MCP_DATA_DIRS. Default: none, so requests read no files")
@@ -52,7 +66,22 @@ def main(argv: list[str] | None = None) -> int:
             enable_compile_cache(args.compile_cache)
             os.environ["JAXONOMY_MCP_COMPILE_CACHE"] = args.compile_cache  # worker processes use it too
         limits = dataclasses.replace(Limits.from_env(), worker_processes=max(0, args.worker_processes))
-        server = build_server(limits, start_workers=True, data_dirs=args.data_dir)
+        tokens = {}
+        if args.transport == "streamable-http":
+            from .auth import is_loopback, load_tokens
+
+            tokens = load_tokens(args.token_file)
+            if not tokens and not is_loopback(args.host):
+                print(f"jaxonomy-mcp: --host {args.host} is reachable from other machines; give --token-file (or "
+                      "JAXONOMY_MCP_TOKENS) so every request is authenticated", file=sys.stderr)
+                return 2
+            if args.stateless and not tokens and not args.single_user:
+                print("jaxonomy-mcp: --stateless without tokens would put every client in one session; give "
+                      "--token-file, or --single-user if only you use this server", file=sys.stderr)
+                return 2
+        url = f"http://{args.host}:{args.port}/mcp"
+        server = build_server(limits, start_workers=True, data_dirs=args.data_dir, tokens=tokens or None,
+                              server_url=url, stateless=args.stateless)
     if args.transport == "stdio":
         import anyio
 
@@ -60,7 +89,15 @@ def main(argv: list[str] | None = None) -> int:
 
         anyio.run(run_stdio, server, limits.max_request_bytes)  # every line answered, size-capped
     else:
-        server.run("streamable-http", host=args.host, port=args.port, max_request_body_size=limits.max_request_bytes)
+        from mcp.server.transport_security import TransportSecuritySettings
+
+        hosts = [args.host, f"{args.host}:{args.port}", *args.allowed_host]
+        if is_loopback(args.host):
+            hosts += [f"{h}:{args.port}" for h in ("127.0.0.1", "localhost", "[::1]")] + ["127.0.0.1", "localhost"]
+        security = TransportSecuritySettings(enable_dns_rebinding_protection=True, allowed_hosts=hosts,
+                                             allowed_origins=list(args.allowed_origin))
+        server.run("streamable-http", host=args.host, port=args.port, max_request_body_size=limits.max_request_bytes,
+                   stateless_http=args.stateless, transport_security=security)
     return 0
 
 

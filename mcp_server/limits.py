@@ -16,6 +16,7 @@ __all__ = ["Limits"]
 @dataclasses.dataclass(frozen=True)
 class Limits:
     max_sessions: int = 32
+    max_sessions_per_principal: int = 8  # a principal over it loses its own oldest session, nobody else's
     max_models_per_session: int = 32
     max_blocks_per_model: int = 200
     max_runs_per_session: int = 16

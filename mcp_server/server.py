@@ -93,11 +93,15 @@ def enable_compile_cache(path: str) -> None:
 
 
 def build_server(limits: Limits | None = None, start_workers: bool = False,
-                 data_dirs: tuple[str, ...] | list[str] = ()) -> MCPServer:
+                 data_dirs: tuple[str, ...] | list[str] = (), tokens: dict[str, str] | None = None,
+                 server_url: str = "http://127.0.0.1:8000/mcp", stateless: bool = False) -> MCPServer:
     """A new server. One worker pool (`limits.worker_threads` threads, `limits.worker_processes`
     processes) is shared by all its sessions; `start_workers` starts the processes in the lifespan
     (the command line does; tests start them on first use). Blocks read files only from `data_dirs`
-    and `JAXONOMY_MCP_DATA_DIRS` (none by default; see mcp_server/files.py)."""
+    and `JAXONOMY_MCP_DATA_DIRS` (none by default; see mcp_server/files.py). With `tokens`
+    ({token: principal}) every HTTP request needs `Authorization: Bearer TOKEN` and models belong
+    to the token's principal (`server_url` is the resource the tokens are for); `stateless` keys
+    sessions by principal alone (see mcp_server/sessions.py)."""
     limits = limits or Limits.from_env()
     files = FilePolicy.from_env(data_dirs, max_bytes=int(limits.max_data_file_mb * 2**20),
                                 timeout_s=limits.data_read_timeout_s)
@@ -114,14 +118,22 @@ def build_server(limits: Limits | None = None, start_workers: bool = False,
                 import anyio
 
                 await anyio.to_thread.run_sync(workers.processes.start)
-            yield AppState(SessionRegistry(limits), workers, limits)
+            yield AppState(SessionRegistry(limits, stateless=stateless), workers, limits)
         finally:
             workers.close()  # worker processes end with the server, stopped by PID
 
     from jaxonomy import __version__
 
+    auth_kwargs = {}
+    if tokens:
+        from mcp.server.auth.settings import AuthSettings
+
+        from .auth import StaticTokenVerifier
+
+        auth_kwargs = dict(token_verifier=StaticTokenVerifier(tokens),
+                           auth=AuthSettings(issuer_url=server_url, resource_server_url=server_url))
     server = JaxonomyServer("jaxonomy", title="Jaxonomy", instructions=INSTRUCTIONS, version=__version__,
-                            lifespan=lifespan, log_level="WARNING", limits=limits)
+                            lifespan=lifespan, log_level="WARNING", limits=limits, **auth_kwargs)
     server.files = files
     for module in (catalog, models, simulate, fit, linearize, sweep, arguments):  # arguments: last
         module.register(server)

@@ -1,8 +1,8 @@
 """The session registry: models, compiled programs and runs, per client session.
 
 The server's lifespan creates one `SessionRegistry`; it lives as long as the
-connection (stdio, in-memory) or the server (streamable HTTP, where sessions
-are told apart by their `mcp-session-id`). Everything is bounded by `Limits`:
+connection (stdio, in-memory) or the server (streamable HTTP). Sessions belong
+to an authenticated principal (see `SessionRegistry`). Everything is bounded by `Limits`:
 models per session, blocks per model, stored runs and their memory, and
 sessions idle longer than `idle_expiry_s` are dropped.
 """
@@ -14,6 +14,7 @@ import dataclasses
 import itertools
 import threading
 import time
+import weakref
 from typing import Any, Callable
 
 import anyio
@@ -23,7 +24,7 @@ from jaxonomy.models.spec import ModelSpec
 from .errors import ToolError
 from .limits import Limits
 
-__all__ = ["ModelEntry", "RunRecord", "Session", "SessionRegistry"]
+__all__ = ["ModelEntry", "RunRecord", "Session", "SessionRegistry", "session_for", "principal_of_request"]
 
 
 @dataclasses.dataclass
@@ -135,28 +136,107 @@ class Session:
 
 
 class SessionRegistry:
-    """All sessions of one server lifespan, with idle expiry and a session cap."""
+    """All sessions of one server lifespan, with idle expiry and per-principal limits.
 
-    def __init__(self, limits: Limits, clock: Callable[[], float] = time.monotonic):
+    A session belongs to a *principal*: the client id of the bearer token that authenticated the
+    request (HTTP with tokens), else `"local"` (stdio, in-memory, loopback HTTP without tokens).
+    Within a principal, an HTTP session is the SDK's session: its id is issued by the SDK, which
+    answers 404 to an id it did not issue or one presented with another token, so a client cannot
+    invent or borrow one. Its connection object is held weakly, so a closed session's models and
+    runs are freed with it. stdio and in-memory servers run one lifespan per connection. A principal at its session limit loses its own least recently used session; a full
+    server refuses a new principal instead of evicting somebody else's models. In stateless HTTP
+    mode (`stateless=True`) each principal has one session for all its requests.
+    """
+
+    def __init__(self, limits: Limits, clock: Callable[[], float] = time.monotonic, stateless: bool = False):
         self.limits = limits
         self.clock = clock
-        self.sessions: dict[str, Session] = {}
+        self.stateless = stateless
+        self.sessions: dict[Any, Session] = {}
+        self._owners: dict[Any, str] = {}
+        self._by_connection: "weakref.WeakKeyDictionary[Any, Any]" = weakref.WeakKeyDictionary()
+        self._serial = itertools.count(1)
 
-    def expire_idle(self) -> list[str]:
+    def expire_idle(self) -> list[Any]:
         now = self.clock()
         gone = [k for k, s in self.sessions.items() if now - s.last_used > self.limits.idle_expiry_s]
         for key in gone:
-            del self.sessions[key]
+            self._drop(key)
         return gone
 
-    def get(self, key: str) -> Session:
+    def _drop(self, key: Any) -> None:
+        self.sessions.pop(key, None)
+        self._owners.pop(key, None)
+
+    def principal_sessions(self, principal: str) -> list[Session]:
+        return [s for k, s in self.sessions.items() if self._owners.get(k) == principal]
+
+    def get(self, key: Any, principal: str = "local") -> Session:
+        """The session `key` of `principal`, created when new (within the limits above)."""
         self.expire_idle()
         session = self.sessions.get(key)
+        if session is not None and self._owners.get(key) != principal:
+            raise ToolError("this session belongs to another client; open your own session")
         if session is None:
-            if len(self.sessions) >= self.limits.max_sessions:
-                oldest = min(self.sessions.values(), key=lambda s: s.last_used)
-                del self.sessions[oldest.key]
+            mine = self.principal_sessions(principal)
+            per_principal = min(self.limits.max_sessions_per_principal, self.limits.max_sessions)
+            if len(mine) >= per_principal or (len(self.sessions) >= self.limits.max_sessions and mine):
+                oldest = min(mine, key=lambda s: s.last_used)
+                self._drop(oldest.key)
+            elif len(self.sessions) >= self.limits.max_sessions:
+                raise ToolError(f"the server holds its limit of {self.limits.max_sessions} sessions; try again "
+                                "later (sessions idle for "
+                                f"{self.limits.idle_expiry_s:g} s are cleared)")
             session = Session(key, self.limits, self.clock)
             self.sessions[key] = session
+            self._owners[key] = principal
         session.last_used = self.clock()
         return session
+
+    def for_connection(self, connection: Any, principal: str, session_id: str | None = None) -> Session:
+        """The session of one client connection.
+
+        `session_id` is the SDK-issued HTTP session id (validated by the SDK, and bound to the token
+        that opened it); without one (stdio, in-memory: one connection per server lifespan) the
+        principal has one session. `connection`, when given, is held weakly: when the SDK drops it
+        (the session closed) the session's models and runs are freed."""
+        if self.stateless or session_id is None:
+            key: Any = ("principal", principal)
+        else:
+            key = ("http", principal, session_id)
+        session = self.get(key, principal)
+        if connection is not None and key[0] == "http":
+            try:
+                if connection not in self._by_connection:
+                    self._by_connection[connection] = key
+                    weakref.finalize(connection, self._drop, key)
+            except TypeError:  # an object that cannot be weakly referenced: idle expiry frees it
+                pass
+        return session
+
+
+def principal_of_request() -> str:
+    """The authenticated principal of the current request: its token's client id, else "local"."""
+    try:
+        from mcp.server.auth.middleware.auth_context import get_access_token
+    except ImportError:  # pragma: no cover - an SDK without the auth module
+        return "local"
+    token = get_access_token()
+    return f"token:{token.client_id}" if token is not None else "local"
+
+
+def session_for(ctx: Any) -> Session:
+    """This request's session: the caller's principal and its MCP connection (see SessionRegistry)."""
+    registry: SessionRegistry = ctx.request_context.lifespan_context.registry
+    try:
+        session = ctx.request_context.session
+    except Exception:  # noqa: BLE001 - a context without a session object
+        session = None
+    # The SDK makes a ServerSession per request; on stateful HTTP the connection it serves lives as long
+    # as the client's MCP session.
+    connection = getattr(session, "connection", None) or getattr(session, "_connection", None)
+    try:
+        headers = ctx.headers or {}
+    except Exception:  # noqa: BLE001 - no HTTP request (stdio, in-memory)
+        headers = {}
+    return registry.for_connection(connection, principal_of_request(), headers.get("mcp-session-id"))

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import json
 import logging
+import re
 import sys
 from typing import Any, AsyncIterator
 
@@ -30,6 +31,7 @@ __all__ = ["run_stdio", "check_message", "MAX_DEPTH", "LineError"]
 log = logging.getLogger("jaxonomy.mcp")
 
 MAX_DEPTH = 64
+_ID = re.compile(rb'"id"\s*:\s*(-?\d{1,18}|"[^"\\]{0,200}")')
 _CHUNK = 1 << 16
 
 
@@ -102,6 +104,7 @@ class _BoundedLines:
     async def _lines(self) -> AsyncIterator[bytes | LineError]:
         buffer = bytearray()
         dropping = False
+        head = b""  # the start of a dropped line, where a request's id usually is
         while True:
             chunk = await self.stream.read1(_CHUNK)
             if not chunk:
@@ -115,15 +118,17 @@ class _BoundedLines:
                 if not dropping:
                     buffer += piece
                     if len(buffer) > self.max_bytes:
-                        dropping = True
+                        dropping, head = True, bytes(buffer[:4096])
                         buffer = bytearray()
                 if end < 0:
                     break
                 if dropping:
+                    found = _ID.search(head)
+                    rid = json.loads(found.group(1)) if found else None
                     yield LineError(types.INVALID_REQUEST, f"Invalid request: the message is longer than the "
                                                            f"server's limit of {self.max_bytes} bytes "
                                                            "(JAXONOMY_MCP_MAX_REQUEST_BYTES); send less data per "
-                                                           "call")
+                                                           "call", rid)
                 elif buffer.strip():
                     yield bytes(buffer)
                 buffer, dropping = bytearray(), False

@@ -12,7 +12,7 @@ from pydantic import BaseModel
 from ..errors import ToolError, translate_errors
 from ..limits import Limits
 from ..execution import Workers, run_light
-from ..sessions import Session, SessionRegistry
+from ..sessions import Session, SessionRegistry, session_for
 
 __all__ = ["AppState", "session_of", "app_of", "answer", "light", "heavy", "READ_ONLY", "ADDITIVE",
            "ADDITIVE_IDEMPOTENT", "DESTRUCTIVE_IDEMPOTENT", "DESTRUCTIVE", "ToolError"]
@@ -31,14 +31,9 @@ def app_of(ctx: Context) -> AppState:
 
 
 def session_of(ctx: Context) -> Session:
-    """This client's session: its streamable-HTTP session id, else the connection's one session."""
-    headers = None
-    try:
-        headers = ctx.headers
-    except Exception:  # noqa: BLE001 - no request object (in-memory transports)
-        headers = None
-    key = (headers or {}).get("mcp-session-id") or "default"
-    return app_of(ctx).registry.get(key)
+    """This client's session: its authenticated principal's, for this MCP connection (never a key the client
+    sends; see mcp_server/sessions.py)."""
+    return session_for(ctx)
 
 
 def answer(result: BaseModel, *images: bytes) -> CallToolResult:
