@@ -151,10 +151,17 @@ def parse_slice(text: str) -> tuple:
         elif ":" in part:
             bits = part.split(":")
             if len(bits) > 3:
-                raise ValueError(part)
-            out.append(slice(*[int(b) if b.strip() else None for b in bits]))
+                raise ValueError(f"parse_slice({text!r}): {part!r} has {len(bits) - 1} colons; write start:stop:step")
+            try:
+                out.append(slice(*[int(b) if b.strip() else None for b in bits]))
+            except ValueError:
+                raise ValueError(f"parse_slice({text!r}): {part!r} is not start:stop:step with integers") from None
         else:
-            out.append(int(part))
+            try:
+                out.append(int(part))
+            except ValueError:
+                raise ValueError(f"parse_slice({text!r}): {part!r} is not an integer index, a slice such as '0:2', "
+                                 "'...' or 'None'") from None
     return tuple(out)
 
 
@@ -235,9 +242,10 @@ def bus_type(field_names: Sequence[str]) -> type:
     names = tuple(bus_fields(field_names))
     bad = [n for n in names if not n.isidentifier() or keyword.iskeyword(n) or n.startswith("_")]
     if bad:
-        raise ValueError(f"bus field names must be identifiers not starting with '_'; got {bad}")
+        raise ValueError(f"bus field names must be identifiers not starting with '_'; got {bad}: rename them "
+                         "(e.g. 'x_pos' for 'x.pos' or '_x')")
     if len(set(names)) != len(names):
-        raise ValueError(f"bus field names must be distinct; got {list(names)}")
+        raise ValueError(f"bus field names must be distinct; got {list(names)}: rename the repeated ones")
     return _bus_class(names)
 
 

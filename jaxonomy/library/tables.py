@@ -122,7 +122,7 @@ def interpolate_1d(x, y, u, interpolation="linear", extrapolation="clip"):
         inside = ((2 * t3 - 3 * t2 + 1) * y0 + (t3 - 2 * t2 + t) * h * d[i] + (-2 * t3 + 3 * t2) * y1
                   + (t3 - t2) * h * d[i + 1])
     else:  # pragma: no cover - validated by the blocks
-        raise ValueError(f"unknown interpolation {interpolation!r}")
+        raise ValueError(f"interpolation={interpolation!r} is not 'linear', 'nearest', 'flat' or 'pchip'")
     left = y[0] + (u - lo) * (y[1] - y[0]) / (x[1] - x[0])
     right = y[-1] + (u - hi) * (y[-1] - y[-2]) / (x[-1] - x[-2])
     return _extrapolate(u, inside, left, right, lo, hi, extrapolation)

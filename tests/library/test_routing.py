@@ -212,3 +212,19 @@ def test_blocks_construct_from_metadata_examples():
         info = blocks[name]
         info.cls(**info.example_args)
         eval(info.example, vars(R))
+
+
+def test_helper_errors_say_what_to_write():
+    from jaxonomy.library.routing import bus_type, parse_slice
+
+    with pytest.raises(ValueError, match=r"parse_slice\('0:1:2:3'\): '0:1:2:3' has 3 colons; write start:stop:step"):
+        parse_slice("0:1:2:3")
+    with pytest.raises(ValueError, match=r"parse_slice\('a'\): 'a' is not an integer index"):
+        parse_slice("a")
+    with pytest.raises(ValueError, match=r"parse_slice\('1:b'\): '1:b' is not start:stop:step with integers"):
+        parse_slice("1:b")
+    with pytest.raises(ValueError, match=r"got \['_x'\]: rename them"):
+        bus_type(["a", "_x"])
+    with pytest.raises(ValueError, match=r"must be distinct; got \['a', 'a'\]: rename the repeated ones"):
+        bus_type(["a", "a"])
+    assert parse_slice("1:, ::2") == (slice(1, None), slice(None, None, 2))
