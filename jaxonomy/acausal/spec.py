@@ -158,7 +158,7 @@ _EXAMPLE = {
     inputs=[PortDoc("{name}", "A causal input of a component ('<component>_<symbol>').", "()")],
     outputs=[PortDoc("{name}", "A sensor output ('<component>_<quantity>'), or 'x', the state, with no sensor.")],
     example_args=_EXAMPLE,
-    example="AcausalModel(components=[...], connections=[['r1.n', 'c1.p'], ...])",
+    example=f"AcausalModel(components={_EXAMPLE['components']!r}, connections={_EXAMPLE['connections']!r})",
 )
 class AcausalModel(AcausalSystem):
     """An `AcausalSystem` built from JSON-style component and connection lists."""
