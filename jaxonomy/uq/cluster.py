@@ -5,7 +5,7 @@ Needs the `cluster` extra (`pip install 'jaxonomy[cluster]'`, i.e. dask[distribu
 A diagram does not travel between processes (its ports hold live references);
 each worker instead calls `model_factory() -> (diagram, recorded_signals)`
 once, on its first task, and keeps the result in a worker plugin for the
-cluster's lifetime. Every task is one `simulate_batch` of `chunk_size`
+cluster's lifetime (later calls with the same factory reuse it, compiled). Every task is one `simulate_batch` of `chunk_size`
 members (the last chunk padded to that size), so each worker compiles once.
 A chunk with failing members is rerun member by member on its worker, and
 those members are reported by index; a task that raises (a worker lost, an
@@ -84,11 +84,17 @@ def _simulate_chunk(model, t_span, chunk, options, grid, m):
 
 
 def _model_plugin(factory: Callable):
-    """A WorkerPlugin holding one worker's model (built on the worker's first task)."""
+    """(name, a WorkerPlugin holding one worker's model, built on the worker's first task). The name is a
+    hash of the pickled factory, so later calls with the same factory reuse the built, compiled model."""
+    import hashlib
+
+    import cloudpickle
     from distributed.diagnostics.plugin import WorkerPlugin
 
+    name = f"{_PLUGIN}-{hashlib.sha1(cloudpickle.dumps(factory)).hexdigest()[:16]}"
+
     class ModelPlugin(WorkerPlugin):
-        name = _PLUGIN
+        idempotent = True  # registering the same name again keeps the workers' built models
 
         def __init__(self, factory):
             self.factory = factory
@@ -97,14 +103,14 @@ def _model_plugin(factory: Callable):
         def setup(self, worker=None):
             self.model = None
 
-    return ModelPlugin(factory)
+    return name, ModelPlugin(factory)
 
 
-def _worker_task(t_span, chunk, options, grid, m):
+def _worker_task(plugin_name, t_span, chunk, options, grid, m):
     import distributed
 
     worker = distributed.get_worker()
-    plugin = worker.plugins[_PLUGIN]
+    plugin = worker.plugins[plugin_name]
     if plugin.model is None:
         plugin.model = plugin.factory()
     outputs, fails = _simulate_chunk(plugin.model, t_span, chunk, options, grid, m)
@@ -165,10 +171,11 @@ def cluster_ensemble(model_factory: Callable, t_span, param_batches: dict, *, cl
     client = client or distributed.get_client()
     t0 = _time.perf_counter()
     n = sample_size(param_batches, who)
-    client.register_plugin(_model_plugin(model_factory), name=_PLUGIN)
+    plugin_name, plugin = _model_plugin(model_factory)
+    client.register_plugin(plugin, name=plugin_name)
     futures, spans = [], {}
     for start, stop, chunk in _chunks(param_batches, chunk_size):
-        fut = client.submit(_worker_task, t_span, chunk, options, grid, stop - start, retries=max_retries,
+        fut = client.submit(_worker_task, plugin_name, t_span, chunk, options, grid, stop - start, retries=max_retries,
                             pure=False)
         futures.append(fut)
         spans[fut.key] = (start, stop)
