@@ -141,7 +141,15 @@ class LeafContext:
         for name, value in values.items():
             if name not in params:
                 self.owning_system._raise_unknown_parameter(name)
-            params[name] = as_parameter_value(name, params[name], value)
+            new = as_parameter_value(name, params[name], value)
+            old_shape, new_shape = getattr(params[name], "shape", None), getattr(new, "shape", None)
+            if old_shape is not None and new_shape is not None and tuple(old_shape) != tuple(new_shape):
+                block = self.owning_system
+                raise ParameterError(
+                    f"{type(block).__name__} '{block.name}': parameter '{name}' ({block.name}.{name}) has shape "
+                    f"{tuple(old_shape)}, got a value of shape {tuple(new_shape)}; pass a value of the same shape "
+                    "(a new shape is a new structure: build the block with it)")
+            params[name] = new
         return self._replace(parameters=params)
 
     def __repr__(self) -> str:

@@ -186,9 +186,15 @@ class LeafSystem(SystemBase):
             )
         if name not in self._dynamic_parameters:
             self._raise_unknown_parameter(name)
+        old = self._dynamic_parameters[name]
+        new = jnp.asarray(value, dtype=jnp.result_type(old))
+        if jnp.shape(new) != jnp.shape(old):
+            raise ParameterError(
+                f"{type(self).__name__} '{self.name}': parameter '{name}' ({self.name}.{name}) has shape "
+                f"{jnp.shape(old)}, got a value of shape {jnp.shape(new)}; pass a value of the same shape")
         other = copy.copy(self)
         other._dynamic_parameters = dict(self._dynamic_parameters)
-        other._dynamic_parameters[name] = jnp.asarray(value, dtype=jnp.result_type(self._dynamic_parameters[name]))
+        other._dynamic_parameters[name] = new
         return other
 
     # -- ports ------------------------------------------------------------------

@@ -220,3 +220,20 @@ def test_output_port_with_a_list_of_inputs_gets_none_for_the_others():
     b.connect(c1.output_ports[0], p.input_ports[1])
     d = b.build()
     assert float(p.output_ports[0].eval(d.create_context())) == 10.0
+
+
+def test_with_parameter_checks_the_shape():
+    b = jx.DiagramBuilder()
+    osc = b.add(lib.Gain(2.0, name="osc"))
+    c = b.add(lib.Constant(1.0, name="c"))
+    b.connect(c.output_ports[0], osc.input_ports[0])
+    d = b.build()
+    ctx = d.create_context()
+    assert float(ctx.with_parameter("osc.gain", 3.0).parameters["osc.gain"]) == 3.0
+    with pytest.raises(ValueError, match=r"parameter 'gain' \(osc.gain\) has shape \(\), got a value of shape \(3,\)"):
+        ctx.with_parameters({"osc.gain": jnp.ones(3)})
+    leaf_ctx = ctx[osc.system_id]
+    with pytest.raises(ValueError, match="osc.gain"):
+        leaf_ctx.with_parameter("gain", [1.0, 2.0])
+    with pytest.raises(ValueError, match=r"'gain' \(osc.gain\) has shape \(\), got a value of shape \(2,\)"):
+        osc.with_parameter("gain", [1.0, 2.0])
