@@ -10,7 +10,7 @@ __all__ = [
     "BlockBrief", "BlockList", "ParameterInfo", "PortInfo", "BlockDescription", "ModelRef", "ModelList",
     "BlockInfoOut", "ModelSummary", "ExportedModel", "ImportedModel", "AddedBlock", "RemovedBlock",
     "ParametersSet", "Connected", "Disconnected", "ProblemOut", "Validation", "SignalSummary", "SimulationAnswer",
-    "SignalData", "FitAnswer", "Eigenvalue", "LinearizationAnswer", "SweepRow", "SweepAnswer", "Deleted",
+    "SignalData", "Comparison", "FitAnswer", "Eigenvalue", "LinearizationAnswer", "SweepRow", "SweepAnswer", "Deleted",
 ]
 
 
@@ -81,6 +81,7 @@ class BlockInfoOut(_Out):
     parameters: dict[str, Any]
     inputs: list[str]
     outputs: list[str]
+    derived: dict[str, Any] | None = Field(None, description="Values the block computed, e.g. an LQR's gain K.")
 
 
 class ModelSummary(_Out):
@@ -156,7 +157,17 @@ class SignalSummary(_Out):
     min: float | None = None
     max: float | None = None
     mean: float | None = Field(None, description="Time average over the run.")
-    settling_time: float | None = Field(None, description="Time to stay within 2% of the final value.")
+    rms: float | None = Field(None, description="Time-weighted root mean square over every sample.")
+    std: float | None = Field(None, description="Time-weighted standard deviation.")
+    peak_time: float | None = Field(None, description="Time of the largest excursion in the direction of change.")
+    crossing_time: float | None = Field(None, description="First time the signal reaches the threshold asked "
+                                                          "for (null: never).")
+    jumps: int | None = Field(None, description="Instant changes (events, discrete updates).")
+    jump_times: list[float | None] | None = Field(None, description="The first 10 jump times.")
+    start_time: float | None = Field(None, description="When the signal starts to move (settling counts from "
+                                                       "here).")
+    settling_time: float | None = Field(None, description="From start_time to staying within 2% of the final "
+                                                          "value.")
     overshoot_percent: float | None = None
     rise_time: float | None = Field(None, description="10% to 90% of the change.")
     nonfinite: bool | None = None
@@ -183,6 +194,20 @@ class SignalData(_Out):
     values: list[Any]
     points: int
     total_points: int
+    statistics: dict[str, float | None] | None = Field(
+        None, description="min, max, mean, rms, std of the window over all its samples (not the downsampled ones).")
+
+
+class Comparison(_Out):
+    run_id: str
+    signal: str
+    reference: str
+    rms_difference: float | None
+    max_abs_difference: float | None
+    time_of_max_difference: float | None
+    mean_difference: float | None
+    reference_rms: float | None = Field(None, description="RMS of the reference, to judge the difference by.")
+    points: int = Field(description="Samples compared (the reference interpolated at the signal's times).")
 
 
 class FitAnswer(_Out):
