@@ -96,10 +96,12 @@ def _scope_problems(scope: SubsystemSpec, params: dict, prefix: str) -> list[Pro
     for name, system in systems.items():
         for p in system.input_ports:
             if (name, p.index) not in driven:
-                hint = f"'{unused[0]}'" if unused else "'<block>.out_0'"
+                # Never propose a block's own output (a self-loop is an algebraic loop or a wrong wire).
+                others = [u for u in unused if split_port_ref(u)[0] != name]
+                hint = f"'{others[0]}'" if others else "'<block>.out_0'"
                 problems.append(Problem(
                     "unconnected_input", f"input '{prefix}{name}.{p.name}' is not connected",
-                    f"connect({hint}, '{name}.{p.name}')" + (f"; free outputs: {', '.join(unused[:5])}" if unused
+                    f"connect({hint}, '{name}.{p.name}')" + (f"; free outputs: {', '.join(others[:5])}" if others
                                                                 else "; add a source block (Constant, Step) first"),
                     block=f"{prefix}{name}", port=p.name))
     return problems
