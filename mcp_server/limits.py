@@ -29,6 +29,7 @@ class Limits:
     max_points: int = 2_000
     max_data_points: int = 5_000
     max_sweep_values: int = 64
+    max_uq_runs: int = 8192  # simulations in one uncertainty / sensitivity call
     max_fit_iterations: int = 500
     max_fit_parameters: int = 16
     max_spec_bytes: int = 1_000_000
