@@ -16,8 +16,10 @@ import time
 from typing import AsyncIterator
 
 from mcp.server import MCPServer
+from mcp.server.mcpserver.exceptions import UnexpectedToolError
 
 from .limits import Limits
+from .errors import ToolError, describe_unexpected
 from .execution import Workers, allocation_budget, call_time_error, watchdog
 from .files import FilePolicy, installed
 from .sessions import SessionRegistry
@@ -80,6 +82,10 @@ class JaxonomyServer(MCPServer):
                 return await super().call_tool(name, arguments, context)
         except TimeoutError:
             raise call_time_error(self.limits, name) from None
+        except UnexpectedToolError as exc:
+            # The SDK would answer a bare "Error executing tool NAME"; say what went wrong instead.
+            log.exception("tool %s crashed", name)
+            raise ToolError(describe_unexpected(exc.__cause__ or exc, name)) from exc
 
 
 def enable_compile_cache(path: str) -> None:
