@@ -16,7 +16,7 @@ from pydantic import ValidationError
 
 from jaxonomy.framework.errors import JaxonomyError
 
-__all__ = ["ToolError", "translate_errors", "first_validation_error"]
+__all__ = ["ToolError", "translate_errors", "first_validation_error", "describe_unexpected"]
 
 log = logging.getLogger("jaxonomy.mcp")
 
@@ -44,8 +44,28 @@ def translate_errors() -> Iterator[None]:
         raise ToolError(str(exc)) from exc
     except ValidationError as exc:
         raise ToolError(first_validation_error(exc)) from exc
+    except (OverflowError, RecursionError, UnicodeError, MemoryError) as exc:
+        raise ToolError(describe_unexpected(exc)) from exc
     except (KeyError, ValueError, TypeError, IndexError) as exc:
         # Reached only for argument problems the library reports with builtin types.
         log.info("tool argument error: %r", exc)
         text = exc.args[0] if isinstance(exc, KeyError) and exc.args else str(exc)
         raise ToolError(str(text)) from exc
+
+
+def describe_unexpected(exc: BaseException, tool: str | None = None) -> str:
+    """A first line saying what to change, for failures the library does not phrase itself."""
+    where = f"{tool}: " if tool else ""
+    text = str(exc).strip().splitlines()[0][:300] if str(exc).strip() else type(exc).__name__
+    if isinstance(exc, OverflowError):
+        return (f"{where}a number is too large ({text}); use floats within +-1.8e308 and integers within "
+                "+-9.2e18")
+    if isinstance(exc, RecursionError):
+        return f"{where}the input is nested too deeply to process; flatten the formula or the data"
+    if isinstance(exc, UnicodeError):
+        return (f"{where}a text could not be encoded ({text}); send valid Unicode (no lone surrogates such as "
+                "\\ud800)")
+    if isinstance(exc, MemoryError):
+        return f"{where}the request needs more memory than the server has; use smaller arrays or fewer states"
+    return (f"{where}the call failed ({type(exc).__name__}: {text}); check the arguments against the tool's "
+            "description")

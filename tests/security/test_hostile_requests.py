@@ -38,6 +38,13 @@ def server(tmp_path_factory):
         srv.stop()
 
 
+def _report(row: str, answer) -> None:
+    """One line per row for the closing note (pytest -s)."""
+    kind = "error" if answer is None or answer.get("result", {}).get("isError") or "error" in answer else "answer"
+    text = text_of(answer) if answer and "result" in answer else json.dumps((answer or {}).get("error"))
+    print(f"\nROW {row}: {kind}: {text[:220]}")
+
+
 def _alive(server) -> None:
     answer = server.call_tool("list_blocks", {"query": "Gain"}, ANSWER_S)
     assert answer is not None and not answer["result"].get("isError"), "list_blocks did not answer"
@@ -82,6 +89,7 @@ def test_a_request_above_the_size_limit_is_refused_while_streaming(server):
                       "params": {"name": "create_model", "arguments": {"name": "x" * 20_000_000}}})
     server.send_raw(big.encode() + b"\n")
     answer = server.read_message(ANSWER_S)
+    _report("20 MB request", answer)
     assert answer["id"] == 5 and answer["error"]["code"] == -32600
     assert "longer than the server's limit of 4000000 bytes" in answer["error"]["message"]
     assert server.resident_mb() - before < 100  # never held whole
@@ -110,7 +118,9 @@ def test_files_outside_devices_and_fifos_are_refused(server):
 ])
 def test_parameter_sized_allocations_are_refused_before_they_are_made(server, block_type, parameters, needle):
     mid = _model(server)
-    text = _error_text(_add(server, mid, block_type, "big", parameters))
+    answer = _add(server, mid, block_type, "big", parameters)
+    _report(block_type, answer)
+    text = _error_text(answer)
     assert needle in text and "the limit here is 33,554,432" in text  # 256 MB session budget
     _alive(server)
     server.memory.append((block_type, server.resident_mb()))
@@ -128,6 +138,7 @@ def _simulate_big_integrator(server) -> dict:
 def test_a_huge_recording_is_refused_or_stopped_and_the_server_survives(server):
     answer = _simulate_big_integrator(server)
     assert answer is not None
+    _report("integrator 1e4 states", answer)
     _alive(server)
     assert server.resident_mb() < 2000
     server.memory.append(("integrator 1e4", server.resident_mb()))
@@ -143,6 +154,7 @@ def test_a_big_sweep_is_refused_or_stopped_and_the_server_survives(server):
     answer = server.call_tool("sweep", {"model_id": mid, "parameter": "g.gain", "values": values,
                                         "signals": ["g.out_0"], "stop_time": 1000.0}, ANSWER_S)
     assert answer is not None
+    _report("sweep 64 x 1e4", answer)
     _alive(server)
     server.memory.append(("sweep 64x1e4", server.resident_mb()))
 
@@ -156,6 +168,7 @@ def test_linearizing_a_big_model_is_stopped_and_its_memory_freed(server):
     _add(server, mid, "ExpressionODE", "ode", {"states": states, "equations": equations})
     answer = server.call_tool("linearize", {"model_id": mid, "inputs": [], "outputs": ["ode.out_0"]}, ANSWER_S)
     assert answer is not None
+    _report("linearize 1500 states", answer)
     _alive(server)
     server.memory.append(("linearize 1500", server.resident_mb()))
     assert server.resident_mb() < 2000
@@ -169,5 +182,6 @@ def test_a_long_compile_is_stopped_at_the_wall_time_limit(server):
     _add(server, mid, "ExpressionODE", "ode", {"states": states, "equations": equations})
     answer = server.call_tool("simulate", {"model_id": mid, "stop_time": 10.0, "plot": False}, ANSWER_S)
     assert answer is not None
+    _report("12 x 100-term formulas", answer)
     _alive(server)
     server.memory.append(("formula compile", server.resident_mb()))
