@@ -14,8 +14,8 @@ from ..limits import Limits
 from ..execution import Workers, run_light
 from ..sessions import Session, SessionRegistry, session_for
 
-__all__ = ["AppState", "session_of", "app_of", "answer", "light", "heavy", "READ_ONLY", "ADDITIVE",
-           "ADDITIVE_IDEMPOTENT", "DESTRUCTIVE_IDEMPOTENT", "DESTRUCTIVE", "ToolError"]
+__all__ = ["AppState", "session_of", "app_of", "answer", "light", "heavy", "spec_data", "simulate_request",
+           "READ_ONLY", "ADDITIVE", "ADDITIVE_IDEMPOTENT", "DESTRUCTIVE_IDEMPOTENT", "DESTRUCTIVE", "ToolError"]
 
 
 @dataclasses.dataclass
@@ -57,6 +57,17 @@ async def heavy(ctx: Context, fn: Callable[..., Any], *args: Any, what: str = "s
     for plain-data functions of `mcp_server.operations`, else in the bounded thread pool."""
     with translate_errors():
         return await app_of(ctx).workers.run(fn, *args, what=what, affinity=affinity)
+
+
+def spec_data(spec) -> dict:
+    """The spec as plain data for the operations (mcp_server/operations.py)."""
+    return spec.model_dump(mode="json")
+
+
+def simulate_request(limits: Limits, request: dict) -> dict:
+    """`request` with the session's limits that the operations enforce."""
+    return {"max_steps": limits.max_steps, "wall_time_s": limits.max_wall_time_s, "max_signals": limits.max_signals,
+            "max_stop_time": limits.max_stop_time, **request}
 
 
 READ_ONLY = ToolAnnotations(read_only_hint=True, open_world_hint=False)

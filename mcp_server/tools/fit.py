@@ -11,12 +11,12 @@ from pydantic import Field
 
 from jaxonomy.models import edit
 
-from ..fitting import fit_parameters as run_fit
-from ..fitting import parse_data
+from .. import operations
+from ..fitting import check_fit_request, parse_data
 from ..plots import line_plot
 from ..schemas import FitAnswer
 from ..summaries import rnd, rnd_list
-from ._common import DESTRUCTIVE, ToolError, answer, heavy, light, session_of
+from ._common import DESTRUCTIVE, ToolError, answer, heavy, light, session_of, simulate_request, spec_data
 from .models import ModelId
 
 __all__ = ["register"]
@@ -27,6 +27,13 @@ def _apply(spec, values: dict[str, Any]):
         block, _, name = path.rpartition(".")
         spec, _ = edit.set_parameters(spec, block, {name: value})
     return spec
+
+
+class _Outcome:
+    """fit_op's answer with attribute access."""
+
+    def __init__(self, data: dict):
+        self.__dict__.update(data)
 
 
 def register(server: MCPServer) -> None:
@@ -68,8 +75,13 @@ def register(server: MCPServer) -> None:
             except Exception:  # noqa: BLE001 - progress is best effort (the call may be gone)
                 pass
 
-        outcome = await heavy(ctx, run_fit, session, spec, list(parameters), parsed, bounds, max_iterations,
-                              method, progress, what="fit")
+        check_fit_request(list(parameters), max_iterations, method, session.limits)
+        request = simulate_request(session.limits, {
+            "parameters": list(parameters), "time": parsed.time, "data": parsed.signals, "bounds": bounds,
+            "max_iterations": max_iterations, "method": method})
+        # In a thread (not the worker process): the progress callback reaches the client from there.
+        outcome = await heavy(ctx, lambda: _Outcome(operations.fit_op(spec_data(spec), request, progress)),
+                              what="fit")
         applied = False
         if apply:
             async with entry.lock:

@@ -10,13 +10,11 @@ from mcp.server.mcpserver import Context, MCPServer
 from mcp.types import CallToolResult
 from pydantic import BaseModel, ConfigDict, Field
 
-from jaxonomy.models.build import find_input_port, find_output_port, find_system
-
+from .. import operations
 from ..plots import bode_plot
-from ..runner import prepare
 from ..schemas import Eigenvalue, LinearizationAnswer
 from ..summaries import rnd, rnd_list
-from ._common import READ_ONLY, ToolError, answer, heavy, session_of
+from ._common import READ_ONLY, ToolError, answer, heavy, session_of, spec_data
 from .models import ModelId
 
 __all__ = ["register", "OperatingPointIn", "modal_data"]
@@ -45,45 +43,17 @@ def modal_data(eig: np.ndarray, dt: float | None) -> tuple[list, list]:
     return zetas, omegas
 
 
-def _canonical(diagram, ref: str, direction: str) -> str:
-    block = ref.rpartition(".")[0]
-    port = find_input_port(diagram, ref) if direction == "in" else find_output_port(diagram, ref)
-    return f"{block}.{port.name}"
-
-
-def _linearize(session, spec, inputs: list[str], outputs: list[str], op: OperatingPointIn, bode: bool):
-    from jaxonomy.analysis import frequency_response, linearize
-
-    prepared = prepare(session, spec, None, check_inputs=False)
-    diagram, context = prepared.diagram, prepared.context
-    ins = [_canonical(diagram, r, "in") for r in inputs]
-    outs = [_canonical(diagram, r, "out") for r in outputs]
-    for block, value in op.states.items():
-        leaf = find_system(diagram, block)
-        sub = context[leaf.system_id]
-        if sub.continuous_state is None:
-            raise ToolError(f"block '{block}' has no continuous state; give states only for blocks with one")
-        value = np.asarray(value, dtype=float)
-        if value.shape != np.shape(sub.continuous_state):
-            raise ToolError(f"state of '{block}' has shape {np.shape(sub.continuous_state)}, got {value.shape}")
-        context = context.with_subcontext(leaf.system_id, sub.with_continuous_state(value))
-    context = context.with_time(op.time)
-    u0 = None
-    if op.inputs:
-        canonical = {_canonical(diagram, k, "in"): v for k, v in op.inputs.items()}
-        unknown = set(canonical) - set(ins)
-        if unknown:
-            raise ToolError(f"operating_point.inputs names {sorted(unknown)}, which are not among inputs {ins}")
-        u0 = canonical
-    lin = linearize(diagram, context, inputs=ins, outputs=outs, u0=u0)
+def _linearize(spec: dict, request: dict):
+    """linearize_op and, when asked, the Bode plot (a thread: the plot is drawn beside the answer)."""
+    out = operations.linearize_op(spec, request)
     png = b""
-    if bode and lin.A.size + lin.D.size:
-        fr = frequency_response(lin)
-        names_in, names_out = lin.input_names or ins, lin.output_names or outs
-        curves = [(f"{names_out[i]} / {names_in[j]}", fr.response[:, i, j])
-                  for i in range(fr.response.shape[1]) for j in range(fr.response.shape[2])]
-        png = bode_plot(fr.omega, curves, f"Bode: {spec.name}")
-    return ins, outs, lin, png
+    if "omega" in out:
+        names_in, names_out = out["input_names"], out["output_names"]
+        fr = out["response"]
+        curves = [(f"{names_out[i]} / {names_in[j]}", fr[:, i, j]) for i in range(fr.shape[1])
+                  for j in range(fr.shape[2])]
+        png = bode_plot(out["omega"], curves, f"Bode: {spec['name']}")
+    return out, png
 
 
 def register(server: MCPServer) -> None:
@@ -109,16 +79,24 @@ def register(server: MCPServer) -> None:
         if not inputs or not outputs:
             raise ToolError("give at least one input port and one output port, e.g. inputs=['plant.0'], "
                             "outputs=['plant.out_0']")
-        ins, outs, lin, png = await heavy(ctx, _linearize, session, spec, list(inputs), list(outputs),
-                                          operating_point or OperatingPointIn(), bode, what="linearization")
-        eig = lin.eigenvalues()
+        op = operating_point or OperatingPointIn()
+        request = {"inputs": list(inputs), "outputs": list(outputs), "states": op.states, "input_values": op.inputs,
+                   "time": op.time, "bode": bode}
+        if bode:
+            out, png = await heavy(ctx, _linearize, spec_data(spec), request, what="linearization")
+        else:
+            out, png = await heavy(ctx, operations.linearize_op, spec_data(spec), request,
+                                   what="linearization"), b""
+        ins, outs = out["inputs"], out["outputs"]
+        eig = out["eigenvalues"]
         order = np.lexsort((eig.imag, eig.real))
         eig = eig[order]
-        zetas, omegas = modal_data(eig, lin.dt)
+        zetas, omegas = modal_data(eig, out["dt"])
         mat = lambda M: rnd_list(np.atleast_2d(np.asarray(M, dtype=float))) if np.size(M) else []  # noqa: E731
         result = LinearizationAnswer(
-            model_id=model_id, inputs=ins, outputs=outs, A=mat(lin.A), B=mat(lin.B), C=mat(lin.C), D=mat(lin.D),
+            model_id=model_id, inputs=ins, outputs=outs, A=mat(out["A"]), B=mat(out["B"]), C=mat(out["C"]),
+            D=mat(out["D"]),
             eigenvalues=[Eigenvalue(real=rnd(e.real), imag=rnd(e.imag)) for e in eig],
-            stable=bool(lin.is_stable()), damping_ratios=zetas, natural_frequencies=omegas,
+            stable=out["stable"], damping_ratios=zetas, natural_frequencies=omegas,
         )
         return answer(result, png)
