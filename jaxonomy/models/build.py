@@ -44,14 +44,42 @@ class ModelSpecError(BuildError):
     """A model spec cannot be built as written."""
 
 
+# Names agents use for our blocks (other tools' names); the unknown-type error suggests ours.
+BLOCK_ALIASES = {
+    "pidcontroller": "PID", "pidcontrol": "PID", "pi": "PID", "pd": "PID", "discretepid": "PIDDiscrete",
+    "transferfcn": "TransferFunction", "tf": "TransferFunction", "statespace": "LTISystem", "ss": "LTISystem",
+    "sum": "Adder", "add": "Adder", "subtract": "Adder", "product": "Multiply", "mul": "Multiply",
+    "scope": "simulate's signals", "constantblock": "Constant", "stepinput": "Step", "sine": "SineWave",
+    "sinewave": "SineWave", "lowpass": "LowPassFilter", "unitdelay": "UnitDelay", "zoh": "ZeroOrderHold",
+}
+
+
+def suggest_block_types(type_name: str, n: int = 5) -> list[str]:
+    """Block types usable in a model spec that are closest to `type_name` (aliases first)."""
+    from ..library.catalog import catalog
+
+    usable = [name for name, info in catalog().items() if info.mcp]
+    out = []
+    alias = BLOCK_ALIASES.get(type_name.lower().replace("_", "").replace(" ", ""))
+    if alias and (alias in usable or " " in alias):
+        out.append(alias)
+    lowered = {u.lower(): u for u in usable}
+    out += [lowered[c] for c in difflib.get_close_matches(type_name.lower(), list(lowered), n=n, cutoff=0.5)]
+    out += [u for u in usable if type_name.lower() in u.lower() or (len(u) > 3 and u.lower() in type_name.lower())]
+    return list(dict.fromkeys(out))[:n]
+
+
 def block_type(type_name: str, allow_hidden: bool = False) -> BlockInfo:
-    """The catalog entry of `type_name`; the error lists the closest names."""
+    """The catalog entry of `type_name`; the error lists the closest usable names."""
     from ..library.catalog import get_block
 
     try:
         info = get_block(type_name)
-    except BuildError as exc:
-        raise ModelSpecError(str(exc)) from None
+    except BuildError:
+        close = suggest_block_types(type_name)
+        hint = f"; closest: {', '.join(close)}" if close else ""
+        raise ModelSpecError(f"unknown block type '{type_name}'{hint}. list_blocks(query=...) finds blocks by "
+                             "what they do") from None
     if not info.mcp and not allow_hidden:
         raise ModelSpecError(
             f"block type '{info.name}' needs Python code and cannot be used in a model spec; use ExpressionODE "
