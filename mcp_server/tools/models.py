@@ -11,6 +11,7 @@ import json
 import re
 from typing import Annotated, Any, Literal
 
+import numpy as np
 from mcp.server.mcpserver import Context, MCPServer
 from mcp.types import CallToolResult
 from pydantic import Field, ValidationError
@@ -33,7 +34,7 @@ from ._common import (
 
 __all__ = ["register", "spec_json", "parse_spec"]
 
-ModelId = Annotated[str, Field(description="The model_id returned by create_model or import_model, e.g. 'm1'.")]
+ModelId = Annotated[str, Field(description="From create_model or import_model, e.g. 'm1'.")]
 _FATAL = {"bad_block", "bad_connection", "bad_model"}
 
 
@@ -50,10 +51,32 @@ def _compact(value: Any) -> Any:
     return value
 
 
+def _derived(spec_block, built) -> dict[str, Any] | None:
+    """Values the block computed from its parameters (an LQR's gain K, ...): its dynamic parameters that are
+    neither documented parameters nor given in the spec (small ones only)."""
+    from jaxonomy.library.catalog import get_block
+
+    try:
+        documented = {p.name for p in get_block(spec_block.type).parameters}
+    except Exception:  # noqa: BLE001 - an unknown type was refused before a block was built
+        return None
+    given = set(spec_block.parameters)
+    for value in spec_block.parameters.values():
+        if isinstance(value, dict):
+            given |= set(value)
+    out = {}
+    for name, value in built.dynamic_parameters.items():
+        arr = np.asarray(value)
+        if name in documented or name in given or arr.size > 36 or arr.dtype.kind not in "fiu":
+            continue
+        out[name] = rnd_list(arr)
+    return out or None
+
+
 def _block_out(spec_block, built) -> BlockInfoOut:
     ports = edit.block_ports(built)
     return BlockInfoOut(name=spec_block.name, type=spec_block.type, parameters=_compact(spec_block.parameters),
-                        inputs=ports["inputs"], outputs=ports["outputs"])
+                        inputs=ports["inputs"], outputs=ports["outputs"], derived=_derived(spec_block, built))
 
 
 def spec_json(spec: ModelSpec) -> dict:
