@@ -10,11 +10,11 @@ from mcp.server.mcpserver import Context, MCPServer
 from mcp.types import CallToolResult
 from pydantic import Field
 
+from .. import operations
 from ..plots import line_plot
-from ..runner import run_simulation
 from ..schemas import SignalData, SignalSummary, SimulationAnswer
 from ..summaries import downsample, rnd, rnd_list, summarize_signal
-from ._common import ADDITIVE, READ_ONLY, ToolError, answer, heavy, session_of
+from ._common import ADDITIVE, READ_ONLY, ToolError, answer, heavy, session_of, simulate_request, spec_data
 from .models import ModelId
 
 __all__ = ["register", "summaries_of"]
@@ -69,20 +69,18 @@ def register(server: MCPServer) -> None:
         entry = session.model(model_id)
         spec = entry.spec
         t_end = float(stop_time if stop_time is not None else spec.stop_time)
-        refs = _expand(signals) if signals else None
-        outcome = await heavy(ctx, run_simulation, session, spec, t_end, refs, solver)
-        record = session.add_run(model_id, outcome.time, outcome.outputs)
-        stats = outcome.stats
+        out = await heavy(ctx, operations.simulate_op, spec_data(spec), simulate_request(session.limits, {
+            "stop_time": t_end, "signals": list(signals) if signals else None, "solver": solver}))
+        record = session.add_run(model_id, out["time"], out["outputs"])
         result = SimulationAnswer(
             run_id=record.run_id, model_id=model_id, stop_time=t_end,
-            signals=summaries_of(outcome.time, outcome.outputs),
-            events={k: v for k, v in stats.event_counts.items() if v},
-            steps=stats.accepted_steps, rejected_steps=stats.rejected_steps, samples=len(outcome.time),
-            wall_time_s=rnd(outcome.wall_time_s, 3), recompiled=outcome.compiled,
+            signals=summaries_of(out["time"], out["outputs"]), events=out["event_counts"],
+            steps=out["steps"], rejected_steps=out["rejected_steps"], samples=len(out["time"]),
+            wall_time_s=rnd(out["wall_time_s"], 3), recompiled=out["recompiled"],
         )
         png = b""
         if plot:
-            series = [(name, outcome.time, values) for name, values in outcome.outputs.items()]
+            series = [(name, out["time"], values) for name, values in out["outputs"].items()]
             png = await heavy(ctx, line_plot, series, f"{spec.name} ({record.run_id})", what="plot")
         return answer(result, png)
 
@@ -115,12 +113,3 @@ def register(server: MCPServer) -> None:
         ts, ys = downsample(t[mask], values[mask], max_points)
         return answer(SignalData(run_id=run_id, signal=signal, time=[rnd(x) for x in ts], values=rnd_list(ys),
                                  points=len(ts), total_points=int(mask.sum())))
-
-
-def _expand(signals: list[str]) -> list[str]:
-    """'block' alone means every output of the block (resolved later, when the diagram exists)."""
-    out = []
-    for ref in signals:
-        ref = ref.strip()
-        out.append(ref if "." in ref else f"{ref}.*")
-    return out
