@@ -112,10 +112,96 @@ def cosim_overhead(rounds: int) -> tuple:
     return ma * 1e3, mb * 1e3, mc * 1e3, (ma - mb) / steps * 1e6, steps
 
 
+def _held(res, name, times):
+    idx = [np.nonzero(res.time <= t + 1e-12)[0][-1] for t in times]
+    return np.asarray(res.outputs[name], dtype=float)[idx]
+
+
+def _pinned(blk):
+    """Inputs held at their start values (what fmpy feeds an FMU given no input)."""
+    for port, var in zip(blk.input_ports, blk.fmu_input_vars):
+        port.fix_value(var.start if var.start is not None else np.zeros(var.shape, var.dtype))
+    return blk
+
+
+def corpus_table():
+    """Every Reference FMU x interface x version: max error against fmpy (and the closed form)."""
+    from scipy.interpolate import CubicSpline
+
+    from jaxonomy.library import VanDerPol
+
+    root = CORPUS.parent
+    tight = jx.SimulatorOptions(rtol=1e-8, atol=1e-10)
+    for version in ("fmi2", "fmi3"):
+        for path in sorted((root / version).glob("*.fmu")):
+            name = path.stem
+            md = fmpy.read_model_description(str(path))
+            real_out = [v.name for v in md.modelVariables if v.causality == "output"
+                        and v.type not in ("String", "Binary", "Clock")]
+            if md.coSimulation is not None and real_out:
+                blk = _pinned(ModelicaFMU(str(path), 0.1, name="cs"))
+                ports = {p.name: p for p in blk.output_ports}
+                res = jx.simulate(blk, blk.create_context(), (0.0, 3.0),
+                                  recorded_signals={n: ports[n] for n in real_out})
+                ref = fmpy.simulate_fmu(str(path), fmi_type="CoSimulation", stop_time=3.0, output_interval=0.1,
+                                        output=real_out)
+                err = max(float(np.max(np.abs(_held(res, n, ref["time"][:-1]).reshape(len(ref) - 1, -1)
+                                              - np.asarray(ref[n][:-1], dtype=float).reshape(len(ref) - 1, -1))))
+                          for n in real_out)
+                yield (name, "CS", version, err, "-")
+            if md.modelExchange is not None and real_out and name not in ("Roberts",):
+                blk = _pinned(ModelicaFMUME(str(path), name="me"))
+                ports = {p.name: p for p in blk.output_ports}
+                tf = 2.0 if name == "BouncingBall" else 10.0
+                res = jx.simulate(blk, blk.create_context(), (0.0, tf), options=tight,
+                                  recorded_signals={n: ports[n] for n in real_out})
+                ref = fmpy.simulate_fmu(str(path), fmi_type="ModelExchange", solver="CVode", relative_tolerance=1e-10,
+                                        stop_time=tf, output_interval=tf / 4000, output=real_out)
+                closed = "-"
+                if name == "Dahlquist":
+                    closed = f"{np.max(np.abs(res.outputs['x'] - np.exp(-res.time))):.1e}"
+                if name == "BouncingBall":
+                    v = np.asarray(res.outputs["v"])
+                    jumps = res.time[np.nonzero(np.diff(v) > 0.1)[0]]
+                    t1 = np.sqrt(2 / 9.81)
+                    exact = t1 + np.concatenate([[0.0], np.cumsum(2 * 0.7 ** np.arange(1, 8) * t1)])
+                    exact = exact[exact < tf]
+                    closed = f"bounce times {np.max(np.abs(jumps - exact)):.1e} s"
+                    rj = ref["time"][np.nonzero(np.diff(ref["v"]) > 0.1)[0]]
+                    yield (name, "ME", version, float(np.max(np.abs(jumps - rj))), closed + " (fmpy: bounce times)")
+                    continue
+                if name == "VanDerPol":
+                    nat = VanDerPol(mu=1.0, x0=(2.0, 0.0), name="n")
+                    rn = jx.simulate(nat, nat.create_context(), (0.0, tf), options=tight,
+                                     recorded_signals={"x": nat.output_ports[0]})
+                    closed = f"native block {np.max(np.abs(np.asarray(rn.outputs['x'])[:, 0] - res.outputs['x0'])):.1e}"
+                smooth = real_out
+                if name in ("Feedthrough", "Stair", "Resource", "StateSpace"):
+                    if name == "Stair":
+                        c = np.asarray(res.outputs["counter"])
+                        closed = f"steps at whole seconds {np.max(np.abs(res.time[np.nonzero(np.diff(c))[0]] - np.arange(1, 10))):.1e} s"
+                    err = max(float(np.max(np.abs(_held(res, n, ref["time"][:-1]).reshape(len(ref) - 1, -1)
+                                                  - np.asarray(ref[n][:-1], dtype=float).reshape(len(ref) - 1, -1))))
+                              for n in real_out)
+                elif name == "Feedthrough":
+                    err = max(float(np.max(np.abs(np.interp(res.time, ref["time"], ref[n]) - res.outputs[n])))
+                              for n in real_out)
+                else:
+                    err = max(float(np.max(np.abs(CubicSpline(ref["time"], ref[n])(res.time) - res.outputs[n])))
+                              for n in smooth)
+                yield (name, "ME", version, err, closed)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--rounds", type=int, default=5)
+    parser.add_argument("--corpus", action="store_true", help="print the corpus table (errors, not timings)")
     args = parser.parse_args()
+    if args.corpus:
+        print(f"{'FMU':14s} {'type':4s} {'ver':5s} {'max err vs fmpy':>16s}  closed form / native")
+        for name, kind, version, err, closed in corpus_table():
+            print(f"{name:14s} {kind:4s} {version:5s} {err:16.1e}  {closed}", flush=True)
+        return
     print(f"jaxonomy {jx.__version__}, fmpy {fmpy.__version__}, {args.rounds} rounds in alternation (medians)")
     print(f"{'case':28s} {'ours ms':>10s} {'fmpy ms':>10s} {'ours/fmpy':>10s} {'rows':>6s}")
     for name, ours, theirs, ratio, n in model_exchange_rows(args.rounds):
@@ -126,7 +212,6 @@ def main() -> None:
     print(f"  raw fmpy doStep+getReal     {raw:10.2f} ms")
     print(f"  fmpy.simulate_fmu           {fm:10.2f} ms")
     print(f"  overhead per step (ours - raw) / steps: {per_step:.1f} us (target <= 20 us)")
-    _ = np
 
 
 if __name__ == "__main__":

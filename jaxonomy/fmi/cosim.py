@@ -82,6 +82,10 @@ class ModelicaFMU(FmuBlockMixin, LeafSystem):
         for i, v in enumerate(self.fmu_output_vars):
             self.declare_output_port(_reader(i), name=v.name, requires_inputs=False)
         self.declare_periodic_update(self._tick, period=dt, offset=0.0)
+        experiment = self.model_description.defaultExperiment
+        # The FMU's own default tolerance for its internal solver (what fmpy passes too).
+        self._tolerance = (float(experiment.tolerance) if experiment is not None and experiment.tolerance
+                           is not None else None)
         self._k = 0  # host side: ticks done in the current run
         self._t = 0.0  # host side: the FMU's current time
         self._steps = 0
@@ -118,7 +122,7 @@ class ModelicaFMU(FmuBlockMixin, LeafSystem):
         self._t = self._start_time
         host.instantiate()
         self._set_parameters(p)
-        host.enter_initialization(self._t)
+        host.enter_initialization(self._t, self._tolerance)
         host.set(self._in_group, u)
         host.exit_initialization()
         if self.version == "3.0":

@@ -72,26 +72,48 @@ class ModelicaFMUME(FmuBlockMixin, LeafSystem):
                 "model exchange here needs to re-evaluate it at rejected steps; use its co-simulation with "
                 "ModelicaFMU instead")
         self.declare_static_parameters(file_name=str(file_name), start_time=float(start_time))
-        self._nx = len(md.derivatives)
+        # FMI 3 derivatives may be arrays (StateSpace's der(x) has n elements).
+        self._nx = sum(self._variables[d.variable.name].size if d.variable.name in self._variables else 1
+                       for d in md.derivatives)
         self._nz = int(md.numberOfEventIndicators or len(getattr(md, "eventIndicators", []) or []))
         self._t_start = float(start_time)
         self._snapshots: dict[int, Any] = {}
+        self._terminate = False
+        self._stopped: dict[int, bool] = {}
         self._current = -1
         x0, t_next = self._initialize()
-        self.declare_discrete_state(default_value={"n": np.int64(0), "t_next": np.float64(t_next)})
+        if self._terminate:
+            self._host.close()
+            raise BlockInitializationError(f"{self._owner}: the FMU asked to terminate during initialisation"
+                                           f"{self._host.log_text()}")
+        self.declare_discrete_state(default_value={"n": np.int64(0), "t_next": np.float64(t_next),
+                                                   "stop": np.float64(0.0)})
         if self._nx:
             self.declare_continuous_state(default_value=jnp.asarray(x0), ode=self._ode)
         names = [v.name for v in self.fmu_input_vars]
         deps = {u.variable.name: u.dependencies for u in md.outputs}
+        self._output_feedthrough = []
         for i, v in enumerate(self.fmu_output_vars):
             d = deps.get(v.name)
             ft = list(range(len(names))) if d is None else [names.index(x.name) for x in d if x.name in names]
+            self._output_feedthrough.append(ft)
             self.declare_output_port(_output(self, i), name=v.name, requires_inputs=ft)
+        self._output_calls = [self._host_output(i) for i in range(len(self.fmu_output_vars))]
+        self._continuous_groups: dict = {}
+        self._no_inputs = self._host.group([])
+        # A change of a discrete input is an event: the FMU takes discrete inputs in event mode only.
+        for k, v in enumerate(self.fmu_input_vars):
+            if v.variability == "discrete":
+                self.declare_zero_crossing(_input_level(k, v.size), self._event, direction="edge_detection",
+                                           name=f"input_change_{v.name}")
         for i in range(self._nz):
             self.declare_zero_crossing(_indicator(self, i), self._event, direction="crosses_zero",
                                        name=f"event_indicator_{i}")
         self.declare_zero_crossing(self._time_guard, self._event, direction="negative_then_non_negative",
                                    name="time_event")
+        # An event at which the FMU asks to terminate sets `stop`, which ends the run there.
+        self.declare_zero_crossing(lambda time, state, *u, **p: state.discrete_state["stop"], None,
+                                   direction="edge_detection", terminal=True, name="terminate")
 
     # -- host side ------------------------------------------------------------------
     def _initialize(self):
@@ -112,8 +134,8 @@ class ModelicaFMUME(FmuBlockMixin, LeafSystem):
         for _ in range(1000):
             needed, terminate, _nom, _vals, defined, t_next = self._host.call(method)
             if terminate:
-                raise BlockRuntimeError(f"{self._owner}: the FMU asked to terminate the simulation"
-                                        f"{self._host.log_text()}")
+                self._terminate = True
+                return _NO_EVENT
             if not needed:
                 return float(t_next) if defined else _NO_EVENT
         raise BlockRuntimeError(f"{self._owner}: the FMU's event iteration did not settle in 1000 rounds"
@@ -142,15 +164,24 @@ class ModelicaFMUME(FmuBlockMixin, LeafSystem):
         self._host.call("setFMUstate" if self.version == "2.0" else "setFMUState", self._snapshots[n])
         self._current = n
 
-    def _at(self, t, x, u, n) -> None:
+    def _at(self, t, x, u, n, group=None, event: bool = False) -> None:
+        """Restore the FMU to event count n and set t, x and the inputs in `group`
+        (default all). Outside event mode only continuous inputs may be set; a
+        discrete input reaches the FMU at the event its change fires."""
         self._restore(int(n))
         host = self._host
         host.call("setTime", float(t))
         if self._nx:
             xs = np.ascontiguousarray(x, dtype=np.float64)
             host.call("setContinuousStates", xs.ctypes.data_as(ctypes.POINTER(ctypes.c_double)), self._nx)
-        if self.fmu_input_vars:
-            host.set(self._in_group, u)
+        group = self._in_group if group is None else group
+        if not event:
+            keep = [i for i, v in enumerate(group.variables) if v.variability != "discrete"]
+            if len(keep) != len(group.variables):
+                group, u = self._continuous_groups.setdefault(id(group), (host.group(
+                    [group.variables[i] for i in keep]), None))[0], [u[i] for i in keep]
+        if group.variables:
+            host.set(group, u)
 
     def _host_derivatives(self, t, x, u, n):
         self._at(t, x, u, n)
@@ -165,20 +196,35 @@ class ModelicaFMUME(FmuBlockMixin, LeafSystem):
         self._host.call("getEventIndicators", z.ctypes.data_as(ctypes.POINTER(ctypes.c_double)), self._nz)
         return z
 
-    def _host_outputs(self, t, x, u, n):
-        self._at(t, x, u, n)
-        return tuple(self._host.get(self._out_group))
+    def _host_output(self, i: int):
+        """Output i alone, setting only the inputs it depends on (the others come as None)."""
+        group = self._host.group([self.fmu_output_vars[i]])
+        inputs = self._host.group([self.fmu_input_vars[k] for k in self._output_feedthrough[i]])
+
+        def call(t, x, u, n):
+            self._at(t, x, u, n, inputs)
+            return self._host.get(group)[0]
+
+        return call
 
     def _host_event(self, t, x, u, n):
         n = int(n)
-        self._at(t, x, u, n)
+        if self._stopped.get(n):  # another event of the same instant, after the FMU asked to stop
+            return np.asarray(x, np.float64), np.int64(n), np.float64(_NO_EVENT), np.float64(1.0)
+        self._at(t, x, u, n, group=self._no_inputs)
         host = self._host
         host.call("enterEventMode")
+        if self.fmu_input_vars:
+            host.set(self._in_group, u)
+        self._terminate = False
         t_next = self._settle()
+        stop = self._terminate
+        # Back to continuous time even when it asked to stop: the run still reads outputs there.
         host.call("enterContinuousTimeMode")
         x_new = self._get_x()
         self._store(n + 1)
-        return x_new, np.int64(n + 1), np.float64(t_next)
+        self._stopped[n + 1] = stop
+        return x_new, np.int64(n + 1), np.float64(t_next), np.float64(1.0 if stop else 0.0)
 
     # -- traced side ----------------------------------------------------------------
     def _args(self, time, state, inputs):
@@ -195,28 +241,53 @@ class ModelicaFMUME(FmuBlockMixin, LeafSystem):
         return host_call(weak_method(self._host_indicators), shape, self._owner, *self._args(time, state, inputs),
                          pure=True)
 
-    def _outputs(self, time, state, inputs):
-        shapes = tuple(jax.ShapeDtypeStruct(v.shape, v.dtype) for v in self.fmu_output_vars)
-        return host_call(weak_method(self._host_outputs), shapes, self._owner, *self._args(time, state, inputs),
-                         pure=True)
+    def _output_value(self, i, time, state, inputs):
+        v = self.fmu_output_vars[i]
+        given = [inputs[k] for k in self._output_feedthrough[i]]
+        return host_call(_weak_item(self, "_output_calls", i), jax.ShapeDtypeStruct(v.shape, v.dtype), self._owner,
+                         *self._args(time, state, given), pure=True)
 
     def _time_guard(self, time, state, *inputs, **params):
         return time - state.discrete_state["t_next"]
 
     def _event(self, time, state, *inputs, **params):
         shapes = (jax.ShapeDtypeStruct((self._nx,), jnp.float64), jax.ShapeDtypeStruct((), jnp.int64),
-                  jax.ShapeDtypeStruct((), jnp.float64))
-        x, n, t_next = host_call(weak_method(self._host_event), shapes, self._owner,
-                                 *self._args(time, state, inputs))
-        new = state.with_discrete_state({"n": n, "t_next": t_next})
+                  jax.ShapeDtypeStruct((), jnp.float64), jax.ShapeDtypeStruct((), jnp.float64))
+        x, n, t_next, stop = host_call(weak_method(self._host_event), shapes, self._owner,
+                                       *self._args(time, state, inputs))
+        new = state.with_discrete_state({"n": n, "t_next": t_next, "stop": stop})
         return new.with_continuous_state(x) if self._nx else new
 
 
 def _output(block: ModelicaFMUME, i: int):
     def callback(time, state, *inputs, **params):
-        return block._outputs(time, state, inputs)[i]
+        return block._output_value(i, time, state, inputs)
 
     return callback
+
+
+def _weak_item(block, attr: str, i: int):
+    """`getattr(block, attr)[i]` through a weak reference to the block (see `weak_method`)."""
+    import weakref
+
+    ref = weakref.ref(block)
+
+    def call(*args):
+        b = ref()
+        if b is None:
+            raise BlockRuntimeError("an FMU block was garbage-collected while a compiled program still used it")
+        return getattr(b, attr)[i](*args)
+
+    return call
+
+
+def _input_level(k: int, size: int):
+    weights = jnp.arange(1.0, size + 1.0)
+
+    def guard(time, state, *inputs, **params):
+        return jnp.sum(jnp.reshape(jnp.asarray(inputs[k], jnp.float64), (-1,)) * weights)
+
+    return guard
 
 
 def _indicator(block: ModelicaFMUME, i: int):
