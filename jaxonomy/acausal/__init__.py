@@ -20,7 +20,8 @@ import importlib
 
 from .errors import AcausalCompilerError, AcausalInitializationWarning, AcausalModelError
 
-_DOMAINS = ("electrical", "rotational", "translational", "thermal", "hydraulic", "battery", "component_library")
+_DOMAINS = ("electrical", "rotational", "translational", "thermal", "fluid", "fluid_media", "hydraulic", "battery",
+            "component_library")
 _NAMES = {
     "AcausalCompiler": "compiler",
     "SemiExplicitDAE": "compiler",

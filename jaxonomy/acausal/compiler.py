@@ -176,6 +176,7 @@ class AcausalCompiler:
         self.connection_sets = list(sets.values())
         port_set = {(p.component.name, p.name): i for i, s in enumerate(self.connection_sets) for p in s}
         self._check_ground(comps, port_set)
+        self._assign_fluids(comps, port_set)
         self._check_parallel_sources(comps, port_set)
 
         eqs: list[sp.Expr] = []
@@ -191,6 +192,12 @@ class AcausalCompiler:
                 origins.append(label)
             eqs.append(sp.Add(*[p.flow for p in s]))
             origins.append(label)
+            for k in range(len(s[0].extra)):
+                for p in s[1:]:
+                    eqs.append(p.extra[k][0] - s[0].extra[k][0])
+                    origins.append(label)
+                eqs.append(sp.Add(*[p.extra[k][1] for p in s]))
+                origins.append(label)
         self.eqs, self.origins = eqs, origins
         self.n_connection_eqs = sum(len(s) for s in self.connection_sets)
         self._ics = {v.symbol: (v.ic, v.ic_fixed, v) for v in self.var_info.values() if v.ic is not None}
@@ -239,6 +246,49 @@ class AcausalCompiler:
                     f"Ground (a floating subcircuit): connect an electrical.Ground to one of its pins, e.g. "
                     f"'{ports[0]}'"
                 )
+
+    def _assign_fluids(self, comps: list[Component], port_set: dict) -> None:
+        """Each fluid network (components joined through their fluid ports) needs one
+        FluidProperties; its medium goes to every component of the network."""
+        fluid_comps = [c for c in comps if any(p.domain == "fluid" for p in c.ports.values())]
+        if not fluid_comps:
+            return
+        parent: dict = {}
+
+        def find(k):
+            while parent.get(k, k) != k:
+                k = parent[k]
+            return k
+
+        for c in fluid_comps:
+            ids = [port_set[(c.name, p.name)] for p in c.ports.values() if p.domain == "fluid"]
+            for i in ids[1:]:
+                ri, r0 = find(i), find(ids[0])
+                if ri != r0:
+                    parent[ri] = r0
+        networks: dict = {}
+        for c in fluid_comps:
+            first = next(p.name for p in c.ports.values() if p.domain == "fluid")
+            networks.setdefault(find(port_set[(c.name, first)]), []).append(c)
+        for members in networks.values():
+            props = [c for c in members if type(c).__name__ == "FluidProperties"]
+            names = ", ".join(sorted(c.name for c in members))
+            if not props:
+                c = members[0]
+                port = next(p.name for p in c.ports.values() if p.domain == "fluid")
+                raise AcausalModelError(
+                    f"the fluid network of {names} has no FluidProperties: connect a fluid.FluidProperties(ev, "
+                    f"fluid=...) to one of its ports, e.g. '{c.name}.{port}'")
+            if len({id(p.fluid) for p in props}) > 1:
+                raise AcausalModelError(
+                    f"the fluid network of {names} has FluidProperties of different fluids "
+                    f"({', '.join(f'{p.name}: {p.fluid.name}' for p in props)}); keep one")
+            for c in members:
+                c.set_fluid(props[0].fluid)
+                for v in c.variables.values():
+                    self.var_info[v.symbol] = v
+                for p in c.parameters.values():
+                    self.param_info[p.symbol] = p
 
     def _check_parallel_sources(self, comps: list[Component], port_set: dict) -> None:
         seen: dict = {}

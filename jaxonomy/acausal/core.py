@@ -69,6 +69,9 @@ class Port:
     potential: sp.Symbol
     flow: sp.Symbol
     component: "Component"
+    #: Further (potential, flow) pairs of the same port, e.g. the fluid domain's (T, H):
+    #: connected ports share each potential and each pair's flows sum to zero.
+    extra: tuple = ()
 
 
 @dataclasses.dataclass
@@ -157,10 +160,12 @@ class Component:
             raise AcausalModelError(f"{type(self).__name__} '{self.name}': {what}={value!r} must be finite")
         return out
 
-    def declare_port(self, name: str, domain: str, potential: str, flow: str) -> Port:
+    def declare_port(self, name: str, domain: str, potential: str, flow: str,
+                     extra: tuple[tuple[str, str], ...] = ()) -> Port:
         pot = self.declare_variable(f"{name}_{potential}")
         flw = self.declare_variable(f"{name}_{flow}")
-        port = Port(name, domain, pot, flw, self)
+        pairs = tuple((self.declare_variable(f"{name}_{a}"), self.declare_variable(f"{name}_{b}")) for a, b in extra)
+        port = Port(name, domain, pot, flw, self, pairs)
         self.ports[name] = port
         return port
 

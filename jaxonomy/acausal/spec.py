@@ -31,7 +31,7 @@ from .system import AcausalSystem
 
 __all__ = ["AcausalModel", "component_types", "describe_component"]
 
-_DOMAINS = ("electrical", "rotational", "translational", "thermal", "hydraulic", "battery")
+_DOMAINS = ("electrical", "rotational", "translational", "thermal", "fluid", "hydraulic", "battery")
 
 
 def component_types() -> dict[str, type]:
