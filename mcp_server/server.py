@@ -23,7 +23,7 @@ from .errors import ToolError, describe_unexpected
 from .execution import Workers, allocation_budget, call_time_error, watchdog
 from .files import FilePolicy, installed
 from .sessions import SessionRegistry
-from .tools import arguments, catalog, fit, linearize, models, simulate, sweep
+from .tools import arguments, catalog, fit, linearize, models, simulate, sweep, uq
 from .tools._common import AppState
 
 __all__ = ["build_server", "enable_compile_cache", "warm_up", "JaxonomyServer", "INSTRUCTIONS"]
@@ -141,6 +141,6 @@ def build_server(limits: Limits | None = None, start_workers: bool = False,
     server = JaxonomyServer("jaxonomy", title="Jaxonomy", instructions=INSTRUCTIONS, version=__version__,
                             lifespan=lifespan, log_level="WARNING", limits=limits, **auth_kwargs)
     server.files = files
-    for module in (catalog, models, simulate, fit, linearize, sweep, arguments):  # arguments: last
+    for module in (catalog, models, simulate, fit, linearize, sweep, uq, arguments):  # arguments: last
         module.register(server)
     return server
