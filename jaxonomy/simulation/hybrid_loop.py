@@ -27,7 +27,7 @@ from ..framework.plan import EvaluationPlan
 from .carry import Carry, CarryPack, Status, packed_while
 from .crossings import DIRECTION_CODES, TINY, search, triggered
 from .schedule import NEVER, Schedule
-from .solvers.base import Tolerances, initial_step
+from .solvers.base import Tolerances
 from .time_scales import guard_signal_sources, guard_step_cap
 
 __all__ = ["HybridLoop"]
@@ -162,9 +162,7 @@ class HybridLoop:
 
     # -- init -----------------------------------------------------------------------
     def _initial_h(self, f, t0, xc, aux):
-        if hasattr(self.solver, "initial_h"):
-            return self.solver.initial_h(f, t0, xc, aux, self.tol)
-        return initial_step(f, t0, xc, aux, self.solver.order, self.tol)
+        return self.solver.initial_h(f, t0, xc, aux, self.tol)
 
     def init(self, t0, tf, states, params, ext, isolate: bool = False, origin=None, resume=None) -> Carry:
         """The carry at t0. With `isolate`, everything but the zeroed buffers is

@@ -13,20 +13,9 @@ from typing import Any
 import numpy as np
 
 from ..framework.errors import OptionsError
+from .solvers import SOLVER_ALIASES  # derived from the solver registry, the one list of solvers
 
 __all__ = ["SimulatorOptions", "SOLVER_ALIASES", "resolve_solver_name"]
-
-SOLVER_ALIASES = {
-    "auto": "auto",
-    "default": "auto",
-    "dopri5": "dopri5",
-    "rk45": "dopri5",
-    "non-stiff": "dopri5",
-    "tsit5": "tsit5",
-    "bdf": "bdf",
-    "stiff": "bdf",
-    "rk4": "rk4",
-}
 
 
 def resolve_solver_name(method: str, has_mass_matrix: bool) -> str:

@@ -44,6 +44,7 @@ from .errors import as_simulation_error, verbose_traceback
 from .host_output import HostOutput
 from .hybrid_loop import HybridLoop
 from .options import SimulatorOptions, resolve_solver_name
+from .solvers import make_solver
 from .results import ResultsOptions, SimulationResults, SimulationStats
 
 __all__ = ["simulate", "simulate_segment", "Program", "compile_count", "get_program", "prepare_inputs"]
@@ -64,24 +65,6 @@ def _is_traced(tree) -> bool:
     return any(isinstance(leaf, jax.core.Tracer) for leaf in jax.tree_util.tree_leaves(tree))
 
 
-def _make_solver(name: str, options: SimulatorOptions, mass_matrix, reverse: bool = False):
-    if name == "dopri5":
-        from .solvers.dopri5 import Dopri5
-
-        return Dopri5()
-    if name == "tsit5":
-        from .solvers.tsit5 import Tsit5
-
-        return Tsit5()
-    if name == "rk4":
-        from .solvers.rk4 import RK4
-
-        return RK4(options.max_minor_step_size or 0.01)
-    from .solvers.bdf import BDF
-
-    return BDF(mass_matrix, fixed_newton=reverse)
-
-
 class Program:
     """The compiled functions for one structure and one set of static options."""
 
@@ -92,7 +75,7 @@ class Program:
         self.mode = mode
         mass = flat_mass_matrix(plan, states)
         self.solver_name = resolve_solver_name(options.ode_solver_method, mass is not None)
-        solver = _make_solver(self.solver_name, options, mass, reverse=mode == "reverse")
+        solver = make_solver(self.solver_name, options, mass, reverse=mode == "reverse")
         if mode == "host":
             rows = options.buffer_length or _DEFAULT_CHUNK_ROWS
         else:

@@ -8,12 +8,13 @@ new state, a dense-output payload for event location, and the next step size.
 
 from __future__ import annotations
 
-from typing import Any, Callable, NamedTuple
+import abc
+from typing import Any, Callable, ClassVar, NamedTuple
 
 import jax
 import jax.numpy as jnp
 
-__all__ = ["Tolerances", "StepResult", "error_norm", "initial_step"]
+__all__ = ["Solver", "Tolerances", "StepResult", "error_norm", "initial_step"]
 
 
 class Tolerances(NamedTuple):
@@ -61,3 +62,38 @@ def initial_step(rhs: Callable, t0, x0, f0, order: int, tol: Tolerances):
     h1 = jnp.where(dmax <= 1e-15, jnp.maximum(1e-6, h0 * 1e-3), (0.01 / dmax) ** (1.0 / (order + 1)))
     h = jnp.minimum(100 * h0, h1)
     return jnp.clip(jnp.where(jnp.isfinite(h), h, 1e-6), tol.h_min, tol.h_max)
+
+
+class Solver(abc.ABC):
+    """The protocol the hybrid loop uses: every solver derives from this class.
+
+    - `order`: the order of the method (the initial-step estimate reads it);
+      `adaptive`: whether `attempt` controls the step size; `fsal`: whether the
+      last stage's derivative is reused as the next step's first (kept in `aux`).
+    - `init(rhs, t0, x0) -> aux`: the solver's carried state at a (re)start.
+    - `initial_h(rhs, t0, x0, aux, tol)`: the first step size (Hairer's estimate
+      by default).
+    - `attempt(rhs, t, x, h, aux, tol) -> StepResult`: one step attempt.
+    - `interpolate(dense, theta)`: the state at t + theta h from `StepResult.dense`.
+    """
+
+    order: ClassVar[int]
+    adaptive: ClassVar[bool]
+    fsal: ClassVar[bool]
+
+    @abc.abstractmethod
+    def init(self, rhs: Callable, t0, x0) -> Any:
+        """The carried state (`aux`) at a start or restart."""
+
+    def initial_h(self, rhs: Callable, t0, x0, aux, tol: Tolerances):
+        """The first step size: Hairer, Norsett & Wanner's estimate for this order (aux is f(t0, x0))."""
+        return initial_step(rhs, t0, x0, aux, self.order, tol)
+
+    @abc.abstractmethod
+    def attempt(self, rhs: Callable, t, x, h, aux, tol: Tolerances) -> StepResult:
+        """One step attempt from (t, x) of size h."""
+
+    @staticmethod
+    @abc.abstractmethod
+    def interpolate(dense, theta):
+        """The state at fraction theta of the step described by `dense`."""

@@ -21,7 +21,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .base import StepResult, Tolerances, error_norm, initial_step
+from .base import Solver, StepResult, Tolerances, error_norm, initial_step
 
 __all__ = ["BDF"]
 
@@ -97,7 +97,7 @@ def _lu_solve(factors, b):
     return x[:, 0]
 
 
-class BDF:
+class BDF(Solver):
     name = "bdf"
     order = 5
     adaptive = True

@@ -11,12 +11,12 @@ import abc
 
 import jax.numpy as jnp
 
-from .base import StepResult, Tolerances, error_norm, initial_step
+from .base import Solver, StepResult, Tolerances, error_norm, initial_step
 
 __all__ = ["EmbeddedRK"]
 
 
-class EmbeddedRK(abc.ABC):
+class EmbeddedRK(Solver):
     """The step of a 7-stage FSAL pair of order 5(4).
 
     Subclasses set `name`, `C` (the nodes), `A` (the rows of the lower

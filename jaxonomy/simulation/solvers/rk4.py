@@ -4,12 +4,12 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
-from .base import StepResult, Tolerances
+from .base import Solver, StepResult, Tolerances
 
 __all__ = ["RK4"]
 
 
-class RK4:
+class RK4(Solver):
     name = "rk4"
     order = 4
     adaptive = False
