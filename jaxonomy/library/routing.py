@@ -295,12 +295,13 @@ def merge_buses(a: Any, b: Any, on_collision: str = "error") -> Any:
     """One bus with the fields of a, then the new fields of b. A field in both is an error, or is taken from
     a ('first') or from b ('last')."""
     if on_collision not in _COLLISIONS:
-        raise ValueError(f"on_collision={on_collision!r} is not one of {list(_COLLISIONS)}")
+        raise ValueError(f"merge_buses: on_collision={on_collision!r} is not one of {list(_COLLISIONS)}")
     da = a._asdict() if hasattr(a, "_asdict") else dict(a)
     db = b._asdict() if hasattr(b, "_asdict") else dict(b)
     common = [k for k in db if k in da]
     if common and on_collision == "error":
-        raise ValueError(f"buses share the field(s) {common}; rename them or pass on_collision='first' or 'last'")
+        raise ValueError(f"merge_buses: the buses share the field(s) {common}; rename them or pass "
+                         "on_collision='first' or 'last'")
     merged = dict(da)
     for k, v in db.items():
         if k not in merged or on_collision == "last":

@@ -441,7 +441,10 @@ def multi_event_time_gradient(
     flows = _per_event(flow_fn, count, "flow_fn")
     resets = _per_event(reset_fn, count, "reset_fn")
     if not all(callable(f) for f in guards + flows + resets):
-        raise TypeError("guard_fn, flow_fn and reset_fn must be callables (or sequences of callables)")
+        bad = [n for n, fs in (("guard_fn", guards), ("flow_fn", flows), ("reset_fn", resets))
+               if not all(callable(f) for f in fs)]
+        raise TypeError(f"multi_event_time_gradient: {', '.join(bad)} must be callables (or sequences of one "
+                        "callable per event), e.g. guard_fn=lambda t, x, p: x[0]")
 
     def chain(p):
         start, x_start = jnp.asarray(t0, dtype=times.dtype), initial_state_fn(p)

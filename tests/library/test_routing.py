@@ -228,3 +228,15 @@ def test_helper_errors_say_what_to_write():
     with pytest.raises(ValueError, match=r"must be distinct; got \['a', 'a'\]: rename the repeated ones"):
         bus_type(["a", "a"])
     assert parse_slice("1:, ::2") == (slice(1, None), slice(None, None, 2))
+
+
+def test_merge_buses_messages_name_the_function_and_the_fix():
+    from jaxonomy.library.routing import bus_type, merge_buses
+
+    a, b = bus_type(["x", "v"])(x=1.0, v=2.0), bus_type(["v", "u"])(v=3.0, u=4.0)
+    with pytest.raises(ValueError, match=r"merge_buses: the buses share the field\(s\) \['v'\]; rename them or pass "
+                                         r"on_collision='first' or 'last'"):
+        merge_buses(a, b)
+    with pytest.raises(ValueError, match=r"merge_buses: on_collision='both' is not one of \['error', 'first', 'last'\]"):
+        merge_buses(a, b, on_collision="both")
+    assert merge_buses(a, b, on_collision="last")._asdict() == {"x": 1.0, "v": 3.0, "u": 4.0}

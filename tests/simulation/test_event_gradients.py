@@ -460,3 +460,9 @@ def test_docs_example_runs():
     blocks = re.findall(r"```python\n(.*?)```", text, flags=re.S)
     assert len(blocks) == 1
     exec(compile(blocks[0], "docs/event_gradients.md", "exec"), {})
+
+
+def test_multi_event_time_gradient_names_the_callback_that_is_not_callable():
+    with pytest.raises(TypeError, match=r"multi_event_time_gradient: flow_fn must be callables .*guard_fn=lambda t, x, p"):
+        multi_event_time_gradient(_ball_fall_guard, [_ball_flow, "not a function"], _ball_reset, [0.5, 1.0],
+                                  _ball_initial, {"h": 1.0, "g": 9.81, "e": 0.8})
