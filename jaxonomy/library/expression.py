@@ -29,7 +29,8 @@ from ..framework.errors import ParameterError, ShapeError
 from ..framework.leaf_system import LeafSystem
 from ..framework.metadata import ParamDoc, PortDoc, block_info
 
-__all__ = ["ExpressionODE", "Expression", "ExpressionError", "parse_expression", "FUNCTIONS", "RESERVED_NAMES"]
+__all__ = ["ExpressionODE", "Expression", "ExpressionError", "parse_expression", "check_formula_text", "FUNCTIONS",
+           "RESERVED_NAMES"]
 
 MAX_EXPRESSION_LENGTH = 2000
 MAX_NODES = 400
@@ -122,8 +123,11 @@ class _Compiler:
         value = node.value
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise self.fail(f"the literal {value!r} is not a number")
-        if not math.isfinite(float(value)) or abs(value) > MAX_LITERAL:
-            raise self.fail(f"the literal {value!r} is too large")
+        # Compare before converting: float() of a 400-digit integer raises OverflowError.
+        if abs(value) > MAX_LITERAL or not math.isfinite(value):
+            raise ExpressionError(f"{self.where}: the number {_literal_text(self.text, node, value)} in expression "
+                                  f"{_short(self.text)} is too large; numbers must be at most {MAX_LITERAL:g} in "
+                                  "magnitude")
         v = float(value)
         return lambda env: v
 
@@ -151,6 +155,9 @@ class _Compiler:
             raise self.fail(f"the operator {type(node.op).__name__} is not allowed")
         if isinstance(node.op, ast.Pow):
             self._check_exponent(node)
+        elif isinstance(node.op, ast.Mult) and _constant_value(node) is _OVERFLOW:
+            raise ExpressionError(f"{self.where}: the product {_segment(self.text, node)} in expression "
+                                  f"{_short(self.text)} overflows (its value is above 1.8e308); use smaller numbers")
         left, right = self.compile(node.left), self.compile(node.right)
         return lambda env: op(left(env), right(env))
 
@@ -161,8 +168,10 @@ class _Compiler:
         if exponent is not None and abs(exponent) > MAX_EXPONENT:
             raise self.fail(f"the exponent {exponent:g} is too large (at most {MAX_EXPONENT:g} in magnitude)")
         base = _constant_value(node.left)
-        if base is _OVERFLOW:
-            raise self.fail("a power is too large (it overflows)")
+        if base is _OVERFLOW or _constant_value(node) is _OVERFLOW:
+            raise ExpressionError(f"{self.where}: the power {_segment(self.text, node)} in expression "
+                                  f"{_short(self.text)} overflows (its value is above 1.8e308); use a smaller "
+                                  "exponent or base")
 
     def _UnaryOp(self, node: ast.UnaryOp) -> Compiled:
         op = _UNARY.get(type(node.op))
@@ -234,6 +243,41 @@ class _Compiler:
 _OVERFLOW = object()
 
 
+def _segment(text: str, node: ast.AST, limit: int = 40) -> str:
+    part = ast.get_source_segment(text.strip(), node) or ""
+    return repr(part) if len(part) <= limit else repr(part[:limit]) + "..."
+
+
+def _literal_text(text: str, node: ast.AST, value: Any) -> str:
+    """The literal as written, shortened: '1000...0 (401 digits)' rather than all of it."""
+    part = ast.get_source_segment(text.strip(), node) or repr(value)
+    return part if len(part) <= 24 else f"{part[:12]}...{part[-4:]} ({len(part)} characters)"
+
+
+def check_formula_text(text: str, where: str) -> None:
+    """Refuse characters a formula cannot mean: formulas are ASCII.
+
+    Python's parser folds identifiers to NFKC, so a full-width 'ｘ' would silently become the state
+    'x'; a lone surrogate cannot be parsed at all; a NUL byte ends the source."""
+    for position, char in enumerate(text):
+        if char.isascii() and (char.isprintable() or char in "\t\n\r"):
+            continue
+        code = ord(char)
+        if 0xD800 <= code <= 0xDFFF:
+            what = f"a lone surrogate (U+{code:04X})"
+        elif char.isascii():
+            what = f"the control character U+{code:04X}"
+        else:
+            what = f"the non-ASCII character {char!r} (U+{code:04X})"
+        raise ExpressionError(f"{where}: {what} at position {position} of expression {ascii(_shorten(text))}; "
+                              "formulas are written in ASCII (letters a-z, A-Z, digits, '_', operators); "
+                              "rename non-ASCII names, e.g. 'θ' to 'theta'")
+
+
+def _shorten(text: str, limit: int = 80) -> str:
+    return text if len(text) <= limit else text[:limit] + "..."
+
+
 def _constant_value(node: ast.AST) -> Any:
     """The float value of a subtree made only of literals and arithmetic, else None.
 
@@ -297,13 +341,17 @@ def parse_expression(text: str, names: Iterable[str], where: str = "expression")
                               f"{MAX_EXPRESSION_LENGTH}. Split it into several blocks")
     if not text.strip():
         raise ExpressionError(f"{where}: the expression is empty; write a formula such as '-k*x'")
+    check_formula_text(text, where)
     try:
         tree = ast.parse(text.strip(), mode="eval")
     except SyntaxError as exc:
         raise ExpressionError(f"{where}: expression {_short(text)} does not parse: {exc.msg}; "
                               "write a single Python-style formula such as '-k*x + u'") from None
-    except (RecursionError, MemoryError, ValueError):
+    except (RecursionError, MemoryError):
         raise ExpressionError(f"{where}: expression {_short(text)} is nested too deeply; simplify it") from None
+    except ValueError as exc:  # e.g. an integer literal above Python's 4300-digit conversion limit
+        raise ExpressionError(f"{where}: expression {_short(text)} does not parse: {exc}; write a single "
+                              "Python-style formula such as '-k*x + u'") from None
     compiler = _Compiler(text, names, where)
     try:
         return compiler.compile(tree.body)
@@ -315,9 +363,9 @@ def _check_names(block: str, groups: Mapping[str, Sequence[str]]) -> None:
     seen: dict[str, str] = {}
     for kind, names in groups.items():
         for name in names:
-            if not isinstance(name, str) or not name.isidentifier():
-                raise ExpressionError(f"{block}: {kind} name {name!r} is not a valid identifier; use letters, "
-                                      "digits and '_' (not starting with a digit)")
+            if not isinstance(name, str) or not name.isidentifier() or not name.isascii():
+                raise ExpressionError(f"{block}: {kind} name {ascii(name)} is not a valid identifier; use ASCII "
+                                      "letters, digits and '_' (not starting with a digit)")
             if name in RESERVED_NAMES:
                 raise ExpressionError(f"{block}: {kind} name '{name}' is reserved (a function, a constant or "
                                       "the time 't'); choose another name")

@@ -46,7 +46,7 @@ from ..framework.errors import BuildError, ParameterError
 from ..framework.leaf_system import LeafSystem
 from ..framework.metadata import ParamDoc, PortDoc, block_info
 from .discrete import check_period
-from .expression import CONSTANTS, FUNCTIONS, ExpressionError, parse_expression
+from .expression import CONSTANTS, FUNCTIONS, ExpressionError, check_formula_text, parse_expression
 
 __all__ = ["StateMachineBuilder", "StateMachine", "StateMachineData", "StateData", "TransitionData"]
 
@@ -156,10 +156,13 @@ class StateMachineBuilder:
 
 # -- parsing --------------------------------------------------------------------
 def _parse(text: str, mode: str, where: str) -> ast.AST:
+    check_formula_text(text, where)
     try:
         return ast.parse(text.strip(), mode=mode)
     except SyntaxError as exc:
         raise ExpressionError(f"{where}: {text!r} does not parse: {exc.msg}") from None
+    except (RecursionError, MemoryError, ValueError) as exc:
+        raise ExpressionError(f"{where}: {text[:80]!r} cannot be parsed ({type(exc).__name__}); simplify it") from None
 
 
 def _free_names(tree: ast.AST) -> set[str]:
