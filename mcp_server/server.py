@@ -23,6 +23,7 @@ from .errors import ToolError, describe_unexpected
 from .execution import Workers, allocation_budget, call_time_error, watchdog
 from .files import FilePolicy, installed
 from .sessions import SessionRegistry
+from .values import check_arguments
 from .tools import arguments, catalog, fit, linearize, models, simulate, sweep, uq
 from .tools._common import AppState
 
@@ -78,6 +79,7 @@ class JaxonomyServer(MCPServer):
 
     async def call_tool(self, name, arguments, context=None):
         try:
+            check_arguments(name, arguments)  # valid Unicode, 64-bit integers (mcp_server/values.py)
             with watchdog(self.limits, name), installed(self.files), allocation_budget(self.limits.element_budget):
                 return await super().call_tool(name, arguments, context)
         except TimeoutError:
