@@ -24,7 +24,8 @@ __all__ = ["spec_to_python"]
 
 
 def _identifier(name: str, taken: set[str]) -> str:
-    base = re.sub(r"\W", "_", name)
+    # ASCII only: Python folds identifiers to NFKC, so a full-width 'ｘ' would collide with 'x'.
+    base = re.sub(r"[^0-9A-Za-z_]", "_", name)
     if not base or base[0].isdigit() or keyword.iskeyword(base) or base in taken:
         base = f"b_{base}"
     candidate, k = base, 1
@@ -33,6 +34,25 @@ def _identifier(name: str, taken: set[str]) -> str:
         candidate = f"{base}_{k}"
     taken.add(candidate)
     return candidate
+
+
+def _docstring_text(text: str) -> str:
+    """`text` escaped for the inside of a \"\"\"docstring\"\"\": the string it compiles to is `text`, whatever
+    it holds (backslashes, quotes, NUL and other control characters, lone surrogates)."""
+    out = []
+    for char in text:
+        code = ord(char)
+        if char == "\\" or char == '"':
+            out.append("\\" + char)
+        elif char in "\n\t":
+            out.append(char)
+        elif code < 32 or code == 127:
+            out.append(f"\\x{code:02x}")
+        elif 0xD800 <= code <= 0xDFFF or not char.isprintable():
+            out.append(f"\\u{code:04x}" if code <= 0xFFFF else f"\\U{code:08x}")
+        else:
+            out.append(char)
+    return "".join(out)
 
 
 def _literal(value: Any) -> str:
@@ -79,10 +99,12 @@ def _scope_function(scope: SubsystemSpec, fname: str, params: dict, variables: d
         args = [f"{k}={_argument(v, known.get(k), params, variables)}" for k, v in block.parameters.items()]
         args.append(f"name={block.name!r}")
         var = _identifier(block.name, local | set(variables.values()))
+        local.add(var)  # 'a-b' and 'a_b' must not share a variable
         names[block.name] = var
         lines.append(f"    {var} = builder.add({info.name}({', '.join(args)}))")
     for sub in scope.subsystems:
         var = _identifier(sub.name, local | set(variables.values()))
+        local.add(var)
         names[sub.name] = var
         lines.append(f"    {var} = builder.add({sub_functions[sub.name]}())")
 
@@ -126,7 +148,7 @@ def spec_to_python(spec: ModelSpec) -> str:
     if solver.max_step is not None:
         options.append(f"max_minor_step_size={solver.max_step!r}")
     head = [
-        f'"""{title.replace(chr(34) * 3, "")}',
+        f'"""{_docstring_text(title)}',
         "",
         "Exported from a Jaxonomy model spec. `build()` returns the diagram; running this file",
         'simulates it and prints the final value of every block output."""',
