@@ -13,7 +13,7 @@ from .diagram import AcausalDiagram
 from .electrical import ElecTwoPin, check_table, piecewise_linear
 from .errors import AcausalModelError
 
-__all__ = ["BatteryCellECM", "BatteryModule", "BatteryPack", "battery_module", "battery_pack"]
+__all__ = ["BatteryCellECM", "BatteryCellTabular", "BatteryModule", "BatteryPack", "battery_module", "battery_pack"]
 
 
 class BatteryCellECM(ElecTwoPin):
@@ -37,6 +37,47 @@ class BatteryCellECM(ElecTwoPin):
         soc = self.declare_variable("soc", initial_soc, initial_soc_fixed)
         vrc = self.declare_variable("v_rc", initial_v_rc, initial_v_rc_fixed)
         ocv = piecewise_linear(soc, xs, ys)
+        self.add_eqs(
+            sp.Eq(self.der(soc), self.I / (3600 * cap)),
+            sp.Eq(c1 * self.der(vrc), self.I - vrc / r1),
+            sp.Eq(self.V, ocv + r0 * self.I + vrc),
+        )
+        if enable_heat_port:
+            heat = self.declare_port("heat", "thermal", "T", "Q")
+            self.add_eqs(sp.Eq(heat.flow, -(r0 * self.I ** 2 + vrc ** 2 / r1)))
+        if enable_soc_port:
+            self.declare_output("soc", soc)
+        if enable_v_rc_port:
+            self.declare_output("v_rc", vrc)
+        if enable_ocv_port:
+            self.declare_output("ocv", ocv)
+
+
+class BatteryCellTabular(ElecTwoPin):
+    """Equivalent-circuit cell whose open-circuit voltage and RC elements are tables over the
+    state of charge (linear interpolation, held constant outside `soc_pts`):
+    `V = ocv(soc) + R0(soc) I + v_rc`, `C1(soc) v_rc' = I - v_rc / R1(soc)`,
+    `soc' = I / (3600 capacity_Ah)`. Heat port and outputs as `BatteryCellECM`. The tables are
+    fixed at build time; `capacity_Ah` is a dynamic parameter."""
+
+    def __init__(self, ev: EqnEnv, name: str | None = None, capacity_Ah: float = 1.0, soc_pts: Any = (0.0, 1.0),
+                 ocv_pts: Any = (3.0, 4.2), R0_pts: Any = (0.01, 0.01), R1_pts: Any = (0.01, 0.01),
+                 C1_pts: Any = (1000.0, 1000.0), initial_soc: float = 0.5, initial_soc_fixed: bool = False,
+                 initial_v_rc: float = 0.0, initial_v_rc_fixed: bool = False, enable_heat_port: bool = False,
+                 enable_soc_port: bool = False, enable_v_rc_port: bool = False, enable_ocv_port: bool = False) -> None:
+        super().__init__(ev, name)
+        tables = {}
+        for key, ys in (("ocv_pts", ocv_pts), ("R0_pts", R0_pts), ("R1_pts", R1_pts), ("C1_pts", C1_pts)):
+            xs, tables[key] = check_table(self, "soc_pts", soc_pts, key, ys)
+        for key, positive in (("R0_pts", False), ("R1_pts", True), ("C1_pts", True)):
+            bad = tables[key] <= 0 if positive else tables[key] < 0
+            if bad.any():
+                raise AcausalModelError(f"BatteryCellTabular '{self.name}': every value of {key} must be "
+                                        f"{'positive' if positive else 'non-negative'}; got {tables[key].tolist()}")
+        cap = self.declare_parameter("capacity_Ah", capacity_Ah, positive=True)
+        soc = self.declare_variable("soc", initial_soc, initial_soc_fixed)
+        vrc = self.declare_variable("v_rc", initial_v_rc, initial_v_rc_fixed)
+        ocv, r0, r1, c1 = (piecewise_linear(soc, xs, tables[k]) for k in ("ocv_pts", "R0_pts", "R1_pts", "C1_pts"))
         self.add_eqs(
             sp.Eq(self.der(soc), self.I / (3600 * cap)),
             sp.Eq(c1 * self.der(vrc), self.I - vrc / r1),

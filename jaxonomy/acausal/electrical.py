@@ -14,7 +14,7 @@ from .errors import AcausalModelError
 __all__ = [
     "ElecTwoPin", "Resistor", "Capacitor", "Inductor", "VoltageSource", "CurrentSource", "ACVoltageSource",
     "Ground", "VoltageSensor", "CurrentSensor", "IdealDiode", "Diode", "IdealSwitch", "IdealTransformer",
-    "IdealMotor", "DCMotorSimple", "Battery",
+    "IdealMotor", "DCMotorSimple", "IntegratedMotor", "Battery",
 ]
 
 
@@ -258,6 +258,47 @@ class DCMotorSimple(Component):
             sp.Eq(w, self.der(fl_phi)),
             sp.Eq(j * self.der(w), kt * i - b * w + fl.flow),
         )
+
+
+class IntegratedMotor(Component):
+    """A motor with its inverter, commanded by torque: pins `"p"`, `"n"` (the DC supply),
+    shaft `"flange"`, rotor inertia `J`, and the causal input `"<name>_trq_req"` (N m). The
+    torque is the request limited to the peak-torque curve `+-peak(|w|)` (table `peaktrq_spd`
+    rad/s -> `peaktrq_trq` N m); the supply delivers the shaft power over the efficiency `eff`
+    when motoring and takes it times `eff` when generating: `V I = tau w / eff` or `tau w eff`.
+    With `enable_heat_port` the loss leaves through the thermal port `"heat"`."""
+
+    def __init__(self, ev: EqnEnv, name: str | None = None, J: float = 0.05, peaktrq_spd: Any = (0.0, 1000.0),
+                 peaktrq_trq: Any = (100.0, 100.0), eff: float = 0.9, initial_velocity: float = 0.0,
+                 initial_velocity_fixed: bool = False, initial_angle: float = 0.0, initial_angle_fixed: bool = False,
+                 enable_heat_port: bool = False) -> None:
+        super().__init__(ev, name)
+        xs, ys = check_table(self, "peaktrq_spd", peaktrq_spd, "peaktrq_trq", peaktrq_trq)
+        if np.any(ys < 0) or np.any(xs < 0):
+            raise AcausalModelError(f"IntegratedMotor '{self.name}': peaktrq_spd and peaktrq_trq must not be negative")
+        j = self.declare_parameter("J", J, positive=True)
+        e = self.declare_parameter("eff", eff, positive=True)
+        if not float(eff) <= 1:
+            raise AcausalModelError(f"IntegratedMotor '{self.name}': parameter eff={eff!r} must be in (0, 1]")
+        p, n = _pin(self, "p"), _pin(self, "n")
+        fl = _rot_flange(self, "flange")
+        req = self.declare_input("trq_req")
+        w = self.declare_variable("w", initial_velocity, initial_velocity_fixed)
+        angle = self.variables["flange_phi"]
+        angle.ic, angle.ic_fixed = self._scalar("initial_angle", initial_angle), bool(initial_angle_fixed)
+        peak = piecewise_linear(sp.Abs(w), xs, ys)
+        tau = sp.Min(sp.Max(req, -peak), peak)
+        p_mech = tau * w
+        p_elec = sp.Piecewise((p_mech / e, p_mech >= 0), (p_mech * e, True))
+        self.add_eqs(
+            sp.Eq(0, p.flow + n.flow),
+            sp.Eq((p.potential - n.potential) * p.flow, p_elec),
+            sp.Eq(w, self.der(fl.potential)),
+            sp.Eq(j * self.der(w), tau + fl.flow),
+        )
+        if enable_heat_port:
+            heat = self.declare_port("heat", "thermal", "T", "Q")
+            self.add_eqs(sp.Eq(heat.flow, -(p_elec - p_mech)))
 
 
 def piecewise_linear(x: sp.Expr, xs: Sequence[float], ys: Sequence[float]) -> sp.Expr:

@@ -10,8 +10,8 @@ import sympy as sp
 from .core import Component, EqnEnv
 from .errors import AcausalModelError
 
-__all__ = ["HydraulicProperties", "Pipe", "PressureSource", "MassflowSource", "Accumulator", "PressureSensor",
-           "MassflowSensor"]
+__all__ = ["HydraulicProperties", "Pipe", "PressureSource", "MassflowSource", "Accumulator", "Pump",
+           "HydraulicActuatorLinear", "PressureSensor", "MassflowSensor"]
 
 _FLUIDS = {"water": 1000.0, "hydraulic_oil": 870.0}
 
@@ -87,6 +87,52 @@ class Accumulator(Component):
         rho = self.declare_parameter("density", fluid.density, positive=True)
         P = self.declare_variable("P", initial_pressure, initial_pressure_fixed)
         self.add_eqs(sp.Eq(P, port.potential), sp.Eq(rho * a ** 2 * self.der(P), kk * port.flow))
+
+
+class Pump(Component):
+    """A pump driven by the shaft power of its causal input `"<name>_power"` (W), from
+    `"port_a"` (inlet) to `"port_b"`: a linear curve `dP = dPmax (1 - Q / Qmax)` (dP = P_b - P_a,
+    Q = M / density) whose best point, at dPmax / 2, turns the fraction `CoP` of the power into
+    hydraulic power, so `Qmax = 4 CoP power / dPmax`; written `4 CoP power (dPmax - dP) = Q dPmax^2`
+    (no flow without power)."""
+
+    def __init__(self, ev: EqnEnv, name: str | None = None, dPmax: float = 1.0, CoP: float = 1.0,
+                 fluid: HydraulicProperties | None = None) -> None:
+        super().__init__(ev, name)
+        fluid = fluid or HydraulicProperties()
+        a, b = _port(self, "port_a"), _port(self, "port_b")
+        dpm = self.declare_parameter("dPmax", dPmax, positive=True)
+        cop = self.declare_parameter("CoP", CoP, positive=True)
+        if not float(CoP) <= 1:
+            raise AcausalModelError(f"Pump '{self.name}': parameter CoP={CoP!r} must be in (0, 1]")
+        rho = self.declare_parameter("density", fluid.density, positive=True)
+        w = self.declare_input("power")
+        self.add_eqs(sp.Eq(a.flow, -b.flow),
+                     sp.Eq(4 * cop * w * (dpm - (b.potential - a.potential)), a.flow / rho * dpm ** 2))
+
+
+class HydraulicActuatorLinear(Component):
+    """A single-acting cylinder of piston `area` (m^2): the chamber on `"port"` fills as the rod
+    `"flange_b"` extends from the body `"flange_a"` (translational; x = x_b - x_a):
+    `M = density area x'`, and the pressure pushes them apart with `P area`
+    (`flange_b.f = -P area`, `flange_a.f = P area`)."""
+
+    def __init__(self, ev: EqnEnv, name: str | None = None, area: float = 1.0, initial_position_B: float = 0.0,
+                 initial_position_B_fixed: bool = False, initial_position_A: float = 0.0,
+                 initial_position_A_fixed: bool = False, fluid: HydraulicProperties | None = None) -> None:
+        super().__init__(ev, name)
+        fluid = fluid or HydraulicProperties()
+        port = _port(self, "port")
+        fa = self.declare_port("flange_a", "translational", "x", "f")
+        fb = self.declare_port("flange_b", "translational", "x", "f")
+        for key, flange, value, fixed in (("A", fa, initial_position_A, initial_position_A_fixed),
+                                          ("B", fb, initial_position_B, initial_position_B_fixed)):
+            var = self.variables[f"{flange.name}_x"]
+            var.ic, var.ic_fixed = self._scalar(f"initial_position_{key}", value), bool(fixed)
+        a = self.declare_parameter("area", area, positive=True)
+        rho = self.declare_parameter("density", fluid.density, positive=True)
+        self.add_eqs(sp.Eq(port.flow, rho * a * (self.der(fb.potential) - self.der(fa.potential))),
+                     sp.Eq(fb.flow, -port.potential * a), sp.Eq(fa.flow, port.potential * a))
 
 
 class PressureSensor(Component):

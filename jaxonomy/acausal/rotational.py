@@ -9,9 +9,12 @@ import sympy as sp
 
 from . import _mechanics as m
 from .core import EqnEnv
+from .electrical import check_table, piecewise_linear
+from .errors import AcausalModelError
 
 __all__ = ["Inertia", "Spring", "Damper", "TorqueSource", "SpeedSource", "FixedAngle", "MotionSensor",
-           "TorqueSensor", "GearRatio", "Friction", "IdealWheel", "LeadScrew"]
+           "TorqueSensor", "GearRatio", "Gear", "Clutch", "IdealPlanetary", "Engine", "Friction", "IdealWheel",
+           "LeadScrew"]
 
 
 class _Rot:
@@ -140,3 +143,67 @@ class LeadScrew(_Rot, m._Mech):
         ft = self.declare_port("flange_t", "translational", "x", "f")
         self.add_eqs(sp.Eq(ft.potential, p * fl.potential / (2 * sp.pi)),
                      sp.Eq(fl.flow, -p * ft.flow / (2 * sp.pi)))
+
+
+class Gear(_Rot, m._Mech):
+    """Gear of ratio `r` (`phi_a = r phi_b`) with efficiency `eff` in the direction the power
+    flows: driven from flange_a the output torque is `r tau_a eff`, driven from flange_b
+    the input side gets `tau_b eff / r`."""
+
+    def __init__(self, ev: EqnEnv, name: str | None = None, r: float = 1.0, eff: float = 1.0) -> None:
+        super().__init__(ev, name)
+        if float(r) == 0:
+            raise AcausalModelError(f"Gear '{self.name}': parameter r must not be 0")
+        if not 0 < float(eff) <= 1:
+            raise AcausalModelError(f"Gear '{self.name}': parameter eff={eff!r} must be in (0, 1]")
+        rr = self.declare_parameter("r", r)
+        e = self.declare_parameter("eff", eff, positive=True)
+        a, b = self._flange("flange_a"), self._flange("flange_b")
+        w_a = self.der(a.potential)
+        p_in = a.flow * w_a  # power into the gear at flange_a
+        self.add_eqs(sp.Eq(a.potential, rr * b.potential),
+                     sp.Eq(b.flow, sp.Piecewise((-rr * a.flow * e, p_in >= 0), (-rr * a.flow / e, True))))
+
+
+class Clutch(_Rot, m._Mech):
+    """Viscous (wet) clutch between flange_a and flange_b: `tau = k_clutch control (w_a - w_b)`
+    passes from a to b; `control` in [0, 1] is the parameter or, with `enable_control_port=True`
+    (the default), the input `"<name>_control"`."""
+
+    def __init__(self, ev: EqnEnv, name: str | None = None, k_clutch: float = 10.0, enable_control_port: bool = True,
+                 control: float = 1.0) -> None:
+        super().__init__(ev, name)
+        k = self.declare_parameter("k_clutch", k_clutch, nonnegative=True)
+        u = self.declare_input("control", control) if enable_control_port else self.declare_parameter(
+            "control", control)
+        a, b = self._flange("flange_a"), self._flange("flange_b")
+        self.add_eqs(sp.Eq(b.flow, k * u * (self.der(b.potential) - self.der(a.potential))),
+                     sp.Eq(a.flow, -b.flow))
+
+
+class IdealPlanetary(_Rot, m._Mech):
+    """Planetary gear set with `r` = ring teeth / sun teeth, flanges `"carrier"`, `"sun"`,
+    `"ring"`: `(1 + r) phi_carrier = phi_sun + r phi_ring`, `tau_ring = r tau_sun`,
+    `tau_carrier = -(1 + r) tau_sun` (lossless)."""
+
+    def __init__(self, ev: EqnEnv, name: str | None = None, r: float = 2.0) -> None:
+        super().__init__(ev, name)
+        rr = self.declare_parameter("r", r, positive=True)
+        c, s_, ring = self._flange("carrier"), self._flange("sun"), self._flange("ring")
+        self.add_eqs(sp.Eq((1 + rr) * c.potential, s_.potential + rr * ring.potential),
+                     sp.Eq(ring.flow, rr * s_.flow), sp.Eq(c.flow, -(1 + rr) * s_.flow))
+
+
+class Engine(_Rot, m._Mech):
+    """A combustion engine as a torque source on `"flange"`: `tau = throttle peak(w)`, the
+    peak-torque curve a table (`peak_trq_w` rad/s -> `peak_trq_t` N m) and the throttle in
+    [0, 1] the causal input `"<name>_throttle"`; the block (housing) is fixed."""
+
+    def __init__(self, ev: EqnEnv, name: str | None = None, peak_trq_w: Any = (0.0, 600.0),
+                 peak_trq_t: Any = (100.0, 100.0)) -> None:
+        super().__init__(ev, name)
+        xs, ys = check_table(self, "peak_trq_w", peak_trq_w, "peak_trq_t", peak_trq_t)
+        fl = self._flange("flange")
+        thr = self.declare_input("throttle")
+        w = self.declare_variable("w")
+        self.add_eqs(sp.Eq(w, self.der(fl.potential)), sp.Eq(fl.flow, -thr * piecewise_linear(w, xs, ys)))
