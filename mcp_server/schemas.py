@@ -26,7 +26,8 @@ class BlockBrief(_Out):
 
 class BlockList(_Out):
     count: int
-    blocks: list[BlockBrief]
+    blocks: list[BlockBrief] | None = Field(None, description="With a category or query: each block's summary.")
+    index: dict[str, list[str]] | None = Field(None, description="Without either: block type names by category.")
     categories: list[str] = Field(description="Every category, for filtering with list_blocks(category=...).")
 
 

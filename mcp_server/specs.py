@@ -1,4 +1,6 @@
-"""`tool_specs/`: each tool's name, description, annotations, input and output schema, from the live server.
+"""`tool_specs/`: each tool's name, description, annotations and input schema as tools/list sends them, and
+the schema of its answer (with every field described; served as the resource `jaxonomy://answers/{tool}`,
+not sent in tools/list), from the live server.
 
 ```
 python -m mcp_server.specs          # rewrite tool_specs/ from the server
@@ -21,12 +23,10 @@ __all__ = ["SPECS_DIR", "live_specs", "written_specs", "write_specs"]
 SPECS_DIR = pathlib.Path(__file__).resolve().parents[1] / "tool_specs"
 
 
-async def _tools() -> list:
+async def _tools(server) -> list:
     from mcp import Client
 
-    from .server import build_server
-
-    async with Client(build_server()) as client:
+    async with Client(server) as client:
         return (await client.list_tools()).tools
 
 
@@ -34,12 +34,15 @@ def live_specs() -> dict[str, dict]:
     """{file name: content} for every tool and the model spec schema."""
     from jaxonomy.models.spec import model_json_schema
 
+    from .server import build_server
+
+    server = build_server()
     out = {}
-    for tool in anyio.run(_tools):
+    for tool in anyio.run(_tools, server):
         annotations = tool.annotations.model_dump(exclude_none=True) if tool.annotations else {}
         out[f"{tool.name}.json"] = {
             "name": tool.name, "description": tool.description, "annotations": annotations,
-            "input_schema": tool.input_schema, "output_schema": tool.output_schema,
+            "input_schema": tool.input_schema, "answer_schema": server.answer_schemas.get(tool.name),
         }
     out["model_spec.schema.json"] = model_json_schema()
     return out

@@ -1,5 +1,5 @@
-"""Strict tool arguments: an unknown argument is refused (naming the valid ones, with a did-you-mean), and
-a value that fails validation is answered with one line that says what to change.
+"""Strict tool arguments and compact tool listings: an unknown argument is refused (naming the valid ones,
+with a did-you-mean), and a value that fails validation is answered with one line that says what to change.
 
 The SDK ignores arguments a tool does not declare (`simulate(t_final=5)` ran the default 10 s) and
 reports a failed validation as pydantic's multi-line text with a URL. `register(server)` must come after
@@ -14,11 +14,12 @@ from typing import Any
 
 from mcp.server.mcpserver import MCPServer
 from mcp.server.mcpserver.tools.base import Tool
+from mcp.types import ToolAnnotations
 from pydantic import ValidationError
 
 from ..errors import ToolError
 
-__all__ = ["register", "StrictTool", "argument_problem", "describe_validation"]
+__all__ = ["register", "StrictTool", "argument_problem", "describe_validation", "compact_schema", "one_paragraph"]
 
 # What agents write for our argument names (checked before the spelling-based guess).
 SYNONYMS: dict[str, tuple[str, ...]] = {
@@ -159,8 +160,76 @@ class StrictTool(Tool):
         return await super().run(arguments, context, convert_result=convert_result)
 
 
+def compact_schema(node: Any, optional_null: bool = False) -> Any:
+    """A JSON schema without what repeats the structure: pydantic's `title` of every property (its key says
+    it) and `default: null`. `anyOf [{X}, {type: null}]` becomes `X` with `type: [X, "null"]`, or with
+    `optional_null` (arguments) just `X`: an optional argument is one left out of `required`, and sending
+    null means the same as leaving it out. Meaning is kept: types, required, enums, bounds, defaults,
+    descriptions."""
+    if isinstance(node, list):
+        return [compact_schema(v, optional_null) for v in node]
+    if not isinstance(node, dict):
+        return node
+    out = {}
+    for key, value in node.items():
+        if key == "title" and isinstance(value, str):
+            continue
+        if key == "default" and value is None:
+            continue
+        if (key == "additionalProperties" and value is True) or (key == "items" and value == {}):
+            continue  # JSON Schema's defaults: any further keys, any items
+        if key == "properties" and isinstance(value, dict):  # 'title' may be a property name
+            out[key] = {name: compact_schema(v, optional_null) for name, v in value.items()}
+            continue
+        out[key] = compact_schema(value, optional_null)
+    options = out.get("anyOf")
+    if isinstance(options, list) and len(options) == 2 and {"type": "null"} in options:
+        other = next(o for o in options if o != {"type": "null"})
+        if optional_null and "anyOf" not in other:
+            del out["anyOf"]
+            out = {**other, **out}
+        elif isinstance(other.get("type"), str) and "anyOf" not in other:
+            del out["anyOf"]
+            out = {**other, **out, "type": [other["type"], "null"]}
+    return out
+
+
+def one_paragraph(text: str | None) -> str | None:
+    """A docstring as one paragraph (the indentation of its continuation lines is no part of the text)."""
+    return " ".join(text.split()) if text else text
+
+
+def compact_annotations(annotations: ToolAnnotations | None) -> ToolAnnotations | None:
+    """The hints that differ from MCP's defaults (readOnly false, destructive true, idempotent false,
+    openWorld true); a destructive hint only where the tool may write."""
+    if annotations is None:
+        return None
+    defaults = {"read_only_hint": False, "destructive_hint": True, "idempotent_hint": False, "open_world_hint": True}
+    hints = annotations.model_dump(exclude_none=True)
+    if hints.get("read_only_hint"):
+        hints.pop("destructive_hint", None)  # meaningful only when the tool writes
+        hints.pop("idempotent_hint", None)
+    return annotations.model_copy(update={k: (None if hints.get(k, defaults[k]) == defaults[k] or k not in hints
+                                              else hints[k]) for k in defaults})
+
+
 def register(server: MCPServer) -> None:
-    """Make every tool registered so far strict (call after the modules that register tools)."""
+    """Make every tool registered so far strict, its description one paragraph and its input schema compact
+    (call after the modules that register tools).
+
+    The answer schemas are not sent in tools/list (they were half of its 32 kB): each tool's description
+    says what it answers, every answer is self-describing JSON (text and structuredContent), and the full
+    schema of each answer, with a description of every field, is the resource `jaxonomy://answers/{tool}`
+    (`server.answer_schemas`)."""
+    answers = getattr(server, "answer_schemas", {})
     for tool in server._tool_manager.list_tools():  # noqa: SLF001 - the SDK has no public way to the Tool objects
         if type(tool) is Tool:
             tool.__class__ = StrictTool
+        tool.description = one_paragraph(tool.description)
+        tool.annotations = compact_annotations(tool.annotations)
+        tool.parameters = compact_schema(tool.parameters, optional_null=True)
+        if tool.fn_metadata.output_schema is not None:
+            answers[tool.name] = compact_schema(tool.fn_metadata.output_schema)
+            tool.fn_metadata.output_schema = None
+            tool.__dict__.pop("output_schema", None)  # a cached_property read before
+    server.answer_schemas = answers

@@ -11,8 +11,10 @@ from mcp.types import CallToolResult
 from pydantic import Field
 
 from jaxonomy.framework.metadata import BlockInfo
-from jaxonomy.library.catalog import catalog, get_block
+from jaxonomy.library.catalog import catalog
+from jaxonomy.models.build import block_type as models_block_type
 
+from ..fmu import describe_fmu_file, is_fmu_name
 from ..schemas import BlockBrief, BlockDescription, BlockList, ParameterInfo, PortInfo
 from ._common import READ_ONLY, ToolError, answer
 
@@ -52,14 +54,22 @@ def _list_blocks(category: str | None, query: str | None) -> BlockList:
         words = query.lower().split()
         blocks = {k: v for k, v in blocks.items()
                   if all(w in f"{v.name} {v.summary} {v.description} {v.category}".lower() for w in words)}
+    if not category and not query:  # the whole catalog as a compact index (summaries: 16 kB)
+        index: dict[str, list[str]] = {}
+        for b in blocks.values():
+            index.setdefault(b.category, []).append(b.name)
+        return BlockList(count=len(blocks), index={c: sorted(index[c]) for c in sorted(index)},
+                         categories=categories)
     briefs = [BlockBrief(name=b.name, category=b.category, summary=b.summary) for b in blocks.values()]
     return BlockList(count=len(briefs), blocks=briefs, categories=categories)
 
 
 def _describe(block_type: str) -> BlockDescription:
+    if is_fmu_name(block_type):  # an FMU file in the data directories: its parameters and variables
+        return BlockDescription.model_validate(describe_fmu_file(block_type))
     try:
-        info = get_block(block_type)
-    except Exception as exc:  # noqa: BLE001 - BuildError with the closest names
+        info = models_block_type(block_type, allow_hidden=True)
+    except Exception as exc:  # noqa: BLE001 - ModelSpecError with the closest usable names
         raise ToolError(str(exc)) from None
     if not info.mcp:
         raise ToolError(f"block type '{info.name}' needs Python code and is not available here; use ExpressionODE "
@@ -77,19 +87,18 @@ def _describe(block_type: str) -> BlockDescription:
 def register(server: MCPServer) -> None:
     @server.tool(annotations=READ_ONLY)
     async def list_blocks(
-        category: Annotated[str | None, Field(description="Only blocks of this category, e.g. 'sources', "
-                                                          "'control', 'dynamics'.")] = None,
-        query: Annotated[str | None, Field(description="Words that must all appear in the block's name or "
-                                                       "description, e.g. 'transfer function'.")] = None,
+        category: Annotated[str | None, Field(description="e.g. 'sources', 'control', 'dynamics'.")] = None,
+        query: Annotated[str | None, Field(description="Words all in the name or description, e.g. 'transfer "
+                                                       "function'.")] = None,
     ) -> Annotated[CallToolResult, BlockList]:
-        """List the library blocks (name, category, one-line summary). Start here to find block types for
-        add_block; describe_block gives a block's parameters and ports."""
+        """Start here. Without arguments: block type names by category; with category or query: each
+        block's one-line summary. describe_block gives parameters and ports."""
         return answer(_list_blocks(category, query))
 
     @server.tool(annotations=READ_ONLY)
     async def describe_block(
-        block_type: Annotated[str, Field(description="Block type name from list_blocks, e.g. 'PID'.")],
+        block_type: Annotated[str, Field(description="From list_blocks, e.g. 'PID'.")],
     ) -> Annotated[CallToolResult, BlockDescription]:
-        """A block's parameters (type, default, unit, meaning), input and output ports, and an example
-        (as a Python call and as add_block parameters)."""
+        """A block's parameters (type, default, unit, meaning), ports, and an example as add_block
+        parameters and as Python."""
         return answer(_describe(block_type))

@@ -41,28 +41,22 @@ def register(server: MCPServer) -> None:
     async def fit_parameters(
         model_id: ModelId,
         parameters: Annotated[list[str], Field(
-            description="Dynamic parameters to fit, as 'block.param', e.g. ['plant.K', 'plant.tau'] (for "
-                        "ExpressionODE, the names in its 'parameters' mapping).")],
+            description="'block.param', e.g. ['plant.K', 'plant.tau'] (ExpressionODE: its 'parameters' keys).")],
         data: Annotated[dict[str, Any] | str, Field(
-            description="Measurements: {'time': [...], 'block.port': [...], ...} (one list per signal, same "
-                        "length as time; 'block.port[i]' for a component), or CSV text with a 'time' column "
-                        "and one column per signal. The simulation runs from 0 to the last time.")],
+            description="Measurements {'time': [...], 'block.port': [...], ...} (signal names as in simulate), or "
+                        "CSV text with a 'time' column; simulated from 0 to the last time.")],
         ctx: Context,
         bounds: Annotated[dict[str, list[float | None]] | None, Field(
-            description="Optional [lower, upper] per parameter path (null for no bound), e.g. "
-                        "{'plant.tau': [0.01, null]}.")] = None,
+            description="[lower, upper] per parameter, null for none, e.g. {'plant.tau': [0.01, null]}.")] = None,
         max_iterations: Annotated[int, Field(description="L-BFGS-B iterations at most.", ge=1)] = 200,
         apply: Annotated[bool, Field(description="Write the fitted values into the model.")] = False,
         method: Annotated[Literal["auto", "least_squares", "lbfgs"], Field(
-            description="'least_squares': trust-region Gauss-Newton with the exact Jacobian (fewest "
-                        "simulations); 'lbfgs': L-BFGS-B with the exact gradient (reverse mode, for many "
-                        "parameters); 'auto': least_squares up to 8 parameter values, else lbfgs.")] = "auto",
+            description="'least_squares' (exact Jacobian, fewest simulations), 'lbfgs' (reverse mode, many "
+                        "parameters); 'auto': least_squares up to 8 values.")] = "auto",
     ) -> Annotated[CallToolResult, FitAnswer]:
-        """Fit parameters so the simulated signals match measured data (mean squared error). Derivatives are
-        exact (JAX through the simulation, never finite differences); the optimiser is trust-region least
-        squares or L-BFGS-B, both with bounds. Answers with fitted values, loss_initial, loss_final,
-        iterations, the number of simulations, and a before/after plot. apply=True writes the values into
-        the model."""
+        """Fit parameters so simulated signals match data (mean squared error; exact derivatives through the
+        simulation, bounds). Answers with the fitted values, initial, loss_initial, loss_final, iterations,
+        simulations, converged, and a before/after plot."""
         session = session_of(ctx)
         entry = session.model(model_id)
         spec = entry.spec

@@ -22,12 +22,11 @@ __all__ = ["register", "OperatingPointIn", "modal_data"]
 
 class OperatingPointIn(BaseModel):
     model_config = ConfigDict(extra="forbid")
-    time: float = Field(0.0, description="Time of the operating point (for time-varying blocks).")
+    time: float = Field(0.0, description="For time-varying blocks.")
     states: dict[str, Any] = Field(default_factory=dict, description="Continuous state per block, e.g. "
                                                                      "{'pendulum': [3.14159, 0.0]}.")
-    inputs: dict[str, Any] = Field(default_factory=dict, description="Value of an opened input port, e.g. "
-                                                                     "{'plant.in_0': 0.0}; by default the value "
-                                                                     "its source has at the operating point.")
+    inputs: dict[str, Any] = Field(default_factory=dict, description="Opened input values, e.g. {'plant.in_0': "
+                                                                     "0.0}; default: what its source gives.")
 
 
 def modal_data(eig: np.ndarray, dt: float | None) -> tuple[list, list]:
@@ -61,19 +60,16 @@ def register(server: MCPServer) -> None:
     async def linearize(
         model_id: ModelId,
         inputs: Annotated[list[str], Field(
-            description="Input ports 'block.port' where the loop is opened and a perturbation u enters, e.g. "
-                        "['plant.0'] (the port by name or index).")],
-        outputs: Annotated[list[str], Field(description="Output ports 'block.port' measured as y, e.g. "
-                                                        "['plant.out_0'].")],
+            description="Input ports opened for u, e.g. ['plant.in_0'].")],
+        outputs: Annotated[list[str], Field(description="Signals measured as y, e.g. ['plant.out_0'].")],
         ctx: Context,
         operating_point: Annotated[OperatingPointIn | None, Field(
-            description="Where to linearise: {time, states: {block: [...]}, inputs: {'block.port': value}}; "
-                        "the model's initial state at t=0 when omitted.")] = None,
-        bode: Annotated[bool, Field(description="Attach a Bode plot (magnitude and phase).")] = False,
+            description="Default: the initial state at t=0.")] = None,
+        bode: Annotated[bool, Field(description="Attach a Bode plot.")] = False,
     ) -> Annotated[CallToolResult, LinearizationAnswer]:
-        """Linearise the model: x' = A x + B u, y = C x + D u in deviations from the operating point, with
-        exact Jacobians. Answers with A, B, C, D, the eigenvalues {real, imag}, stable, and the damping ratio
-        and natural frequency of each eigenvalue. Read-only: the model is not changed."""
+        """x' = A x + B u, y = C x + D u in deviations from the operating point (exact Jacobians). Answers
+        with A, B, C, D, eigenvalues {real, imag}, stable, damping_ratios, natural_frequencies. The model is
+        not changed."""
         session = session_of(ctx)
         spec = session.model(model_id).spec
         if not inputs or not outputs:

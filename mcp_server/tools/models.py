@@ -23,6 +23,7 @@ from jaxonomy.models.spec import ModelSpec
 from jaxonomy.models.validate import validate_spec
 
 from ..errors import first_validation_error
+from ..fmu import export_model_fmu
 from ..schemas import (
     AddedBlock, BlockInfoOut, Connected, Deleted, Disconnected, ExportedModel, ImportedModel, ModelList, ModelRef,
     ModelSummary, ParametersSet, ProblemOut, RemovedBlock, Validation,
@@ -170,14 +171,18 @@ def register(server: MCPServer) -> None:
     async def export_model(
         model_id: ModelId,
         ctx: Context,
-        format: Annotated[Literal["json", "python"], Field(
-            description="'json': the model spec (import_model reads it back); 'python': a runnable script "
-                        "that rebuilds and simulates the model with the jaxonomy Python API.")] = "json",
+        format: Annotated[Literal["json", "python", "fmu"], Field(
+            description="'json': the spec import_model reads; 'python': a runnable jaxonomy script; 'fmu': an "
+                        "FMI 2.0 co-simulation FMU of the model's inputs/outputs, written to the server's output "
+                        "directory.")] = "json",
     ) -> Annotated[CallToolResult, ExportedModel]:
         """Export a model as its JSON spec or as a runnable Python script."""
         entry = session_of(ctx).model(model_id)
         if format == "json":
             content = json.dumps(spec_json(entry.spec), separators=(",", ":"))
+        elif format == "fmu":
+            content = json.dumps(await light(export_model_fmu, entry.spec, ctx=ctx, what="FMU export"),
+                                 separators=(",", ":"))
         else:
             content = await light(spec_to_python, entry.spec)
         return answer(ExportedModel(model_id=model_id, format=format, content=content))
@@ -185,9 +190,9 @@ def register(server: MCPServer) -> None:
     @server.tool(annotations=ADDITIVE)
     async def import_model(
         spec: Annotated[dict[str, Any] | str, Field(
-            description="A model spec: the JSON object (or its text) from export_model(format='json'). It has "
-                        "name, blocks [{type, name, parameters}], connections [{source, target}], and optionally "
-                        "parameters, subsystems, inputs, outputs, solver, stop_time.")],
+            description="A spec (object or JSON text) as export_model writes it: name, blocks [{type, name, "
+                        "parameters}], connections [{source, target}], optional stop_time, solver, parameters, "
+                        "subsystems.")],
         ctx: Context,
     ) -> Annotated[CallToolResult, ImportedModel]:
         """Create a model from a full spec in one call; returns its model_id and validate_model's problems."""
@@ -210,12 +215,11 @@ def register(server: MCPServer) -> None:
     async def add_block(
         model_id: ModelId,
         block_type: Annotated[str, Field(description="Block type from list_blocks, e.g. 'TransferFunction'.")],
-        name: Annotated[str, Field(description="Unique block name in the model (letters, digits, '_', '-'); "
-                                               "ports are then addressed as 'name.port'.")],
+        name: Annotated[str, Field(description="Unique in the model (letters, digits, '_', '-').")],
         ctx: Context,
         parameters: Annotated[dict[str, Any] | None, Field(
-            description="Constructor parameters from describe_block: numbers, arrays (nested lists), strings, "
-                        "or names of model-level parameters, e.g. {'num': [1.0], 'den': [1.0, 2.0, 1.0]}.")] = None,
+            description="From describe_block: numbers, nested lists, strings or model parameter names, e.g. "
+                        "{'num': [1.0], 'den': [1.0, 2.0]}.")] = None,
     ) -> Annotated[CallToolResult, AddedBlock]:
         """Add a library block; returns its input and output port names for connect."""
         session = session_of(ctx)
@@ -246,8 +250,7 @@ def register(server: MCPServer) -> None:
         model_id: ModelId,
         block: Annotated[str, Field(description="Block name ('sub.block' inside a subsystem).")],
         parameters: Annotated[dict[str, Any], Field(
-            description="Parameters to change, e.g. {'kp': 2.0}. For ExpressionODE/Expression, a key of their "
-                        "'parameters' mapping may be given directly, e.g. {'k': 3.0}.")],
+            description="e.g. {'kp': 2.0}; for ExpressionODE/Expression a key of their 'parameters' too.")],
         ctx: Context,
     ) -> Annotated[CallToolResult, ParametersSet]:
         """Change parameters of one block; the other parameters keep their values."""
@@ -263,8 +266,7 @@ def register(server: MCPServer) -> None:
     @server.tool(annotations=ADDITIVE_IDEMPOTENT)
     async def connect(
         model_id: ModelId,
-        source: Annotated[str, Field(description="Output port 'block.port', the port by name or index, e.g. "
-                                                 "'pid.out_0' or 'pid.0'.")],
+        source: Annotated[str, Field(description="Output 'block.port', by name or index: 'pid.out_0', 'pid.0'.")],
         target: Annotated[str, Field(description="Input port 'block.port', by name or index, e.g. 'plant.0'.")],
         ctx: Context,
     ) -> Annotated[CallToolResult, Connected]:
