@@ -85,25 +85,50 @@ def open_fmu(path: str, fmi_type: str, owner: str) -> FmuArchive:
     from fmpy import platform_tuple as fmi3_platform
 
     path = os.fspath(path)
+    from ..library.data_source import file_reader  # here: the library imports this package
+
+    reader = file_reader.get()
+    if reader is not None:
+        # A file policy is in force (the MCP server: its data directories only, bounded size and read time):
+        # the FMU's bytes come through it, into a private copy that is opened from here on.
+        try:
+            data = reader(path)
+        except OSError as exc:
+            raise BlockInitializationError(f"{owner}: file_name={path!r}: {exc}") from None
+        fd, copy = tempfile.mkstemp(prefix="jaxonomy_fmu_", suffix=".fmu")
+        try:
+            with os.fdopen(fd, "wb") as f:
+                f.write(data)
+            archive = _open_checked(fmpy, copy, fmi_type, owner, fmi2_platform, fmi3_platform, shown=path)
+        finally:
+            os.unlink(copy)
+        archive.path = path
+        return archive
+    return _open_checked(fmpy, path, fmi_type, owner, fmi2_platform, fmi3_platform)
+
+
+def _open_checked(fmpy, path: str, fmi_type: str, owner: str, fmi2_platform: str, fmi3_platform: str,
+                  shown: str | None = None) -> FmuArchive:
+    shown = path if shown is None else shown
     if not os.path.exists(path):
-        raise BlockInitializationError(f"{owner}: FMU file '{path}' does not exist; check the path")
+        raise BlockInitializationError(f"{owner}: FMU file '{shown}' does not exist; check the path")
     if os.path.isdir(path):
-        raise BlockInitializationError(f"{owner}: '{path}' is a directory, not an .fmu file; give the .fmu archive")
+        raise BlockInitializationError(f"{owner}: '{shown}' is a directory, not an .fmu file; give the .fmu archive")
     if not zipfile.is_zipfile(path):
-        raise BlockInitializationError(f"{owner}: '{path}' is not an FMU (not a zip archive); "
+        raise BlockInitializationError(f"{owner}: '{shown}' is not an FMU (not a zip archive); "
                                        "give an .fmu file exported by an FMI 2.0 or 3.0 tool")
     with zipfile.ZipFile(path) as z:
         names = z.namelist()
     if "modelDescription.xml" not in names:
-        raise BlockInitializationError(f"{owner}: '{path}' is a zip archive without modelDescription.xml, so it "
+        raise BlockInitializationError(f"{owner}: '{shown}' is a zip archive without modelDescription.xml, so it "
                                        "is not an FMU; give an .fmu file exported by an FMI 2.0 or 3.0 tool")
     try:
         md = fmpy.read_model_description(path, validate=False)
     except Exception as exc:
-        raise BlockInitializationError(f"{owner}: the model description of '{path}' could not be read ({exc}); "
+        raise BlockInitializationError(f"{owner}: the model description of '{shown}' could not be read ({exc}); "
                                        "the FMU is damaged or not FMI 2.0/3.0") from None
     if md.fmiVersion not in ("2.0", "3.0") and not str(md.fmiVersion).startswith("3."):
-        raise BlockInitializationError(f"{owner}: '{path}' is an FMI {md.fmiVersion} FMU; only FMI 2.0 and 3.0 are "
+        raise BlockInitializationError(f"{owner}: '{shown}' is an FMI {md.fmiVersion} FMU; only FMI 2.0 and 3.0 are "
                                        "supported; export it again as FMI 2.0 or 3.0")
     if fmi_type not in FMI_TYPES:
         raise BlockInitializationError(f"{owner}: fmi_type={fmi_type!r} is not one of {FMI_TYPES}")
@@ -116,7 +141,7 @@ def open_fmu(path: str, fmi_type: str, owner: str) -> FmuArchive:
             what = f"it provides only {' and '.join(provided)}; use {other}"
         else:
             what = "it provides neither co-simulation nor model exchange (a scheduled-execution FMU is not supported)"
-        raise BlockInitializationError(f"{owner}: FMU '{os.path.basename(path)}' (FMI {md.fmiVersion}) does not "
+        raise BlockInitializationError(f"{owner}: FMU '{os.path.basename(shown)}' (FMI {md.fmiVersion}) does not "
                                        f"provide {fmi_type}; {what}")
     platform = fmi2_platform if md.fmiVersion == "2.0" else fmi3_platform
     identifier = (md.coSimulation if fmi_type == "CoSimulation" else md.modelExchange).modelIdentifier
@@ -124,19 +149,19 @@ def open_fmu(path: str, fmi_type: str, owner: str) -> FmuArchive:
     if platform not in platforms:
         has = (f"has binaries for {', '.join(platforms)} only" if platforms else "has no binaries at all")
         raise BlockInitializationError(
-            f"{owner}: FMU '{os.path.basename(path)}' {has}, none for this platform ({platform}); "
+            f"{owner}: FMU '{os.path.basename(shown)}' {has}, none for this platform ({platform}); "
             f"export it for {platform} (or compile its sources) and load that file")
     unzip_dir = tempfile.mkdtemp(prefix="jaxonomy_fmu_")
     try:
         fmpy.extract(path, unzip_dir)
     except Exception as exc:
         shutil.rmtree(unzip_dir, ignore_errors=True)
-        raise BlockInitializationError(f"{owner}: extracting '{path}' failed: {exc}") from None
+        raise BlockInitializationError(f"{owner}: extracting '{shown}' failed: {exc}") from None
     lib = os.path.join(unzip_dir, "binaries", platform, identifier + (".dll" if os.name == "nt" else ".so"))
     if os.name != "nt" and not os.path.exists(lib):
         shutil.rmtree(unzip_dir, ignore_errors=True)
         raise BlockInitializationError(
-            f"{owner}: FMU '{os.path.basename(path)}' has no binary '{identifier}.so' for {platform}; "
+            f"{owner}: FMU '{os.path.basename(shown)}' has no binary '{identifier}.so' for {platform}; "
             "export it for this platform and load that file")
     archive = FmuArchive(path, md, fmi_type, unzip_dir)
     archive._finalizer = weakref.finalize(archive, shutil.rmtree, unzip_dir, True)

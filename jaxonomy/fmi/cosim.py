@@ -30,7 +30,7 @@ import numpy as np
 
 from ..framework.errors import BlockInitializationError, BlockRuntimeError
 from ..framework.leaf_system import LeafSystem
-from ..framework.metadata import ParamDoc, block_info
+from ..framework.metadata import ParamDoc, PortDoc, block_info
 from .host_call import host_call, weak_method
 from .variables import FmuBlockMixin
 
@@ -43,20 +43,23 @@ __all__ = ["ModelicaFMU"]
     description=(
         "Ports are the FMU's inputs and outputs in modelDescription order, named after the variables. "
         "FMU parameters are block parameters (set before initialisation at the start of every run). "
-        "Not differentiable."),
+        "Not differentiable. Over MCP the file is read from the "
+        "server's data directories, and describe_block(block_type='NAME.fmu') lists that FMU's variables."),
     parameters={
-        "file_name": ParamDoc("Path of the .fmu file."),
-        "dt": ParamDoc("Communication step.", unit="s"),
-        "input_names": ParamDoc("FMU inputs to expose as ports, in this order (default: all)."),
-        "output_names": ParamDoc("FMU outputs to expose as ports, in this order (default: all)."),
-        "parameters": ParamDoc("Start values of FMU parameters, by variable name ('.' may be written '_')."),
+        "file_name": ParamDoc("Path of the .fmu file (over MCP: in the server's data directories).", type="str"),
+        "dt": ParamDoc("Communication step.", unit="s", type="float"),
+        "input_names": ParamDoc("FMU inputs to expose as ports, in this order (default: all).", type="list"),
+        "output_names": ParamDoc("FMU outputs to expose as ports, in this order (default: all).", type="list"),
+        "parameters": ParamDoc("Start values of FMU parameters, by variable name ('.' may be written '_').",
+                               type="dict"),
         "start_time": ParamDoc("The FMU's clock at the start of a run.", unit="s"),
         "first_step_at_zero": ParamDoc("Step at each tick and hold the result (outputs lead by one step)."),
     },
-    inputs=[],
-    outputs=[],
     differentiable=False,
-    mcp=False,
+    inputs=[PortDoc("{name}", "An FMU input variable (named as in the FMU; describe_block with the .fmu path "
+                                "lists them).")],
+    outputs=[PortDoc("{name}", "An FMU output variable (named as in the FMU).")],
+    example="ModelicaFMU('VanDerPol.fmu', 0.01)",
     example_args={"file_name": "VanDerPol.fmu", "dt": 0.01},
 )
 class ModelicaFMU(FmuBlockMixin, LeafSystem):

@@ -28,7 +28,7 @@ import numpy as np
 
 from ..framework.errors import BlockInitializationError, BlockRuntimeError
 from ..framework.leaf_system import LeafSystem
-from ..framework.metadata import ParamDoc, block_info
+from ..framework.metadata import ParamDoc, PortDoc, block_info
 from .host_call import host_call, weak_method
 from .variables import FmuBlockMixin
 
@@ -44,16 +44,21 @@ _NO_EVENT = 1e300  # "no time event": a guard t - 1e300 never reaches zero
         "Continuous states and derivatives come from the FMU; its event indicators are zero crossings and its "
         "time events are events on time; at each the FMU's event iteration runs until it settles. Ports are "
         "the FMU's inputs and outputs in modelDescription order. FMU parameters are set at construction "
-        "(`parameters=`) and are static block parameters. Not differentiable."),
+        "(`parameters=`) and are static block parameters. Not differentiable. Over MCP the file is read from the "
+        "server's data directories, and describe_block(block_type='NAME.fmu') lists that FMU's variables."),
     parameters={
-        "file_name": ParamDoc("Path of the .fmu file."),
-        "input_names": ParamDoc("FMU inputs to expose as ports, in this order (default: all)."),
-        "output_names": ParamDoc("FMU outputs to expose as ports, in this order (default: all)."),
-        "parameters": ParamDoc("Start values of FMU parameters, by variable name ('.' may be written '_')."),
+        "file_name": ParamDoc("Path of the .fmu file (over MCP: in the server's data directories).", type="str"),
+        "input_names": ParamDoc("FMU inputs to expose as ports, in this order (default: all).", type="list"),
+        "output_names": ParamDoc("FMU outputs to expose as ports, in this order (default: all).", type="list"),
+        "parameters": ParamDoc("Start values of FMU parameters, by variable name ('.' may be written '_').",
+                               type="dict"),
         "start_time": ParamDoc("The time the FMU is initialised at (the run's start).", unit="s"),
     },
     differentiable=False,
-    mcp=False,
+    inputs=[PortDoc("{name}", "An FMU input variable (named as in the FMU; describe_block with the .fmu path "
+                                "lists them).")],
+    outputs=[PortDoc("{name}", "An FMU output variable (named as in the FMU).")],
+    example="ModelicaFMUME('BouncingBall.fmu')",
     example_args={"file_name": "BouncingBall.fmu"},
 )
 class ModelicaFMUME(FmuBlockMixin, LeafSystem):

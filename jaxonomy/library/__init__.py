@@ -37,6 +37,7 @@ _MODULES = (
     "cost",
     "neural",
     "acausal_model",
+    "fmu_import",
 )
 
 __all__: list[str] = []

@@ -37,6 +37,17 @@ def _double_integrator():
     return jx.library.LTISystem([[0.0, 1.0], [0.0, 0.0]], [[0.0], [1.0]], np.eye(2), np.zeros((2, 1)))
 
 
+def _reference_fmu(name: str) -> str:
+    """A Modelica Reference FMU from ../shared (CI has it beside the checkout); skips without it."""
+    import pathlib
+
+    path = pathlib.Path(__file__).resolve().parents[2].parent / "shared" / "fmi" / "reference-fmus" / "fmi2"
+    if not (path / f"{name}.fmu").exists():
+        pytest.skip(f"the Reference FMU corpus is not at {path}")
+    pytest.importorskip("fmpy", reason="FMU blocks need fmpy (pip install 'jaxonomy[fmi]')")
+    return str(path / f"{name}.fmu")
+
+
 def _nmpc_args():
     return dict(plant=_double_integrator(), Q=np.eye(2), QN=np.eye(2), R=np.eye(1), N=4, nh=1, dt=0.1)
 
@@ -52,6 +63,8 @@ ARGS = {
     "HermiteSimpsonNMPC": lambda tmp: {k: v for k, v in _nmpc_args().items() if k != "nh"},
     "FiniteHorizonLinearQuadraticRegulator": lambda tmp: dict(t0=0.0, tf=1.0, plant=_double_integrator(),
                                                               Qf=np.eye(2), func_Q=np.eye(2), func_R=np.eye(1)),
+    "ModelicaFMU": lambda tmp: {"file_name": _reference_fmu("VanDerPol"), "dt": 0.05},
+    "ModelicaFMUME": lambda tmp: {"file_name": _reference_fmu("BouncingBall")},
 }
 _EYE2 = [[2.0, 0.0], [0.0, 2.0]]
 _PAIR = [0.5, 0.0]
