@@ -32,12 +32,14 @@ _NAMES = {
     "AcausalModel": "spec",
     "component_types": "spec",
     "describe_component": "spec",
+    "NeuralDAEBlock": "neural",
+    "add_neural_correction": "neural",
 }
 
 __all__ = [
     "AcausalCompiler", "AcausalSystem", "AcausalDiagram", "EqnEnv", "Component", "SemiExplicitDAE",
     "AcausalCompilerError", "AcausalModelError", "AcausalInitializationWarning", "AcausalModel",
-    "component_types", "describe_component", *_DOMAINS,
+    "component_types", "describe_component", "NeuralDAEBlock", "add_neural_correction", *_DOMAINS,
 ]
 
 

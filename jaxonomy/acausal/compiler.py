@@ -117,6 +117,22 @@ class AcausalCompiler:
 
     def _timed(self, stage: str, start: float) -> None:
         self.stage_times[stage] = self.stage_times.get(stage, 0.0) + _time.perf_counter() - start
+        if self.verbose:
+            print(f"[acausal {self.diagram.name}] {stage}: {self.stage_times[stage] * 1e3:.1f} ms"
+                  + self._stage_summary(stage), file=sys.stderr)
+
+    def _stage_summary(self, stage: str) -> str:
+        if stage == "diagram_processing":
+            return (f" ({len(self.diagram.comps)} components, {len(self.connection_sets)} connection sets, "
+                    f"{len(self.eqs)} equations after alias elimination)")
+        if stage == "pantelides":
+            return f" ({self.n_differentiated} equations differentiated)"
+        if stage == "dummy_derivatives":
+            return f" (dummy derivatives: {sorted(d.name for d in self.dummy_derivatives) or 'none'})"
+        if stage == "blt":
+            return (f" ({len(self.blocks)} blocks, {len(self.explicit)} solved explicitly, "
+                    f"{len(self.implicit_vars)} algebraic rows, {len(self.states)} states)")
+        return ""
 
     def _origin_of(self, sym) -> str:
         var = self.var_info.get(sym)
@@ -558,6 +574,7 @@ class AcausalCompiler:
                     "sources in parallel or in series, or a missing component") from None
         self.eq_der = eq_der
         self.n_differentiated = len(eqs) - n0
+        self.dummy_derivatives: set = set()
         self._timed("pantelides", start)
         start = _time.perf_counter()
         dummies = self._dummy_derivatives(eqs, eq_der, der_of) if eq_der else set()
@@ -659,6 +676,16 @@ class AcausalCompiler:
                 raise AcausalCompilerError(
                     "dummy-derivative selection: the Jacobian of the differentiated equations is singular at the "
                     "initial guess; give initial conditions that are not degenerate")
+            cond = np.linalg.cond(jac[:, chosen])
+            if cond > self.condition_number_threshold:
+                import warnings
+
+                warnings.warn(
+                    f"dummy-derivative selection: the pivot on {', '.join(cands[b].name for b in chosen)} has "
+                    f"condition number {cond:.3g} at the initial guess (above condition_number_threshold="
+                    f"{self.condition_number_threshold:g}); the states kept may become a poor choice during the "
+                    "run (states are not re-selected): fix the initial values of the states you want kept",
+                    UserWarning, stacklevel=4)
             selected_prev = [cands[b] for b in chosen]
             dummies.update(selected_prev)
         return dummies

@@ -25,6 +25,7 @@ class AcausalSystem(LeafSystem):
         super().__init__(name=name)
         self._model = model
         self.compiler = model.compiler
+        self.z0 = np.asarray(z0, dtype=float)  # the consistent initial state at the default parameters
         for pname, value in model.params:
             self.declare_dynamic_parameter(pname, value)
         for u in model.inputs:

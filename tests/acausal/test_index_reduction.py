@@ -100,3 +100,25 @@ def test_inductor_in_series_with_current_source():
     assert block.continuous_state_layout() == []
     t, y = run(block, 1.0, ["vm_v"])
     np.testing.assert_allclose(y["vm_v"], -I0 * R, rtol=1e-12)  # the source drives current into r at n
+
+
+def test_verbose_stages_and_condition_number_threshold(capsys):
+    ev, ad = EqnEnv(), AcausalDiagram(name="par")
+    vs, r = elec.VoltageSource(ev, name="vs", v=1.0), elec.Resistor(ev, name="r", R=1.0)
+    c1 = elec.Capacitor(ev, name="c1", C=1e-3, initial_voltage_fixed=True)
+    c2 = elec.Capacitor(ev, name="c2", C=1.0)
+    g = elec.Ground(ev, name="g")
+    ad.connect(vs, "p", r, "p")
+    ad.connect(r, "n", c1, "p")
+    ad.connect(c1, "p", c2, "p")
+    ad.connect(c1, "n", c2, "n")
+    ad.connect(c2, "n", vs, "n")
+    ad.connect(vs, "n", g, "p")
+    compiler = AcausalCompiler(ev, ad, verbose=True, condition_number_threshold=0.5)
+    with pytest.warns(UserWarning, match=r"pivot on .*der_c2_V has condition number .*\(above condition_number_threshold=0.5\)"):
+        compiler.index_reduction()
+    err = capsys.readouterr().err
+    assert "[acausal par] pantelides:" in err and "dummy derivatives: [" in err and "'der_c2_V'" in err
+    assert "algebraic rows" in err
+    quiet = AcausalCompiler(EqnEnv(), AcausalDiagram())
+    assert quiet.verbose is False
