@@ -162,3 +162,56 @@ def test_oversize_and_bad_requests_are_refused_and_leave_the_session_unchanged()
     assert "stop_time must be in (0, 1e+06]" in text["stop"]
     assert "at least one uncertain parameter" in text["none"]
     assert before == after
+
+
+def _pid_overshoot_reference(m: float, c: float, k: float, grid) -> float:
+    """Overshoot (percent) of the unit-step response of the PID loop of transcripts/uq_pid_overshoot.jsonl
+    on `grid`, from its closed-loop transfer function (SciPy's tf2ss, the step response by eigenvectors)."""
+    import numpy as np
+    import scipy.signal as sig
+
+    kp, ki, kd, n = 10.0, 5.0, 2.0, 100.0
+    # C(s) = kp + ki/s + kd n s/(s + n) over P(s) = 1/(m s^2 + c s + k): T = C_num / (C_den (m s^2 + c s + k) + C_num)
+    c_num = np.polyadd(np.polyadd(kp * np.array([1.0, n, 0.0]), ki * np.array([1.0, n])), kd * n * np.array([1.0, 0, 0]))
+    c_den = np.array([1.0, n, 0.0])
+    a, b, cc, d = sig.tf2ss(c_num, np.polyadd(np.polymul(c_den, [m, c, k]), c_num))
+    lam, v = np.linalg.eig(a)
+    w = np.linalg.solve(v, b[:, 0])
+    y = (cc @ v) @ (w[:, None] * (np.expm1(np.outer(lam, grid)) / lam[:, None])) + d[0, 0]
+    y = y.real.ravel()
+    return float((y.max() - y[-1]) / y[-1] * 100.0)
+
+
+@pytest.mark.slow
+def test_pid_overshoot_indices_match_salib_on_scipy_step_responses():
+    """The transcript's claim (mass, then stiffness, then damping) against SALib's Saltelli sampling and
+    analysis of the closed-loop step responses, on the tool's time grid (201 points over 12 s)."""
+    import pathlib
+
+    import numpy as np
+    from SALib.analyze import sobol as salib_analyze
+    from SALib.sample import sobol as salib_sample
+
+    from mcp_server.transcripts import load_transcript, replay
+
+    grid = np.linspace(0.0, 12.0, 201)
+    problem = {"num_vars": 3, "names": ["msd.m", "msd.c", "msd.k"],
+               "bounds": [[0.8, 1.2], [0.4, 0.6], [1.6, 2.4]]}
+    x = salib_sample.sample(problem, 1024, seed=1)
+    y = np.array([_pid_overshoot_reference(*row, grid) for row in x])
+    ref = salib_analyze.analyze(problem, y, seed=1)
+    assert _pid_overshoot_reference(1.0, 0.5, 2.0, grid) == pytest.approx(25.3, abs=0.2)
+
+    transcript = load_transcript(pathlib.Path(__file__).parents[2] / "transcripts" / "uq_pid_overshoot.jsonl")
+
+    async def run():
+        async with Client(build_server()) as client:
+            return await replay(client.call_tool, transcript)
+
+    outcomes = anyio.run(run)
+    assert [o.failures for o in outcomes if o.failures] == []
+    sobol = next(o.structured for o in outcomes if o.tool == "sensitivity" and o.structured["method"] == "sobol")
+    for i, name in enumerate(problem["names"]):
+        assert sobol["indices"][name]["S1"] == pytest.approx(ref["S1"][i], abs=0.05), name
+        assert sobol["indices"][name]["ST"] == pytest.approx(ref["ST"][i], abs=0.03), name
+    assert sobol["ranking"] == [problem["names"][i] for i in np.argsort(-ref["ST"])]
