@@ -21,7 +21,7 @@ class Limits:
     max_blocks_per_model: int = 200
     max_runs_per_session: int = 16
     max_memory_mb_per_session: float = 256.0
-    max_compiled_per_session: int = 16
+    max_compiled_per_session: int = 16  # model structures (compiled programs) a worker process keeps, LRU
     idle_expiry_s: float = 3600.0
     max_stop_time: float = 1e6
     max_steps: int = 200_000

@@ -4,7 +4,7 @@ CONTRACT (for the worker pool, `heavy(ctx, fn, *args)` in tools/_common.py):
 - each `*_op(spec: dict, request: dict) -> dict` takes only picklable plain data (the model spec as
   JSON-able dict, the request as a dict of Python scalars, lists, and NumPy arrays) and returns only
   NumPy arrays, Python scalars, lists and dicts: no session objects, no JAX arrays, no closures;
-- the request carries the limits it needs (`max_steps`, `wall_time_s`, `max_signals`, ...);
+- the request carries the limits it needs (`max_steps`, `wall_time_s`, `max_signals`, `max_compiled`, ...);
 - compiled models are cached per process (`MODELS`, keyed by the spec's structure), so a worker
   process that runs the ops keeps its compiled programs between calls; the session-side bookkeeping
   (storing runs for get_signal, applying fitted values) stays in the tools;
@@ -33,14 +33,18 @@ MODELS = ModelCache(size=64)
 
 
 def compilations() -> dict:
-    """{'structures': CompiledModels built, 'cached': how many are kept} in this process."""
-    return {"structures": MODELS.builds, "cached": len(MODELS)}
+    """{'structures': CompiledModels built, 'cached': how many are kept, 'programs': programs the kept ones
+    traced (the engine's compile counter)} in this process."""
+    return {"structures": MODELS.builds, "cached": len(MODELS),
+            "programs": sum(m.compile_count() for m in MODELS.models())}
 
 
-def model_for(spec: dict | ModelSpec) -> tuple[CompiledModel, Any, ModelSpec, bool]:
+def model_for(spec: dict | ModelSpec, keep: int | None = None) -> tuple[CompiledModel, Any, ModelSpec, bool]:
     """The compiled model of `spec`'s structure, a context with its values, the parsed spec, and whether the
-    model was cached already."""
+    model was cached already; `keep` (the request's `max_compiled`) bounds the structures this process keeps."""
     parsed = spec if isinstance(spec, ModelSpec) else ModelSpec.model_validate(spec)
+    if keep:
+        MODELS.size = int(keep)
     model, reused = MODELS.get(parsed)
     return model, model.context_for(parsed), parsed, reused
 
@@ -48,9 +52,11 @@ def model_for(spec: dict | ModelSpec) -> tuple[CompiledModel, Any, ModelSpec, bo
 def options_for(spec: ModelSpec, request: dict, stop_time: float | None = None, **extra: Any):
     """SimulatorOptions of a request: solver, tolerances, step budget, wall-time limit, max step.
 
-    The default largest step is a power of two near the *model's* stop_time / 400, so a run of another
-    length reuses the same program; a run more than 16 times longer or shorter than the model's
-    stop_time takes its own (stop_time / 400) so it still gets enough samples."""
+    The options are part of a compiled program's key, so they must not follow the stop time closely. The
+    largest step (which sets how densely a run is sampled) is a power of two near the *model's*
+    stop_time / 400 for every run from 1/16 to 64 times the model's stop_time (25 to some 50,000
+    samples), and 1024 times that step in each further window 1024 times longer (or shorter): one
+    program per window of stop times 1024 wide."""
     import jaxonomy as jx
 
     method = request.get("solver") or spec.solver.method
@@ -61,8 +67,8 @@ def options_for(spec: ModelSpec, request: dict, stop_time: float | None = None, 
     if spec.solver.max_step is not None:
         options["max_minor_step_size"] = spec.solver.max_step
     elif stop_time is not None:
-        base = spec.stop_time if 1 / 16 <= stop_time / spec.stop_time <= 16 else stop_time
-        options["max_minor_step_size"] = default_max_step(base)
+        window = math.floor(math.log(16.0 * stop_time / spec.stop_time, 1024.0))
+        options["max_minor_step_size"] = default_max_step(spec.stop_time) * 1024.0**window
     options.update(extra)
     return jx.SimulatorOptions(**options)
 
@@ -86,8 +92,13 @@ def _signals(model: CompiledModel, refs: list[str] | None, limit: int) -> list[s
     return names
 
 
-def _record(model: CompiledModel, names: list[str]) -> dict:
-    """The ports to record for `names` (a component 'block.port[i]' records its port)."""
+def _record(model: CompiledModel, names: list[str], limit: int | None = None) -> dict:
+    """The ports to record for `names` (a component 'block.port[i]' records its port). With a `limit`, every
+    block output when there are at most `limit`: the recorded ports are part of the program's key, so
+    asking for other signals of the same model then reuses the program."""
+    every = model.signal_names()
+    if limit is not None and len(every) <= limit:
+        return model.ports(every)
     return model.ports(list(dict.fromkeys(signal_component(n)[0] for n in names)))
 
 
@@ -113,15 +124,16 @@ def simulate_op(spec: dict, request: dict) -> dict:
     max_signals, max_stop_time. Returns time, outputs {name: (T, ...)}, steps, rejected_steps,
     event_counts, wall_time_s, recompiled, structure_cached."""
     start = time.perf_counter()
-    model, context, parsed, reused = model_for(spec)
+    model, context, parsed, reused = model_for(spec, request.get("max_compiled"))
     stop_time = float(request.get("stop_time") or parsed.stop_time)
     _check_stop_time(stop_time, request)
     if not reused:
         model.check_inputs_connected()
-    names = _signals(model, request.get("signals"), int(request.get("max_signals", 24)))
+    limit = int(request.get("max_signals", 24))
+    names = _signals(model, request.get("signals"), limit)
     options = options_for(parsed, request, stop_time)
     try:
-        run = model.simulate(context, stop_time, _record(model, names), options)
+        run = model.simulate(context, stop_time, _record(model, names, limit), options)
     except StepBudgetExceededError as exc:
         raise _budget_error(exc, request) from None
     stats = run.stats
@@ -139,14 +151,15 @@ def sweep_op(spec: dict, request: dict) -> dict:
     from jaxonomy.framework.errors import SimulationError
 
     start = time.perf_counter()
-    model, context, parsed, _ = model_for(spec)
+    model, context, parsed, _ = model_for(spec, request.get("max_compiled"))
     stop_time = float(request.get("stop_time") or parsed.stop_time)
     _check_stop_time(stop_time, request)
-    names = _signals(model, request.get("signals"), int(request.get("max_signals", 24)))
+    limit = int(request.get("max_signals", 24))
+    names = _signals(model, request.get("signals"), limit)
     options = options_for(parsed, request, stop_time)
     try:
         t, outputs = model.sweep(context, request["parameter"], request["values"], stop_time,
-                                 _record(model, names), options)
+                                 _record(model, names, limit), options)
         outputs = _select(outputs, names, axis=1)
     except SimulationError as exc:
         raise ToolError(f"{str(exc).split('; adjust')[0]}; narrow the range of values, shorten stop_time, or "
@@ -159,7 +172,7 @@ def fit_op(spec: dict, request: dict, on_evaluation=None) -> dict:
     wall_time_s. Returns the FitResult's fields as plain data."""
     from jaxonomy.optimization.fitting import fit_parameters
 
-    model, context, parsed, _ = model_for(spec)
+    model, context, parsed, _ = model_for(spec, request.get("max_compiled"))
     t = np.asarray(request["time"], dtype=float)
     data = {}
     for name, values in request["data"].items():
@@ -188,7 +201,7 @@ def linearize_op(spec: dict, request: dict) -> dict:
     """request: inputs, outputs, states {block: x}, input_values {'block.port': u}, time, bode (bool).
     Returns inputs, outputs, A, B, C, D (NumPy), eigenvalues (complex array), stable, dt, and the
     frequency response (omega, response) when bode."""
-    model, context, parsed, _ = model_for(spec)
+    model, context, parsed, _ = model_for(spec, request.get("max_compiled"))
     ins, outs, lin = model.linearize(context, list(request["inputs"]), list(request["outputs"]),
                                      request.get("states") or {}, request.get("input_values") or {},
                                      float(request.get("time", 0.0)))

@@ -12,7 +12,6 @@ from __future__ import annotations
 import collections
 import dataclasses
 import itertools
-import threading
 import time
 import weakref
 from typing import Any, Callable
@@ -49,7 +48,8 @@ class RunRecord:
 
 
 class Session:
-    """One client's models, compiled programs and runs."""
+    """One client's models and runs (compiled programs are kept by `mcp_server.operations`, per process, by
+    structure)."""
 
     def __init__(self, key: str, limits: Limits, clock: Callable[[], float]):
         self.key = key
@@ -58,8 +58,6 @@ class Session:
         self.last_used = clock()
         self.models: dict[str, ModelEntry] = {}
         self.runs: collections.OrderedDict[str, RunRecord] = collections.OrderedDict()
-        self.compiled: collections.OrderedDict[Any, Any] = collections.OrderedDict()
-        self._compiled_lock = threading.Lock()  # worker threads read and fill the cache
         self._ids: dict[str, itertools.count] = {}
 
     # -- models ---------------------------------------------------------------
@@ -118,21 +116,6 @@ class Session:
             raise ToolError(f"no run with run_id '{run_id}' (runs kept: {kept}; the oldest are dropped after "
                             f"{self.limits.max_runs_per_session}); simulate again for a new run_id")
         return record
-
-    # -- compiled programs ------------------------------------------------------
-    def compiled_get(self, key: Any) -> Any:
-        with self._compiled_lock:
-            value = self.compiled.get(key)
-            if value is not None:
-                self.compiled.move_to_end(key)
-            return value
-
-    def compiled_put(self, key: Any, value: Any) -> None:
-        with self._compiled_lock:
-            self.compiled[key] = value
-            self.compiled.move_to_end(key)
-            while len(self.compiled) > self.limits.max_compiled_per_session:
-                self.compiled.popitem(last=False)
 
 
 class SessionRegistry:

@@ -350,3 +350,8 @@ class ModelCache:
 
     def __len__(self) -> int:
         return len(self._items)
+
+    def models(self) -> list[CompiledModel]:
+        """The kept models, least recently used first."""
+        with self._lock:
+            return list(self._items.values())

@@ -67,7 +67,7 @@ def spec_data(spec) -> dict:
 def simulate_request(limits: Limits, request: dict) -> dict:
     """`request` with the session's limits that the operations enforce."""
     return {"max_steps": limits.max_steps, "wall_time_s": limits.max_wall_time_s, "max_signals": limits.max_signals,
-            "max_stop_time": limits.max_stop_time, **request}
+            "max_stop_time": limits.max_stop_time, "max_compiled": limits.max_compiled_per_session, **request}
 
 
 READ_ONLY = ToolAnnotations(read_only_hint=True, open_world_hint=False)
