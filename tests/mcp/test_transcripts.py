@@ -7,9 +7,21 @@ import pytest
 from mcp import Client
 
 from mcp_server import build_server
+from mcp_server.files import ENV_DATA_DIRS
 from mcp_server.transcripts import bundled_transcripts, load_transcript, replay
 
-TRANSCRIPTS = bundled_transcripts()
+from .conftest import ROOT
+
+# The FMU transcripts (fmu_*) load the Modelica Reference FMUs: the server's data directory is their folder
+# (CI has ../shared beside the checkout); without it they are skipped.
+FMU_DATA = ROOT.parent / "shared" / "fmi" / "reference-fmus" / "fmi2"
+TRANSCRIPTS = [p for p in bundled_transcripts() if FMU_DATA.is_dir() or not p.stem.startswith("fmu_")]
+
+
+@pytest.fixture(autouse=True)
+def _reference_fmus(monkeypatch):
+    if FMU_DATA.is_dir():
+        monkeypatch.setenv(ENV_DATA_DIRS, str(FMU_DATA))
 
 
 def _failures(outcomes) -> list[str]:
