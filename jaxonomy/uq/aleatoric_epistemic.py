@@ -27,6 +27,11 @@ __all__ = [
 KINDS = ("aleatoric", "epistemic")
 
 
+def _callable(fn: Any, who: str, name: str) -> None:
+    if not callable(fn):
+        raise ValueError(f"{who}: {name} must be callable (a function of the sample dict), got {type(fn).__name__}")
+
+
 def split_distributions_by_kind(d: dict) -> dict:
     """`{"aleatoric": {name: dist}, "epistemic": {name: dist}}` by each distribution's `kind`."""
     d = check_dists(d, "split_distributions_by_kind")
@@ -101,6 +106,7 @@ def decompose_variance_sobol(qoi_fn: Callable, aleatoric_dists: dict, epistemic_
     = Var(E[Y | epistemic]) by Jansen's first-order estimator over Saltelli matrices (4 N evaluations
     of `qoi_fn(sample_dict) -> (N,)`), `interaction` the rest of `var_total`."""
     who = "decompose_variance_sobol"
+    _callable(qoi_fn, who, "qoi_fn")
     al = check_dists(aleatoric_dists, who) if aleatoric_dists else {}
     ep = check_dists(epistemic_dists, who) if epistemic_dists else {}
     if not al and not ep:
@@ -138,6 +144,8 @@ def conditional_monte_carlo(qoi_fn: Callable, dists: dict, condition_fn: Callabl
     """`(filtered_samples, filtered_qoi)`: IID draws kept where `condition_fn(sample_dict)` (a boolean (N,)
     array) holds, and `qoi_fn` on them; sample statistics of `filtered_qoi` estimate E[Y | condition]."""
     who = "conditional_monte_carlo"
+    _callable(qoi_fn, who, "qoi_fn")
+    _callable(condition_fn, who, "condition_fn")
     dists = check_dists(dists, who)
     n = check_n(n_samples, who, "n_samples")
     samples = sample_parameters(dists, n, as_key(key, f"{who}: key"))
@@ -163,6 +171,7 @@ def importance_sample(qoi_fn: Callable, target_dists: dict, proposal_dists: dict
     draws. Target and proposal need the same parameter names; the proposal's support must cover the
     target's (a draw where the proposal density is zero cannot happen; a zero target density gives weight 0)."""
     who = "importance_sample"
+    _callable(qoi_fn, who, "qoi_fn")
     target = check_dists(target_dists, who)
     proposal = check_dists(proposal_dists, who)
     if set(target) != set(proposal):

@@ -96,6 +96,11 @@ def test_plots_are_small_pngs(tmp_path):
     (lambda: conditional_monte_carlo(lambda s: s["x"], {"x": Normal(0, 1)}, lambda s: s["x"], 10),
      "condition_fn must return a boolean array"),
     (lambda: vmap_qoi(3), "qoi_fn must be callable"),
+    (lambda: conditional_monte_carlo(lambda s: s["x"], {"x": Normal(0, 1)}, None, 10),
+     "conditional_monte_carlo: condition_fn must be callable"),
+    (lambda: importance_sample("x", {"x": Normal(0, 1)}, {"x": Normal(0, 2)}, 10),
+     "importance_sample: qoi_fn must be callable"),
+    (lambda: decompose_variance_sobol(None, {"a": Normal(0, 1)}, {}), "decompose_variance_sobol: qoi_fn must be callable"),
 ])
 def test_risk_errors(call, message):
     with pytest.raises(ValueError, match=message):
