@@ -43,6 +43,9 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument("--data-dir", action="append", default=[], metavar="DIR",
                         help="a folder whose files blocks may read (DataSource file_name); repeatable, added "
                              "to $JAXONOMY_MCP_DATA_DIRS. Default: none, so requests read no files")
+    parser.add_argument("--output-dir", default=os.environ.get("JAXONOMY_MCP_OUTPUT_DIR"), metavar="DIR",
+                        help="a folder export_model(format='fmu') writes FMUs into (also $JAXONOMY_MCP_OUTPUT_DIR). "
+                             "Default: none, so requests write no files")
     parser.add_argument("--worker-processes", type=int,
                         default=int(os.environ.get("JAXONOMY_MCP_WORKER_PROCESSES", "1")),
                         help="worker processes for compile/simulate/fit work: a time-out or a crash there "
@@ -65,6 +68,8 @@ def main(argv: list[str] | None = None) -> int:
         if args.compile_cache:
             enable_compile_cache(args.compile_cache)
             os.environ["JAXONOMY_MCP_COMPILE_CACHE"] = args.compile_cache  # worker processes use it too
+        if args.output_dir:
+            os.environ["JAXONOMY_MCP_OUTPUT_DIR"] = args.output_dir  # read by mcp_server.fmu at export time
         limits = dataclasses.replace(Limits.from_env(), worker_processes=max(0, args.worker_processes))
         tokens = {}
         if args.transport == "streamable-http":
