@@ -1,6 +1,6 @@
 """Ensembles past one machine: members chunked into tasks on a Dask distributed cluster.
 
-Needs the `cluster` extra (`pip install 'jaxonomy[cluster]'`, i.e. dask[distributed]).
+Needs the `dask` extra (`pip install 'jaxonomy[dask]'`, i.e. dask[distributed]).
 
 A diagram does not travel between processes (its ports hold live references);
 each worker instead calls `model_factory() -> (diagram, recorded_signals)`
@@ -45,7 +45,7 @@ def require_distributed():
     try:
         import distributed
     except ImportError as error:
-        raise ImportError("jaxonomy.uq.cluster needs Dask distributed: pip install 'jaxonomy[cluster]' "
+        raise ImportError("jaxonomy.uq.cluster needs Dask distributed: pip install 'jaxonomy[dask]' "
                           "(or pip install 'dask[distributed]')") from error
     return distributed
 
