@@ -144,7 +144,7 @@ _EXAMPLE = {
 @block_info(
     category="acausal",
     summary="An acausal (equation-based) physical network compiled into one block.",
-    description="Components (electrical, rotational, translational, thermal, hydraulic, battery) joined at "
+    description="Components (electrical, rotational, translational, thermal, fluid, hydraulic, battery) joined at "
                 "physical ports; the acausal compiler derives and index-reduces the equations. Output ports: "
                 "the sensors' outputs, named '<component>_<quantity>' (e.g. 'vm_v'); input ports: the enabled "
                 "causal inputs, '<component>_<symbol>' (e.g. 'vs_v' with enable_voltage_port). Parameters in "
