@@ -97,6 +97,27 @@ class BlockInfo:
     def parameter(self, name: str) -> ParamSpec | None:
         return next((p for p in self.parameters if p.name == name), None)
 
+    def docstring(self) -> str:
+        """The block's documentation as a docstring (what `help(block_class)` shows)."""
+        lines = [self.summary, ""]
+        if self.description and self.description != self.summary:
+            lines += [self.description, ""]
+        if self.parameters:
+            lines.append("Parameters:")
+            for p in self.parameters:
+                default = "required" if p.required else f"default {p.default!r}"
+                unit = f", {p.unit}" if p.unit else ""
+                choices = f"; one of {list(p.choices)}" if p.choices else ""
+                lines.append(f"- `{p.name}` ({p.type}, {default}{unit}): {p.description}{choices}")
+            lines.append("")
+        for title, ports in (("Inputs:", self.inputs), ("Outputs:", self.outputs)):
+            if ports:
+                lines.append(title)
+                lines += [f"- `{port.name}`: {port.description}" for port in ports]
+                lines.append("")
+        lines += [f"Category: {self.category}. Example: `{self.example}`"]
+        return "\n".join(lines)
+
     def to_dict(self, brief: bool = False) -> dict:
         if brief:
             return {"name": self.name, "category": self.category, "summary": self.summary}
@@ -209,6 +230,9 @@ def block_info(
             parameters=tuple(specs), inputs=tuple(inputs), outputs=tuple(outputs), differentiable=differentiable,
             example=example or f"{cls.__name__}()", example_args=dict(example_args or {}), mcp=mcp,
         )
+        # help(Block) shows the declared documentation, after the class's own docstring if it has one.
+        own = cls.__dict__.get("__doc__")
+        cls.__doc__ = cls.__block_info__.docstring() if not own else f"{own.rstrip()}\n\n{cls.__block_info__.docstring()}"
         return cls
 
     return decorate
