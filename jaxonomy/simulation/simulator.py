@@ -314,6 +314,23 @@ def _belongs_to(context, system) -> bool:
     return owner is system or getattr(owner, "_plan_cache", None) is system._plan_cache
 
 
+def _check_t_span(t_span) -> None:
+    """Refuse a NaN, infinite or reversed t_span given as numbers, before anything runs (they used to run
+    until the state was blamed for going non-finite, or to integrate backwards). JAX values are left to
+    the run, so nothing waits for the device here."""
+    values = []
+    for which, t in zip(("t0", "tf"), t_span):
+        if isinstance(t, (int, float, np.number)) or (isinstance(t, np.ndarray) and t.shape == ()):
+            value = float(t)
+            if not np.isfinite(value):
+                raise OptionsError(f"simulate: {which}={value} in t_span is not a "
+                                 "finite time; give finite start and end times, e.g. t_span=(0.0, 10.0)")
+            values.append(value)
+    if len(values) == 2 and values[1] < values[0]:
+        raise OptionsError(f"simulate: t_span=({values[0]!r}, {values[1]!r}) ends before it starts; give "
+                         "(t0, tf) with tf >= t0")
+
+
 def prepare_inputs(system, context, t_span):
     """Plan and normalised (t0, tf, states, params, ext) of one run."""
     if context is None:
@@ -325,6 +342,7 @@ def prepare_inputs(system, context, t_span):
         )
     if t_span is None or len(t_span) != 2:
         raise BuildError("simulate needs t_span=(t0, tf)")
+    _check_t_span(t_span)
     plan = get_plan(system)
     _, states, params = context_arrays(plan, context)
     dtypes = _param_dtypes(plan)
