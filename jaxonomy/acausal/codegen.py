@@ -148,9 +148,10 @@ class _Model:
     def default_inputs(self) -> tuple:
         return tuple(jnp.asarray(u.default) for u in self.inputs)
 
-    def consistent_initial_state(self) -> np.ndarray:
+    def consistent_initial_state(self, params: dict | None = None, warn: bool = True) -> np.ndarray:
         """Initial state: fixed initial values hold, weak ones are kept where the equations allow,
-        algebraic rows are solved (warning for each weak value that had to change)."""
+        algebraic rows are solved (warning for each weak value that had to change). `params`
+        overrides parameter values (by name); the default values otherwise."""
         n = len(self.z_symbols)
         index = {s: k for k, s in enumerate(self.z_symbols)}
         guess = np.zeros(n)
@@ -162,6 +163,11 @@ class _Model:
         if simple or n == 0:
             return guess
         p = {n: np.asarray(v, dtype=float) for n, v in self.params}
+        for key, value in (params or {}).items():
+            if key not in p:
+                raise AcausalModelError(f"consistent_initial_state: no parameter '{key}'; the parameters are "
+                                        f"{sorted(p)}")
+            p[key] = np.asarray(value, dtype=float)
         u = tuple(u.default for u in self.inputs)
         fixed = np.array([f for _s, _ic, f, _v in self.ic_items], dtype=bool)
         targets = np.array([ic for _s, ic, _f, _v in self.ic_items])
@@ -209,7 +215,7 @@ class _Model:
                 f"{np.max(np.abs(r)):.3g}); fix fewer initial values")
         _rhs, _outs, ics = fn(0.0, z, p, u)
         for (s, ic, f_, var), val in zip(self.ic_items, ics):
-            if not f_ and abs(val - ic) > 1e-6 * (1 + abs(ic)):
+            if warn and not f_ and abs(val - ic) > 1e-6 * (1 + abs(ic)):
                 warnings.warn(
                     f"{type(var.component).__name__} '{var.component.name}': the initial value {var.local}={ic} "
                     f"(not fixed) was changed to {val:.6g} to satisfy the model's equations; fix the initial value "

@@ -63,6 +63,17 @@ class AcausalSystem(LeafSystem):
                 f"AcausalSystem '{self.name}': {type(comp).__name__} '{comp.name}' is not part of this model")
         return names
 
+    def consistent_initial_state(self, parameters: dict | None = None) -> np.ndarray:
+        """The consistent initial state for other parameter values (the block's default state
+        was solved at the defaults): `parameters` maps names (`"r1_R"`, or `"<block>.r1_R"` as a
+        diagram context names them) to values; the others keep their defaults. Use it as
+        `ctx.with_continuous_state(block.consistent_initial_state({...}))` for a lone block."""
+        own = {}
+        for key, value in (parameters or {}).items():
+            name = key[len(self.name) + 1:] if key.startswith(f"{self.name}.") else key
+            own[name] = np.asarray(value, dtype=float)
+        return self._model.consistent_initial_state(own, warn=False)
+
     def state_index(self, symbol_name: str) -> int:
         """Row of the state named `symbol_name` (e.g. "c1_V")."""
         names = self._model.z_names

@@ -122,3 +122,17 @@ def test_verbose_stages_and_condition_number_threshold(capsys):
     assert "algebraic rows" in err
     quiet = AcausalCompiler(EqnEnv(), AcausalDiagram())
     assert quiet.verbose is False
+
+
+def test_consistent_initial_state_for_new_parameters():
+    ev = EqnEnv()
+    pend = CartesianPendulum(ev, "pend", 1.0, 9.81, 0.5)
+    block = AcausalCompiler(ev, AcausalDiagram(comp_list=[pend]))(name="pendulum")
+    names = [n for n, _ in block.continuous_state_layout()]
+    z = block.consistent_initial_state({"pendulum.pend_L": 1.5})
+    x, y = z[names.index("pend_x")], z[names.index("pend_y")]
+    assert x == pytest.approx(np.sin(0.5), abs=1e-12)  # the fixed initial value holds
+    assert x ** 2 + y ** 2 == pytest.approx(1.5 ** 2, abs=1e-10) and y < 0  # the rod of the new length
+    assert np.allclose(block.consistent_initial_state(), block.z0, atol=1e-12)
+    with pytest.raises(Exception, match=r"no parameter 'pend_Q'"):
+        block.consistent_initial_state({"pend_Q": 1.0})
