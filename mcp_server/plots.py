@@ -27,7 +27,8 @@ def _figure(rows: int = 1, height: float = 3.2):
 def _png(fig) -> bytes:
     for dpi in (80, 64, 48):
         buf = io.BytesIO()
-        fig.savefig(buf, format="png", dpi=dpi)
+        # Fast zlib level: a warm simulate's plot is mostly encoding time; the PNG stays far under the cap.
+        fig.savefig(buf, format="png", dpi=dpi, pil_kwargs={"compress_level": 1})
         data = buf.getvalue()
         if len(data) <= MAX_PNG_BYTES:
             return data
@@ -67,7 +68,8 @@ def line_plot(series: Sequence[tuple[str, np.ndarray, np.ndarray]], title: str =
     handles, labels = ax.get_legend_handles_labels()
     if labels:
         ax.legend(fontsize=7, loc="best")
-    fig.tight_layout()
+    # Fixed margins: tight_layout measured every text box and cost about a third of the plot.
+    fig.subplots_adjust(left=0.11, right=0.98, top=0.91 if title else 0.97, bottom=0.15)
     return _png(fig)
 
 
