@@ -21,6 +21,7 @@ reads u[k] at the tick.
 
 from __future__ import annotations
 
+import abc
 import math
 from typing import Any, NamedTuple
 
@@ -152,7 +153,7 @@ class FilterState(NamedTuple):
     started: Any
 
 
-class _LinearFilter(LeafSystem):
+class _LinearFilter(LeafSystem, abc.ABC):
     """y[k] from u[k], u[k-1], ..., y[k-1], ...: `b`, `a` from `_coefficients(**params)`.
 
     The state holds the transposed direct form II vector (shape (order,) + shape
@@ -176,8 +177,9 @@ class _LinearFilter(LeafSystem):
                                  default_value=lambda u: jnp.zeros_like(_cast(jnp.asarray(u, float), dtype)))
         self.declare_periodic_update(self._update, period=dt, offset=0.0)
 
+    @abc.abstractmethod
     def _coefficients(self, **params) -> tuple[jnp.ndarray, jnp.ndarray]:
-        raise NotImplementedError
+        """(numerator, denominator) of the filter in z^-1 for these parameters."""
 
     def _initial_level(self, u, **params):
         return jnp.zeros_like(u)

@@ -17,6 +17,7 @@ res = jx.simulate(vdp, vdp.create_context(), (0.0, 10.0), recorded_signals={"x":
 
 from __future__ import annotations
 
+import abc
 from typing import Any
 
 import jax.numpy as jnp
@@ -47,7 +48,7 @@ def _initial(label: str, value: Any, n: int) -> np.ndarray:
     return arr
 
 
-class _Model(LeafSystem):
+class _Model(LeafSystem, abc.ABC):
     """A model with state x, ODE `rhs(t, x, u, **params)` and the state as output."""
 
     state_size = 0
@@ -65,8 +66,9 @@ class _Model(LeafSystem):
         u = inputs[0] if self._has_input else None
         return self.rhs(time, state.continuous_state, u, **params)
 
-    def rhs(self, time, x, u, **params):  # pragma: no cover - overridden
-        raise NotImplementedError
+    @abc.abstractmethod
+    def rhs(self, time, x, u, **params):
+        """dx/dt at (time, x) with input u (None without an input port)."""
 
 
 @block_info(
