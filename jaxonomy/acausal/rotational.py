@@ -148,21 +148,32 @@ class LeadScrew(_Rot, m._Mech):
 class Gear(_Rot, m._Mech):
     """Gear of ratio `r` (`phi_a = r phi_b`) with efficiency `eff` in the direction the power
     flows: driven from flange_a the output torque is `r tau_a eff`, driven from flange_b
-    the input side gets `tau_b eff / r`."""
+    the input side gets `tau_b eff / r`. With the table (`spd_pts` rad/s -> `trq_pts` N m) a
+    speed-dependent loss torque `loss(|w_b|)` opposes flange_b's rotation as well (none at
+    standstill: no stiction)."""
 
-    def __init__(self, ev: EqnEnv, name: str | None = None, r: float = 1.0, eff: float = 1.0) -> None:
+    def __init__(self, ev: EqnEnv, name: str | None = None, r: float = 1.0, spd_pts: Any = None,
+                 trq_pts: Any = None, eff: float = 1.0) -> None:
         super().__init__(ev, name)
         if float(r) == 0:
             raise AcausalModelError(f"Gear '{self.name}': parameter r must not be 0")
         if not 0 < float(eff) <= 1:
             raise AcausalModelError(f"Gear '{self.name}': parameter eff={eff!r} must be in (0, 1]")
+        if (spd_pts is None) != (trq_pts is None):
+            raise AcausalModelError(f"Gear '{self.name}': give both spd_pts and trq_pts (the loss table) or neither")
         rr = self.declare_parameter("r", r)
         e = self.declare_parameter("eff", eff, positive=True)
         a, b = self._flange("flange_a"), self._flange("flange_b")
-        w_a = self.der(a.potential)
+        w_a, w_b = self.der(a.potential), self.der(b.potential)
         p_in = a.flow * w_a  # power into the gear at flange_a
+        loss = sp.Integer(0)
+        if spd_pts is not None:
+            xs, ys = check_table(self, "spd_pts", spd_pts, "trq_pts", trq_pts)
+            if (xs < 0).any() or (ys < 0).any():
+                raise AcausalModelError(f"Gear '{self.name}': spd_pts and trq_pts must not be negative")
+            loss = piecewise_linear(sp.Abs(w_b), xs, ys) * sp.sign(w_b)
         self.add_eqs(sp.Eq(a.potential, rr * b.potential),
-                     sp.Eq(b.flow, sp.Piecewise((-rr * a.flow * e, p_in >= 0), (-rr * a.flow / e, True))))
+                     sp.Eq(b.flow, sp.Piecewise((-rr * a.flow * e, p_in >= 0), (-rr * a.flow / e, True)) + loss))
 
 
 class Clutch(_Rot, m._Mech):

@@ -274,3 +274,21 @@ def test_component_library_aliases_of_the_new_parts():
     assert cl.FluidClosedVolume is fl.ClosedVolume and cl.FluidProperties is fl.FluidProperties
     assert cl.MassflowSource is hyd.MassflowSource and cl.FluidMassflowSource is fl.MassflowSource
     assert cl.BatteryCellTabular is bat.BatteryCellTabular and cl.IntegratedMotor is elec.IntegratedMotor
+
+
+def test_gear_loss_table_against_the_closed_form():
+    # J w' = r T eff - (c0 + c1 w) for w > 0
+    r, T, eff, J, c0, c1 = 3.0, 2.0, 0.8, 0.5, 0.4, 0.05
+    ev, ad = EqnEnv(), AcausalDiagram()
+    src = rot.TorqueSource(ev, name="t", tau=T, enable_flange_b=False)
+    gear = rot.Gear(ev, name="gear", r=r, eff=eff, spd_pts=(0.0, 1000.0), trq_pts=(c0, c0 + 1000.0 * c1))
+    j = rot.Inertia(ev, name="j", I=J, initial_velocity=0.0, initial_velocity_fixed=True)
+    s = rot.MotionSensor(ev, name="s", enable_flange_b=False)
+    ad.connect(src, "flange", gear, "flange_a")
+    ad.connect(gear, "flange_b", j, "flange")
+    ad.connect(s, "flange_a", j, "flange")
+    t, y = run(compile_block(ev, ad), 5.0, ["s_velocity"])
+    w = (r * T * eff - c0) / c1 * (1 - np.exp(-c1 * t / J))
+    assert np.max(np.abs(y["s_velocity"] - w)) < 1e-6
+    with pytest.raises(AcausalModelError, match=r"Gear 'g2': give both spd_pts and trq_pts"):
+        rot.Gear(ev, name="g2", spd_pts=(0.0, 1.0))
