@@ -282,7 +282,7 @@ class Simulator:
 
 
 class JacobianResult(NamedTuple):
-    """What `simulate_jacfwd` returns: the output and its Jacobian w.r.t. the parameters.
+    """What `simulate_jacfwd(..., return_value=True)` returns: the output and its Jacobian w.r.t. the parameters.
 
     `jacobian` has the structure of `params` at its leaves, each leaf of shape
     `value.shape + leaf.shape` (for a pytree output, one such tree per output leaf,
@@ -307,36 +307,63 @@ def _sum_of_squares(results: SimulationResults) -> jax.Array:
 
 
 def simulate_jacfwd(system, context_fn: Callable[[Any], Any], t_span, params,
-                    output_fn: Callable[[SimulationResults], Any] | None = None, *,
+                    output_fn: Callable[[Any], Any] | None = None, *,
                     options: SimulatorOptions | None = None,
-                    recorded_signals: dict | None = None) -> JacobianResult:
+                    recorded_signals: dict | None = None, output_from: str = "context",
+                    return_value: bool = False):
     """Forward-mode Jacobian of a run's output with respect to `params`.
 
     `context_fn(params) -> context` builds the initial context (parameters,
-    initial state) from `params`, any pytree of arrays. `output_fn(results)`
-    picks the output (default: the final continuous state as one flat vector,
-    `final_continuous_state`). Runs `jax.jacfwd` through `simulate` with
-    `options` (default `SimulatorOptions()`) set to `diff_mode="forward"`;
-    `recorded_signals` are passed on, for an `output_fn` that reads
-    `results.outputs` (fixed-size buffers, padded with the last sample).
+    initial state) from `params`, any pytree of arrays. Runs `jax.jacfwd`
+    through `simulate` with `options` (default `SimulatorOptions()`) set to
+    `diff_mode="forward"`.
 
-    Returns `JacobianResult(value, jacobian)`.
+    `output_fn` picks the output. With `output_from="context"` (the default, as
+    Jaxonomy 3.1) it receives the final context; the default output is
+    `ctx.continuous_state` (for a diagram, the list of the leaves' states).
+    With `output_from="results"` it receives the `SimulationResults`; the
+    default output is the final continuous state as one flat vector
+    (`final_continuous_state`), and `recorded_signals` are passed on for an
+    `output_fn` that reads `results.outputs` (fixed-size buffers, padded with
+    the last sample).
+
+    Returns the Jacobian, with the structure of `params` at its leaves, each
+    leaf of shape `value.shape + leaf.shape` (for a pytree output, one such
+    tree per output leaf, as `jax.jacfwd` gives). With `return_value=True` it
+    returns `JacobianResult(value, jacobian)`: the output and the Jacobian from
+    the same run.
 
     ```python
     def context_fn(p):
         return diagram.create_context().with_parameters({"k.gain": p["k"]})
-    value, jac = simulate_jacfwd(diagram, context_fn, (0.0, 1.0), {"k": 0.5})
+    jac = simulate_jacfwd(diagram, context_fn, (0.0, 1.0), {"k": 0.5})
+    value, jac = simulate_jacfwd(diagram, context_fn, (0.0, 1.0), {"k": 0.5}, return_value=True)
     ```
     """
+    if output_from not in ("context", "results"):
+        raise OptionsError(f"simulate_jacfwd: output_from={output_from!r} is not 'context' (output_fn(final "
+                           "context)) or 'results' (output_fn(SimulationResults))")
+    if output_from == "context" and recorded_signals is not None:
+        raise OptionsError("simulate_jacfwd: recorded_signals need output_from='results' (an output_fn of the "
+                           "final context cannot read them)")
     opts = (options or SimulatorOptions()).replace(diff_mode="forward", enable_autodiff=False)
-    output_fn = output_fn or final_continuous_state
+    if output_from == "context":
+        if not opts.return_context:
+            raise OptionsError("simulate_jacfwd: output_from='context' needs the final context; keep "
+                               "SimulatorOptions(return_context=True)")
+        pick = output_fn or (lambda ctx: ctx.continuous_state)
+
+        def output_of(results):
+            return pick(results.context)
+    else:
+        output_of = output_fn or final_continuous_state
 
     def run(p):
-        out = output_fn(simulate(system, context_fn(p), t_span, options=opts, recorded_signals=recorded_signals))
+        out = output_of(simulate(system, context_fn(p), t_span, options=opts, recorded_signals=recorded_signals))
         return out, out
 
     jacobian, value = jax.jacfwd(run, has_aux=True)(params)
-    return JacobianResult(value, jacobian)
+    return JacobianResult(value, jacobian) if return_value else jacobian
 
 
 def scalar_cost_simulate(system, context_fn: Callable[[Any], Any], t_span, params,

@@ -59,7 +59,7 @@ def local_sensitivities(diagram: Any, t_span: Any, nominal: dict, output_fn: Cal
         return diagram.create_context().with_parameters(dict(p))
 
     value, jac = simulate_jacfwd(diagram, context_fn, t_span, params, output_fn, options=options,
-                                 recorded_signals=recorded_signals)
+                                 recorded_signals=recorded_signals, output_from="results", return_value=True)
     value = np.asarray(value)
     gradient = {p: np.asarray(jac[p]) for p in params}
     spread = {p: float(distributions[p].to_scipy().std()) if p in distributions else abs(float(nominal[p]))

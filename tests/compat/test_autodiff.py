@@ -83,3 +83,59 @@ def test_forms_without_time_need_the_rhs():
         jx.event_time_gradient(_guard, None, T_HIT, _state, {"h": H, "g": G})
     with pytest.raises(OptionsError, match="constant state, so ode_rhs_fn is needed"):
         jx.event_time_gradient(_guard, None, T_HIT, jnp.zeros(2), {"h": H, "g": G})
+
+
+# -- simulate_jacfwd (API-GAPS section 8) ------------------------------------------------------
+
+
+def _decay_diagram():
+    b = jx.DiagramBuilder()
+    x = b.add(jx.library.Integrator(jnp.array([2.0, -1.0]), name="x"))
+    g = b.add(jx.library.Gain(-0.5, name="g"))
+    b.connect(x.output_ports[0], g.input_ports[0])
+    b.connect(g.output_ports[0], x.input_ports[0])
+    return b.build(), x
+
+
+def test_simulate_jacfwd_returns_the_jacobian_and_output_fn_gets_the_final_context():
+    from jaxonomy.simulation import simulate_jacfwd
+
+    d, x = _decay_diagram()
+    opts = jx.SimulatorOptions(rtol=1e-10, atol=1e-12)
+
+    def context_fn(p):
+        return d.create_context().with_parameters({"g.gain": -p["k"]})
+
+    seen = []
+
+    def output_fn(ctx):
+        seen.append(type(ctx).__name__)
+        return ctx[x.system_id].continuous_state
+
+    t = 1.5
+    jac = simulate_jacfwd(d, context_fn, (0.0, t), {"k": jnp.asarray(0.5)}, output_fn, options=opts)
+    assert seen == ["DiagramContext"]
+    assert isinstance(jac, dict) and set(jac) == {"k"}
+    # x(t) = x0 exp(-k t): dx/dk = -t x0 exp(-k t); and central differences of the host run.
+    x0 = np.array([2.0, -1.0])
+    np.testing.assert_allclose(jac["k"], -t * x0 * np.exp(-0.5 * t), rtol=1e-7)
+
+    def final(k):
+        return np.asarray(jx.simulate(d, context_fn({"k": k}), (0.0, t), options=opts).context[x.system_id]
+                          .continuous_state)
+
+    np.testing.assert_allclose(jac["k"], (final(0.5 + 1e-5) - final(0.5 - 1e-5)) / 2e-5, rtol=1e-6)
+    # Default output: ctx.continuous_state (a list with one state per leaf that has one).
+    default = simulate_jacfwd(d, context_fn, (0.0, t), {"k": jnp.asarray(0.5)}, options=opts)
+    assert isinstance(default, list) and len(default) == 1
+    np.testing.assert_allclose(default[0]["k"], jac["k"], rtol=1e-12)
+    # The project's form, by keyword: output_fn of the results, (value, jacobian).
+    value, jac2 = simulate_jacfwd(d, context_fn, (0.0, t), {"k": jnp.asarray(0.5)},
+                                  lambda res: res.context[x.system_id].continuous_state, options=opts,
+                                  output_from="results", return_value=True)
+    np.testing.assert_allclose(value, x0 * np.exp(-0.5 * t), rtol=1e-9)
+    np.testing.assert_allclose(jac2["k"], jac["k"], rtol=1e-12)
+    with pytest.raises(OptionsError, match="recorded_signals need output_from='results'"):
+        simulate_jacfwd(d, context_fn, (0.0, t), {"k": 0.5}, output_fn, recorded_signals={"x": x.output_ports[0]})
+    with pytest.raises(OptionsError, match="output_from='ctx'"):
+        simulate_jacfwd(d, context_fn, (0.0, t), {"k": 0.5}, output_fn, output_from="ctx")

@@ -293,7 +293,7 @@ def test_jacfwd_matches_the_closed_form_and_finite_differences():
     """x(t) = x0 exp(-k t): dx/dk = -t x0 exp(-k t), dx/dx0 = exp(-k t) (a diagonal for a vector x0)."""
     blk, t = Decay(n=2), 1.5
     params = {"k": jnp.asarray(0.7), "x0": jnp.array([1.0, -2.0])}
-    value, jac = simulate_jacfwd(blk, _decay_context_fn(blk), (0.0, t), params, options=TIGHT)
+    value, jac = simulate_jacfwd(blk, _decay_context_fn(blk), (0.0, t), params, options=TIGHT, return_value=True)
     e = np.exp(-0.7 * t)
     np.testing.assert_allclose(value, np.array([1.0, -2.0]) * e, rtol=1e-9)
     np.testing.assert_allclose(jac["k"], -t * np.array([1.0, -2.0]) * e, rtol=1e-7)
@@ -322,7 +322,7 @@ def test_jacfwd_of_an_output_fn_over_recorded_signals():
         return res.context.continuous_state[0] ** 2 + jnp.sum(jnp.where(valid, res.outputs["x"], 0.0))
 
     out = simulate_jacfwd(diagram, context_fn, (0.0, 1.0), jnp.asarray(0.5), output_fn, options=opts,
-                          recorded_signals=rec)
+                          recorded_signals=rec, output_from="results", return_value=True)
     assert isinstance(out, JacobianResult)
 
     def host(k):
