@@ -107,10 +107,15 @@ class ModelicaFMUME(FmuBlockMixin, LeafSystem):
         self._continuous_groups: dict = {}
         self._no_inputs = self._host.group([])
         # A change of a discrete input is an event: the FMU takes discrete inputs in event mode only.
+        discrete = False
         for k, v in enumerate(self.fmu_input_vars):
             if v.variability == "discrete":
+                discrete = True
                 self.declare_zero_crossing(_input_level(k, v.size), self._event, direction="edge_detection",
                                            name=f"input_change_{v.name}")
+        if discrete:
+            # ... and their values at the start reach it in an event at the start time (a one-shot update).
+            self.declare_periodic_update(self._start_event, period=float("inf"), offset=float(start_time))
         for i in range(self._nz):
             self.declare_zero_crossing(_indicator(self, i), self._event, direction="crosses_zero",
                                        name=f"event_indicator_{i}")
@@ -251,6 +256,16 @@ class ModelicaFMUME(FmuBlockMixin, LeafSystem):
         given = [inputs[k] for k in self._output_feedthrough[i]]
         return host_call(_weak_item(self, "_output_calls", i), jax.ShapeDtypeStruct(v.shape, v.dtype), self._owner,
                          *self._args(time, state, given), pure=True)
+
+    def _start_event(self, time, state, *inputs, **params):
+        """The event at the start time that hands the FMU its discrete inputs (their start values are
+        unknown at construction). A continuous-state jump it causes is not applied (updates at a sample
+        time set discrete state only); the FMU's own state is the one after the event."""
+        shapes = (jax.ShapeDtypeStruct((self._nx,), jnp.float64), jax.ShapeDtypeStruct((), jnp.int64),
+                  jax.ShapeDtypeStruct((), jnp.float64), jax.ShapeDtypeStruct((), jnp.float64))
+        _x, n, t_next, stop = host_call(weak_method(self._host_event), shapes, self._owner,
+                                        *self._args(time, state, inputs))
+        return {"n": n, "t_next": t_next, "stop": stop}
 
     def _time_guard(self, time, state, *inputs, **params):
         return time - state.discrete_state["t_next"]

@@ -11,7 +11,7 @@ from scipy.interpolate import CubicSpline
 import jaxonomy as jx
 from jaxonomy.fmi import ModelicaFMUME
 from jaxonomy.framework.errors import BlockInitializationError
-from jaxonomy.library import VanDerPol
+from jaxonomy.library import Ramp, Step, VanDerPol
 
 TIGHT = jx.SimulatorOptions(rtol=1e-8, atol=1e-10)
 VERSIONS = ["fmi2", pytest.param("fmi3", marks=pytest.mark.slow)]
@@ -98,3 +98,64 @@ def test_model_exchange_errors(fmu):
         ModelicaFMUME(fmu("fmi3", "Clocks"), name="c")
     with pytest.raises(BlockInitializationError, match="cannot set FMU parameter 'q'"):
         ModelicaFMUME(fmu("fmi2", "Dahlquist"), name="c", parameters={"q": 1.0})
+
+
+def test_discrete_inputs_change_at_events_and_outputs_feed_through(fmu):
+    """Feedthrough: each output is its input. A discrete input reaches the FMU at the event its change fires
+    (event mode), a continuous one at every evaluation; both outputs follow them exactly."""
+    blk = ModelicaFMUME(fmu("fmi2", "Feedthrough"), name="ft")
+    b = jx.DiagramBuilder()
+    b.add(blk)
+    ports = {p.name: p for p in blk.input_ports}
+    sources = {"Float64_continuous_input": Ramp(slope=2.0, start_time=0.0, name="ramp"),
+               "Float64_discrete_input": Step(0.0, 2.5, 0.5, name="step"),
+               "Int32_input": Step(0, 3, 0.25, name="istep")}
+    for name, src in sources.items():
+        b.add(src)
+        b.connect(src.output_ports[0], ports[name])
+    ports["Boolean_input"].fix_value(np.bool_(True))
+    ports["Enumeration_input"].fix_value(np.int32(2))
+    d = b.build(name="d")
+    out = {p.name: p for p in blk.output_ports}
+    res = jx.simulate(d, d.create_context(), (0.0, 1.0), options=TIGHT,
+                      recorded_signals={n: out[n] for n in ("Float64_continuous_output", "Float64_discrete_output",
+                                                            "Int32_output", "Boolean_output")})
+    t = np.asarray(res.time)
+    np.testing.assert_allclose(res.outputs["Float64_continuous_output"], 2.0 * t, rtol=0, atol=1e-12)
+    disc = np.asarray(res.outputs["Float64_discrete_output"])
+    # The change at 0.5 is an event: two samples there, before and after.
+    at = np.nonzero(np.abs(t - 0.5) < 1e-12)[0]
+    assert len(at) >= 2 and disc[at[0]] == 0.0 and disc[at[-1]] == 2.5
+    np.testing.assert_array_equal(disc[t < 0.5 - 1e-12], 0.0)
+    np.testing.assert_array_equal(disc[t > 0.5 + 1e-12], 2.5)
+    ints = np.asarray(res.outputs["Int32_output"])
+    np.testing.assert_array_equal(ints[t > 0.25 + 1e-12], 3)
+    np.testing.assert_array_equal(ints[t < 0.25 - 1e-12], 0)
+    # Discrete inputs held from the start reach the FMU in the event at the start time (the first sample at
+    # t = 0 is the FMU's value from before it).
+    flags = np.asarray(res.outputs["Boolean_output"])
+    start = np.nonzero(t == 0.0)[0]
+    assert flags[start[-1]] and np.all(flags[t > 0])
+
+
+def test_a_terminate_request_ends_the_run_at_that_event(fmu):
+    """Stair asks to terminate when its counter reaches 10 (at t = 9): the run ends there, as fmpy's does."""
+    path = fmu("fmi2", "Stair")
+    blk = ModelicaFMUME(path, name="st")
+    res = _run(blk, 12.0, ["counter"])
+    assert float(res.time[-1]) == pytest.approx(9.0, abs=1e-9)
+    assert int(np.asarray(res.outputs["counter"])[-1]) == 10
+    ref = fmpy.simulate_fmu(path, fmi_type="ModelExchange", stop_time=12.0, output=["counter"])
+    # fmpy stops there too (its last row is the value from before that event; ours also records the one after).
+    assert float(ref["time"][-1]) == pytest.approx(9.0, abs=1e-9) and int(ref["counter"][-1]) == 9
+
+
+@pytest.mark.slow
+def test_array_states_match_the_closed_form(fmu):
+    """FMI 3 StateSpace: x' = A x + B u, y = C x + D u with A = B = C = D = I, x0 = 0 and u = (1, 2, 3), so
+    y = exp(t) u: three continuous states in one array variable."""
+    blk = ModelicaFMUME(fmu("fmi3", "StateSpace"), name="ss")
+    blk.input_ports[0].fix_value(np.array([1.0, 2.0, 3.0]))
+    res = _run(blk, 2.0, ["y"])
+    exact = np.exp(np.asarray(res.time))[:, None] * np.array([1.0, 2.0, 3.0])
+    np.testing.assert_allclose(res.outputs["y"], exact, rtol=1e-6, atol=0)
