@@ -157,11 +157,13 @@ class ModelicaFMU(FmuBlockMixin, LeafSystem):
         return tuple(self._last_y)
 
     def _do_step(self) -> None:
-        # The FMU's time as fmpy counts it: start + n * dt (no drift from repeated sums).
+        # The FMU's time as fmpy counts it: start + n * dt (no drift from repeated sums), and the step the
+        # difference of two such points (not dt itself: an FMU's internal steps can depend on the last bit).
+        h = (self._start_time + (self._steps + 1) * self._dt) - self._t
         if self.version == "2.0":
-            self._host.do_step_fmi2(self._t, self._dt)
+            self._host.do_step_fmi2(self._t, h)
         else:
-            res = self._host.call("doStep", currentCommunicationPoint=self._t, communicationStepSize=self._dt)
+            res = self._host.call("doStep", currentCommunicationPoint=self._t, communicationStepSize=h)
             if res is not None and res[1]:
                 raise BlockRuntimeError(f"{self._owner}: the FMU asked to terminate the simulation at "
                                         f"t={self._t + self._dt:g}{self._host.log_text()}")

@@ -37,7 +37,8 @@ def _compare(path, dt, tf, **kw):
 
 CORPUS = [("fmi2", "Dahlquist")]
 CORPUS_SLOW = [("fmi3", "VanDerPol"), ("fmi2", "VanDerPol"), ("fmi2", "BouncingBall"), ("fmi2", "Stair"), ("fmi3", "Dahlquist"),
-               ("fmi3", "BouncingBall"), ("fmi3", "Stair"), ("fmi2", "Resource"), ("fmi3", "Resource")]
+               ("fmi3", "BouncingBall"), ("fmi3", "Stair"), ("fmi2", "Resource"), ("fmi3", "Resource"),
+               ("fmi3", "Roberts")]
 
 
 @pytest.mark.parametrize("version,name", CORPUS + [pytest.param(*c, marks=pytest.mark.slow) for c in CORPUS_SLOW])
