@@ -196,8 +196,9 @@ class CompiledModel:
         return [f"{p}.{port.name}" for p, leaf in self._paths.items() for port in leaf.output_ports]
 
     def expand(self, refs: list[str]) -> list[str]:
-        """Signal references as given ('block.port', 'block.port[i]'), with 'block' or 'block.*' expanded to
-        the block's outputs; each is checked (an unknown block or port raises, naming the known ones)."""
+        """Signal references ('block.port', 'block.port[i]') under their port's name (one name per signal: a
+        port given by index is named), with 'block' or 'block.*' expanded to the block's outputs; each is
+        checked (an unknown block or port raises, naming the known ones)."""
         out: list[str] = []
         for ref in refs:
             ref = ref.strip()
@@ -205,9 +206,9 @@ class CompiledModel:
             if ref.endswith(".*") or "." not in ref:
                 system = find_system(self.diagram, name)
                 out += [f"{name}.{p.name}" for p in system.output_ports]
-            else:
-                find_output_port(self.diagram, signal_component(ref)[0])
-                out.append(ref)
+            else:  # by the port's name, whatever form was given ('kf.out_0' or 'kf.0' is 'kf.x_hat')
+                base = signal_component(ref)[0]
+                out.append(self.canonical_output(base) + ref[len(base):])
         return list(dict.fromkeys(out))
 
     def ports(self, refs: list[str]) -> dict[str, OutputPort]:
@@ -241,7 +242,10 @@ class CompiledModel:
 
         return compile_count(self.diagram)
 
-    def simulate(self, context: DiagramContext, stop_time: float, ports: dict[str, OutputPort], options) -> Run:
+    def simulate(self, context: DiagramContext, stop_time: float, ports: dict[str, OutputPort],
+                 options=None) -> Run:
+        """`jaxonomy.simulate` from 0 to `stop_time` recording `ports`; `Run.compiled` says whether this call
+        traced a new program (the engine's compile counter). The same `options` reuse the program."""
         import jaxonomy as jx
 
         start = _time.perf_counter()
@@ -257,7 +261,7 @@ class CompiledModel:
         return np.asarray(context.parameters[path])
 
     def sweep(self, context: DiagramContext, parameter: str, values: Any, stop_time: float,
-              ports: dict[str, OutputPort], options, grid_points: int = 401) -> Any:
+              ports: dict[str, OutputPort], options=None, grid_points: int = 401) -> Any:
         """One batched run per value of `parameter` (the other values and initial states from `context`).
 
         The batch is padded to a power of two (at least 8) with copies of the last value, so sweeps of
