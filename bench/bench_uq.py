@@ -2,6 +2,7 @@
 
     .venv/bin/python bench/bench_uq.py            # full run (N = 2**12, cluster sizes up to 2**16)
     .venv/bin/python bench/bench_uq.py --quick    # smaller sizes, a smoke run
+    .venv/bin/python bench/bench_uq.py --no-sobol --sizes 4096,16384   # the cluster rows alone
 
 Rows (one run, same problem, same tolerances rtol=1e-8, atol=1e-10):
 1. ours: `sobol_indices(diagram, ...)`, one fused `simulate_batch` of N (d + 2) runs, end to end
@@ -167,11 +168,14 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--no-cluster", action="store_true")
+    ap.add_argument("--no-sobol", action="store_true")
+    ap.add_argument("--sizes", type=lambda s: [int(v) for v in s.split(",")], default=None,
+                    help="cluster batch sizes, e.g. 1024,4096,16384")
     args = ap.parse_args()
     n = 2 ** 9 if args.quick else 2 ** 12
-    rows = sobol_rows(n, 100 if args.quick else 300)
+    rows = [] if args.no_sobol else sobol_rows(n, 100 if args.quick else 300)
     if not args.no_cluster:
-        sizes = [2 ** 10, 2 ** 12] if args.quick else [2 ** 10, 2 ** 12, 2 ** 14, 2 ** 16]
+        sizes = args.sizes or ([2 ** 10, 2 ** 12] if args.quick else [2 ** 10, 2 ** 12, 2 ** 14, 2 ** 16])
         rows += cluster_rows(sizes, 512 if args.quick else 2048)
     import jax
 
