@@ -25,6 +25,7 @@ from jaxonomy.framework.errors import StepBudgetExceededError
 from jaxonomy.models.runtime import CompiledModel, ModelCache, default_max_step, signal_component, signal_values
 from jaxonomy.models.spec import ModelSpec
 
+from .budgets import check_elements_needed, port_elements, simulation_samples, state_elements
 from .errors import ToolError
 
 __all__ = ["MODELS", "simulate_op", "sweep_op", "fit_op", "linearize_op", "compilations", "model_for"]
@@ -113,6 +114,26 @@ def _select(outputs: dict, names: list[str], axis: int = 0) -> dict:
     return out
 
 
+def _check_run_memory(model: CompiledModel, context, ports: dict, stop_time: float, options, request: dict,
+                      members: int = 1, samples: int | None = None) -> None:
+    """Refuse a run whose recording or solver state would exceed the call's element budget, before it is
+    compiled (mcp_server/budgets.py)."""
+    per_sample = port_elements(ports, context)
+    if samples is None:
+        samples = simulation_samples(stop_time, options.max_minor_step_size, int(request.get("max_steps", 200_000)))
+    who = f"{members} members x " if members > 1 else ""
+    check_elements_needed(f"recording {len(ports)} port(s) of {per_sample:,} values at {who}{samples:,} samples",
+                          float(members) * per_sample * samples,
+                          "Record fewer or smaller signals (signals=[...]), shorten stop_time, use fewer sweep "
+                          "values, or give the model a larger solver max_step")
+    n = state_elements(model, context)
+    if str(options.ode_solver_method).lower() == "bdf":
+        check_elements_needed(f"the implicit solver's Jacobian of {n:,} states", float(members) * n * n * 2,
+                              "Use fewer states or an explicit solver (solver='dopri5')")
+    check_elements_needed(f"the solver state of {who}{n:,} states", float(members) * n * 16,
+                          "Use fewer states or fewer sweep values")
+
+
 def _budget_error(exc: Exception, request: dict) -> ToolError:
     return ToolError(f"the simulation needed more than the server's {request.get('max_steps')} solver steps "
                      f"({str(exc).split(':')[0]}); shorten stop_time, loosen rtol/atol, or use solver='bdf' if "
@@ -132,8 +153,10 @@ def simulate_op(spec: dict, request: dict) -> dict:
     limit = int(request.get("max_signals", 24))
     names = _signals(model, request.get("signals"), limit)
     options = options_for(parsed, request, stop_time)
+    ports = _record(model, names, limit)
+    _check_run_memory(model, context, ports, stop_time, options, request)
     try:
-        run = model.simulate(context, stop_time, _record(model, names, limit), options)
+        run = model.simulate(context, stop_time, ports, options)
     except StepBudgetExceededError as exc:
         raise _budget_error(exc, request) from None
     stats = run.stats
@@ -157,9 +180,11 @@ def sweep_op(spec: dict, request: dict) -> dict:
     limit = int(request.get("max_signals", 24))
     names = _signals(model, request.get("signals"), limit)
     options = options_for(parsed, request, stop_time)
+    ports = _record(model, names, limit)
+    members = max(8, 1 << (len(request["values"]) - 1).bit_length()) if request["values"] else 1  # padded batch
+    _check_run_memory(model, context, ports, stop_time, options, request, members=members, samples=401)
     try:
-        t, outputs = model.sweep(context, request["parameter"], request["values"], stop_time,
-                                 _record(model, names, limit), options)
+        t, outputs = model.sweep(context, request["parameter"], request["values"], stop_time, ports, options)
         outputs = _select(outputs, names, axis=1)
     except SimulationError as exc:
         raise ToolError(f"{str(exc).split('; adjust')[0]}; narrow the range of values, shorten stop_time, or "
@@ -202,6 +227,10 @@ def linearize_op(spec: dict, request: dict) -> dict:
     Returns inputs, outputs, A, B, C, D (NumPy), eigenvalues (complex array), stable, dt, and the
     frequency response (omega, response) when bode."""
     model, context, parsed, _ = model_for(spec, request.get("max_compiled"))
+    n = state_elements(model, context)
+    m, p = len(request["inputs"]), len(request["outputs"])
+    check_elements_needed(f"the Jacobian of {n:,} states, {m} inputs and {p} outputs", 3.0 * (n + m) * (n + p),
+                          "Linearize a smaller model (fewer states)")
     ins, outs, lin = model.linearize(context, list(request["inputs"]), list(request["outputs"]),
                                      request.get("states") or {}, request.get("input_values") or {},
                                      float(request.get("time", 0.0)))

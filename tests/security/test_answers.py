@@ -180,3 +180,31 @@ def test_end_times_out_of_range_are_refused_at_once():
         assert result.is_error, (label, _text(result))
     assert "above the server's limit of 1e+06 s" in _text(answers["huge"])
     assert "greater than 0" in _text(answers["negative"]) and "greater than 0" in _text(answers["zero"])
+
+
+def test_runs_too_big_for_the_budget_are_refused_before_they_compile():
+    # A 1 MB session budget (131,072 float64 values) and a 1,000-element state: the recording of
+    # 10,001 samples, a 16-member sweep and the BDF Jacobian are each estimated from shapes and refused.
+    n = 1000
+    spec = {"name": "big", "stop_time": 100.0, "solver": {"max_step": 0.01},
+            "blocks": [{"name": "c", "type": "Constant", "parameters": {"value": [1.0] * n}},
+                       {"name": "x", "type": "Integrator", "parameters": {"initial_state": [0.0] * n}}],
+            "connections": [{"source": "c.out_0", "target": "x.in_0"}]}
+
+    async def steps(client):
+        mid = (await client.call_tool("import_model", {"spec": spec})).structured_content["model_id"]
+        return [await client.call_tool("simulate", {"model_id": mid, "plot": False}),
+                await client.call_tool("simulate", {"model_id": mid, "plot": False, "solver": "bdf",
+                                                    "stop_time": 0.01}),
+                await client.call_tool("sweep", {"model_id": mid, "parameter": "c.value", "stop_time": 0.01,
+                                                 "signals": ["x.out_0"], "values": [[float(i)] * n for i in range(9)]})]
+
+    async def session():
+        async with Client(build_server(Limits(max_memory_mb_per_session=1.0, max_wall_time_s=60.0))) as client:
+            return await steps(client)
+
+    record, jacobian, sweep = anyio.run(session)
+    assert "recording 2 port(s) of 2,000 values at 10,001 samples needs about 20,002,000 array elements" in \
+        _text(record) and "the limit here is 131,072 (1 MB)" in _text(record)
+    assert "the implicit solver's Jacobian of 1,000 states needs about 2,000,000" in _text(jacobian)
+    assert "at 16 members x 401 samples needs about 12,832,000" in _text(sweep)

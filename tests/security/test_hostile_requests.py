@@ -110,6 +110,18 @@ def test_files_outside_devices_and_fifos_are_refused(server):
     server.memory.append(("after files", server.resident_mb()))
 
 
+def test_end_times_that_are_not_finite_are_refused_at_once(server):
+    # Raw NaN / Infinity tokens (json.dumps writes them): refused before anything compiles or runs.
+    mid = _model(server)
+    _add(server, mid, "Integrator", "x", {"initial_state": 0.0})
+    for stop_time, needle in ((float("nan"), "(got nan)"), (float("inf"), "got inf"), (-float("inf"), "(got -inf)")):
+        answer = server.call_tool("simulate", {"model_id": mid, "stop_time": stop_time, "plot": False}, ANSWER_S)
+        _report(f"stop_time={stop_time}", answer)
+        text = _error_text(answer)
+        assert "stop_time" in text and needle in text, text
+    _alive(server)
+
+
 @pytest.mark.parametrize("block_type, parameters, needle", [
     ("ShiftRegister", {"n_steps": 1_000_000_000, "dt": 0.1}, "n_steps=1000000000 needs"),
     ("MaskedDelayBuffer", {"max_steps": 1_000_000_000, "dt": 0.1}, "max_steps=1000000000 needs"),
@@ -126,62 +138,83 @@ def test_parameter_sized_allocations_are_refused_before_they_are_made(server, bl
     server.memory.append((block_type, server.resident_mb()))
 
 
-def _simulate_big_integrator(server) -> dict:
-    mid = _model(server)
-    _add(server, mid, "Constant", "c", {"value": [1.0] * 10_000})
-    _add(server, mid, "Integrator", "x", {"initial_state": [0.0] * 10_000})
-    server.call_tool("connect", {"model_id": mid, "source": "c.out_0", "target": "x.in_0"}, ANSWER_S)
-    return server.call_tool("simulate", {"model_id": mid, "stop_time": 1000.0, "plot": False}, ANSWER_S)
+def _import(server, spec: dict) -> str:
+    answer = server.call_tool("import_model", {"spec": spec}, ANSWER_S)
+    assert answer is not None and not answer["result"].get("isError"), text_of(answer)
+    return answer["result"]["structuredContent"]["model_id"]
+
+
+def _vector_model(name: str, second: str, n: int = 10_000, **extra) -> dict:
+    blocks = [{"name": "c", "type": "Constant", "parameters": {"value": [1.0] * n}}]
+    if second == "Integrator":
+        blocks.append({"name": "x", "type": "Integrator", "parameters": {"initial_state": [0.0] * n}})
+    else:
+        blocks.append({"name": "x", "type": "Gain", "parameters": {"gain": [1.0] * n}})
+    return {"name": name, "blocks": blocks, "connections": [{"source": "c.out_0", "target": "x.in_0"}], **extra}
 
 
 @pytest.mark.slow
-def test_a_huge_recording_is_refused_or_stopped_and_the_server_survives(server):
-    answer = _simulate_big_integrator(server)
-    assert answer is not None
-    _report("integrator 1e4 states", answer)
+def test_a_huge_recording_is_refused_before_it_runs(server):
+    # The review's row: a 10^4-element state, max step 0.01, stop 1e3 (OOM in 10 s before).
+    mid = _import(server, _vector_model("big", "Integrator", stop_time=1000.0, solver={"max_step": 0.01}))
+    answer = server.call_tool("simulate", {"model_id": mid, "plot": False}, ANSWER_S)
+    _report("integrator 1e4 states, max step 0.01, stop 1e3", answer)
+    text = _error_text(answer)
+    assert "recording 2 port(s) of 20,000 values at 100,001 samples needs about 2,000,020,000" in text, text
+    answer = server.call_tool("simulate", {"model_id": mid, "plot": False, "solver": "bdf", "stop_time": 1.0},
+                              ANSWER_S)
+    _report("the same with solver bdf", answer)
+    assert "the implicit solver's Jacobian of 10,000 states needs about" in _error_text(answer)
     _alive(server)
     assert server.resident_mb() < 2000
     server.memory.append(("integrator 1e4", server.resident_mb()))
 
 
 @pytest.mark.slow
-def test_a_big_sweep_is_refused_or_stopped_and_the_server_survives(server):
-    mid = _model(server)
-    _add(server, mid, "Constant", "c", {"value": [1.0] * 10_000})
-    _add(server, mid, "Gain", "g", {"gain": [1.0] * 10_000})
-    server.call_tool("connect", {"model_id": mid, "source": "c.out_0", "target": "g.in_0"}, ANSWER_S)
+def test_a_big_sweep_is_refused_before_it_runs(server):
+    mid = _import(server, _vector_model("sweep", "Gain"))
     values = [[float(i)] * 10_000 for i in range(64)]
-    answer = server.call_tool("sweep", {"model_id": mid, "parameter": "g.gain", "values": values,
-                                        "signals": ["g.out_0"], "stop_time": 1000.0}, ANSWER_S)
-    assert answer is not None
+    answer = server.call_tool("sweep", {"model_id": mid, "parameter": "x.gain", "values": values,
+                                        "signals": ["x.out_0"], "stop_time": 1000.0}, ANSWER_S)
     _report("sweep 64 x 1e4", answer)
+    assert "at 64 members x 401 samples needs about" in _error_text(answer)
     _alive(server)
     server.memory.append(("sweep 64x1e4", server.resident_mb()))
 
 
 @pytest.mark.slow
-def test_linearizing_a_big_model_is_stopped_and_its_memory_freed(server):
+def test_linearizing_a_big_model_is_answered_and_its_memory_stays_in_the_worker(server):
     mid = _model(server)
     n = 1500
     states = [f"x{i}" for i in range(n)]
-    equations = [f"-x{i} + 0.1*x{(i + 1) % n}" for i in range(n)]
-    _add(server, mid, "ExpressionODE", "ode", {"states": states, "equations": equations})
-    answer = server.call_tool("linearize", {"model_id": mid, "inputs": [], "outputs": ["ode.out_0"]}, ANSWER_S)
+    equations = [f"-x{i} + 0.1*x{(i + 1) % n} + u" for i in range(n)]
+    answer = _add(server, mid, "ExpressionODE", "ode", {"states": states, "equations": equations, "inputs": ["u"]})
+    assert not answer["result"].get("isError"), text_of(answer)
+    answer = server.call_tool("linearize", {"model_id": mid, "inputs": ["ode.u"], "outputs": ["ode.out_0"]},
+                              ANSWER_S)
     assert answer is not None
     _report("linearize 1500 states", answer)
     _alive(server)
     server.memory.append(("linearize 1500", server.resident_mb()))
-    assert server.resident_mb() < 2000
+    assert server.resident_mb() < 2000  # the work (and its memory) was in the worker process
 
 
 @pytest.mark.slow
 def test_a_long_compile_is_stopped_at_the_wall_time_limit(server):
+    # 12 x 100 terms is now refused per formula (more than 400 parts); 12 x 75 terms is legal.
     mid = _model(server)
     states = [f"x{i}" for i in range(12)]
-    equations = [" + ".join(f"sin({0.01 * k}*x{(i + k) % 12})" for k in range(100)) for i in range(12)]
-    _add(server, mid, "ExpressionODE", "ode", {"states": states, "equations": equations})
+    too_long = [" + ".join(f"sin({0.01 * k}*x{(i + k) % 12})" for k in range(100)) for i in range(12)]
+    answer = _add(server, mid, "ExpressionODE", "ode", {"states": states, "equations": too_long})
+    _report("12 x 100-term formulas", answer)
+    assert "has more than 400 parts" in _error_text(answer)
+    equations = [" + ".join(f"sin({0.01 * k}*x{(i + k) % 12})" for k in range(75)) for i in range(12)]
+    answer = _add(server, mid, "ExpressionODE", "ode", {"states": states, "equations": equations})
+    assert not answer["result"].get("isError"), text_of(answer)
     answer = server.call_tool("simulate", {"model_id": mid, "stop_time": 10.0, "plot": False}, ANSWER_S)
     assert answer is not None
-    _report("12 x 100-term formulas", answer)
+    _report("12 x 75-term formulas", answer)
+    if answer["result"].get("isError"):  # stopped: the worker was killed at the limit, not left compiling
+        assert "20" in text_of(answer), text_of(answer)
     _alive(server)
     server.memory.append(("formula compile", server.resident_mb()))
