@@ -90,6 +90,8 @@ class LinearizedSystem:
 
     def to_lti(self, name: str | None = None):
         """An `LTISystem` (or `LTISystemDiscrete` when dt is set) block with these matrices; state starts at 0."""
+        # The one edge from analysis to the library, taken only when called: the API returns a
+        # library block here, and analysis otherwise stays below the library (docs/architecture.md).
         from ..library.linear_system import LTISystem, LTISystemDiscrete
 
         name = name or self.name

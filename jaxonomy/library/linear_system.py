@@ -23,6 +23,25 @@ from ..framework.errors import block_label as _label
 from ..framework.errors import ParameterError
 from ..framework.leaf_system import LeafSystem
 from ..framework.metadata import ParamDoc, PortDoc, block_info
+# Re-exported for Jaxonomy 3.1, where these lived in the library. Analysis imports no library module
+# at import time (only `LinearizedSystem.to_lti`, when called, builds an LTI block).
+from ..analysis import (
+    FrequencyResponse,
+    LinearizedSystem,
+    OperatingPoint,
+    bode_data,
+    discretize,
+    findop,
+    frequency_response,
+    impulse_response,
+    linearize,
+    linearize_to_lti,
+    margins,
+    nyquist_data,
+    pole_zero_map,
+    step_response,
+)
+from ..analysis.state_space import state_space_matrices
 
 __all__ = [
     "LTISystemBase",
@@ -50,49 +69,6 @@ __all__ = [
     "impulse_response",
     "margins",
 ]
-
-
-def state_space_matrices(block: str, A: Any, B: Any, C: Any, D: Any) -> tuple[np.ndarray, ...]:
-    """(A, B, C, D) as float 2-D numpy arrays of consistent shapes.
-
-    Scalars become 1x1, a 1-D `B` a column and a 1-D `C` a row; `D` may be a
-    scalar when p == m == 1, or zero of any shape when it is all zeros.
-    Raises `ParameterError` naming `block` and the offending matrix.
-    """
-    def as_float(name, value):
-        try:
-            return np.asarray(value, dtype=float)
-        except (TypeError, ValueError):
-            raise ParameterError(f"{block}: {name}={value!r} is not a numeric matrix") from None
-
-    A, B, C, D = as_float("A", A), as_float("B", B), as_float("C", C), as_float("D", D)
-    if A.ndim == 0:
-        A = A.reshape(1, 1)
-    if A.ndim != 2 or A.shape[0] != A.shape[1]:
-        raise ParameterError(f"{block}: A must be square (n, n), got shape {A.shape}")
-    n = A.shape[0]
-    if B.ndim == 0:
-        B = B.reshape(1, 1)
-    elif B.ndim == 1:
-        B = B.reshape(n, 1) if B.size == n else B.reshape(1, -1)
-    if C.ndim == 0:
-        C = C.reshape(1, 1)
-    elif C.ndim == 1:
-        C = C.reshape(1, -1)
-    if B.ndim != 2 or B.shape[0] != n:
-        raise ParameterError(f"{block}: B has shape {B.shape}, but A is {n}x{n}; B must be ({n}, m)")
-    if C.ndim != 2 or C.shape[1] != n:
-        raise ParameterError(f"{block}: C has shape {C.shape}, but A is {n}x{n}; C must be (p, {n})")
-    p, m = C.shape[0], B.shape[1]
-    if D.size == 1 and p * m == 1:
-        D = D.reshape(1, 1)
-    elif D.size == 0 or (not np.any(D) and D.shape != (p, m)):
-        D = np.zeros((p, m))
-    if D.ndim == 1 and D.size == p * m:
-        D = D.reshape(p, m)
-    if D.shape != (p, m):
-        raise ParameterError(f"{block}: D has shape {D.shape}; with B ({n}, {m}) and C ({p}, {n}) it must be ({p}, {m})")
-    return A, B, C, D
 
 
 class _LTIShapes:
@@ -459,22 +435,3 @@ class TransferFunctionDiscrete(_DiscreteLTIBase):
 
     def _matrices(self, params):
         return tuple(jnp.asarray(M) for M in (self.A, self.B, self.C, self.D))
-
-
-# jaxonomy.analysis imports nothing from the library at import time, so this does not cycle.
-from ..analysis import (  # noqa: E402
-    FrequencyResponse,
-    LinearizedSystem,
-    OperatingPoint,
-    bode_data,
-    discretize,
-    findop,
-    frequency_response,
-    impulse_response,
-    linearize,
-    linearize_to_lti,
-    margins,
-    nyquist_data,
-    pole_zero_map,
-    step_response,
-)

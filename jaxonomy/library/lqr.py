@@ -21,7 +21,7 @@ from ..framework.errors import ParameterError
 from ..framework.leaf_system import LeafSystem
 from ..framework.metadata import ParamDoc, PortDoc, block_info
 from ..framework.errors import block_label as _label
-from .linear_system import state_space_matrices
+from ..analysis.state_space import state_space_matrices
 
 __all__ = [
     "LinearQuadraticRegulator",

@@ -21,7 +21,8 @@ import scipy.linalg
 from ..framework.errors import ParameterError
 from ..framework.metadata import ParamDoc, PortDoc, block_info
 from ..optimization.plant import plant_functions, rk4_step
-from .state_estimators import _PORT_OUT, _PORTS_IN, KalmanFilterBase, _gain, _joseph, _label, _matrix, _symmetric
+from ..framework.errors import block_label as _label
+from .kalman import PORT_OUT, PORTS_IN, KalmanFilterBase, as_matrix, joseph_update, kalman_gain, symmetric
 
 __all__ = ["ExtendedKalmanFilter", "UnscentedKalmanFilter", "AugmentedStateEKF"]
 
@@ -119,8 +120,8 @@ class _NonlinearModel:
         "(Euler or RK4 over dt); from_operators takes constant noise matrices and optional Jacobians."
     ),
     parameters=_NONLINEAR_DOCS,
-    inputs=_PORTS_IN,
-    outputs=_PORT_OUT,
+    inputs=PORTS_IN,
+    outputs=PORT_OUT,
     mcp=False,
     example="ExtendedKalmanFilter(0.01, lambda x, u: x + 0.01 * jnp.array([x[1], -jnp.sin(x[0])]), "
             "lambda x, u: x[:1], lambda t: jnp.eye(2), lambda t: 1e-4 * jnp.eye(2), lambda t: jnp.eye(1), "
@@ -136,13 +137,13 @@ class ExtendedKalmanFilter(KalmanFilterBase, _NonlinearModel):
 
     def _predict(self, t, x, P, u, params):
         F = jax.jacfwd(self._f)(x, u)
-        return self._f(x, u), _symmetric(F @ P @ F.T + self._process_noise(t, x, u))
+        return self._f(x, u), symmetric(F @ P @ F.T + self._process_noise(t, x, u))
 
     def _correct(self, t, x, P, u, y, params):
         H = jax.jacfwd(self._h)(x, u)
         R = jnp.atleast_2d(self._R(t, x, u))
-        K = _gain(P, H, R)
-        return x + K @ (y - self._h(x, u)), _joseph(P, K, H, R)
+        K = kalman_gain(P, H, R)
+        return x + K @ (y - self._h(x, u)), joseph_update(P, K, H, R)
 
     @classmethod
     def for_continuous_plant(cls, plant, dt, G_func, Q_func, R_func, x_hat_0, P_hat_0,
@@ -175,8 +176,8 @@ class ExtendedKalmanFilter(KalmanFilterBase, _NonlinearModel):
     ),
     parameters={**_NONLINEAR_DOCS, "alpha": "Sigma-point spread (0 < alpha <= 1).",
                 "beta": "Prior-distribution parameter (2 for Gaussian).", "kappa": "Secondary scaling."},
-    inputs=_PORTS_IN,
-    outputs=_PORT_OUT,
+    inputs=PORTS_IN,
+    outputs=PORT_OUT,
     mcp=False,
     example="UnscentedKalmanFilter(0.01, forward, observation, lambda t: jnp.eye(2), lambda t: 1e-4 * jnp.eye(2), "
             "lambda t: jnp.eye(1), jnp.zeros(2), jnp.eye(2), alpha=1.0, beta=2.0)",
@@ -201,7 +202,7 @@ class UnscentedKalmanFilter(KalmanFilterBase, _NonlinearModel):
         self._scale, self._wm, self._wc = n + lam, jnp.asarray(wm), jnp.asarray(wc)
 
     def _sigma_points(self, x, P):
-        S = jnp.linalg.cholesky(_symmetric(P) * self._scale + 1e-12 * jnp.eye(x.size))
+        S = jnp.linalg.cholesky(symmetric(P) * self._scale + 1e-12 * jnp.eye(x.size))
         return jnp.concatenate([x[None], x[None] + S.T, x[None] - S.T])
 
     def _moments(self, Y):
@@ -212,16 +213,16 @@ class UnscentedKalmanFilter(KalmanFilterBase, _NonlinearModel):
     def _predict(self, t, x, P, u, params):
         X = jax.vmap(lambda s: self._f(s, u))(self._sigma_points(x, P))
         mean, _, cov = self._moments(X)
-        return mean, _symmetric(cov + self._process_noise(t, x, u))
+        return mean, symmetric(cov + self._process_noise(t, x, u))
 
     def _correct(self, t, x, P, u, y, params):
         X = self._sigma_points(x, P)
         Y = jax.vmap(lambda s: self._h(s, u))(X)
         y_hat, dY, Pyy = self._moments(Y)
-        Pyy = _symmetric(Pyy + jnp.atleast_2d(self._R(t, x, u)))
+        Pyy = symmetric(Pyy + jnp.atleast_2d(self._R(t, x, u)))
         Pxy = ((X - x).T * self._wc) @ dY
         K = jnp.linalg.solve(Pyy, Pxy.T).T
-        return x + K @ (y - y_hat), _symmetric(P - K @ Pyy @ K.T)
+        return x + K @ (y - y_hat), symmetric(P - K @ Pyy @ K.T)
 
     for_continuous_plant = ExtendedKalmanFilter.__dict__["for_continuous_plant"]
     from_operators = ExtendedKalmanFilter.__dict__["from_operators"]
@@ -250,7 +251,7 @@ class UnscentedKalmanFilter(KalmanFilterBase, _NonlinearModel):
         "theta_hat_0": ParamDoc("Prior mean of theta.", type="array"),
         "P_hat_0_theta": ParamDoc("Prior covariance of theta.", type="array"),
     },
-    inputs=_PORTS_IN,
+    inputs=PORTS_IN,
     outputs=[PortDoc("x_hat", "State estimate.", shape="(nx,)"),
              PortDoc("theta_hat", "Parameter estimate.", shape="(n_params,)")],
     mcp=False,
@@ -266,7 +267,7 @@ class AugmentedStateEKF(ExtendedKalmanFilter):
         nx, nt = int(nx), int(n_params)
         Gx = _time_function(G_x_func, "AugmentedStateEKF: G_x_func")
         Qx = _time_function(Q_x_func, "AugmentedStateEKF: Q_x_func")
-        Qt = jnp.asarray(_matrix("AugmentedStateEKF", "Q_theta", Q_theta, nt, nt))
+        Qt = jnp.asarray(as_matrix("AugmentedStateEKF", "Q_theta", Q_theta, nt, nt))
 
         def f(z, u):
             x_next = jnp.reshape(jnp.asarray(forward(z[:nx], u, z[nx:])), (nx,))

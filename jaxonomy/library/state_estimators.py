@@ -41,6 +41,8 @@ from ..framework.errors import ParameterError
 from ..framework.leaf_system import LeafSystem
 from ..framework.metadata import ParamDoc, PortDoc, block_info
 from ..optimization.plant import linearize_plant
+from .kalman import (PORT_OUT, PORTS_IN, KalmanFilterBase, as_matrix, as_vector, joseph_update,
+                     kalman_gain, symmetric)
 from ..framework.errors import block_label as _label
 
 __all__ = [
@@ -59,43 +61,6 @@ __all__ = [
 _DISCRETE_METHODS = ("euler", "zoh")
 
 
-def _matrix(label, name, value, rows=None, cols=None, default=None):
-    if value is None:
-        if default is None:
-            raise ParameterError(f"{label}: {name} is required")
-        value = default
-    M = np.asarray(value, dtype=float)
-    if M.ndim == 0:
-        M = M * np.eye(rows) if rows is not None and rows == cols else M.reshape(1, 1)
-    elif M.ndim == 1:
-        M = np.diag(M) if rows is not None and rows == cols and M.size == rows else M.reshape(rows or 1, -1)
-    if (rows is not None and M.shape[0] != rows) or (cols is not None and M.shape[1] != cols):
-        raise ParameterError(f"{label}: {name} has shape {M.shape}; expected ({rows}, {cols})")
-    return M
-
-
-def _vector(label, name, value, size, default=0.0):
-    v = np.full(size, default, dtype=float) if value is None else np.asarray(value, dtype=float).reshape(-1)
-    if v.size != size:
-        raise ParameterError(f"{label}: {name} has {v.size} values; expected {size}")
-    return v
-
-
-def _symmetric(P):
-    return 0.5 * (P + P.T)
-
-
-def _joseph(P, K, H, R):
-    """Covariance after a correction with gain K, in Joseph form (stays symmetric positive definite)."""
-    I_KH = jnp.eye(P.shape[0]) - K @ H
-    return _symmetric(I_KH @ P @ I_KH.T + K @ R @ K.T)
-
-
-def _gain(P, H, R):
-    S = _symmetric(H @ P @ H.T + R)
-    return jnp.linalg.solve(S, H @ P.T).T
-
-
 def _noise_discretisation(A, G, Q, dt, method, discretized_noise):
     """(G_d, Q_d) of the discrete process noise (see the module docstring)."""
     if not discretized_noise:
@@ -107,79 +72,34 @@ def _noise_discretisation(A, G, Q, dt, method, discretized_noise):
     # Van Loan: expm([[-A, W], [0, A']] dt) = [[., M12], [0, M22]]; Q_d = M22' M12.
     M = scipy.linalg.expm(np.block([[-A, W], [np.zeros((n, n)), A.T]]) * dt)
     Qd = M[n:, n:].T @ M[:n, n:]
-    return np.eye(n), _symmetric(Qd)
-
-
-# -- the discrete filter skeleton -------------------------------------------------------
-class KalmanFilterBase(LeafSystem):
-    """Discrete estimator: inputs (u, y), output x_hat, one predict-correct update every dt.
-
-    Subclasses implement `_predict(t, x, P, u, params) -> (x, P)` and
-    `_correct(t, x, P, u, y, params) -> (x, P)`.
-    """
-
-    def __init__(self, dt, x_hat_0, P_hat_0, is_feedthrough: bool = True, n: int | None = None, **kwargs):
-        super().__init__(**kwargs)
-        if not float(dt) > 0:
-            raise ParameterError(f"{_label(self)}: dt={dt!r} must be a positive sample period")
-        if x_hat_0 is None and n is None:
-            raise ParameterError(f"{_label(self)}: x_hat_0 is required")
-        n = int(np.size(x_hat_0)) if n is None else int(n)
-        x0 = jnp.asarray(_vector(_label(self), "x_hat_0", x_hat_0, n))
-        P0 = jnp.asarray(_matrix(_label(self), "P_hat_0", P_hat_0, n, n, default=np.eye(n)))
-        self.nx = n
-        self.declare_static_parameters(dt=float(dt), is_feedthrough=bool(is_feedthrough))
-        self.declare_input_port(name="u")
-        self.declare_input_port(name="y")
-        self.declare_discrete_state(default_value={"x_hat": x0, "P_hat": P0, "x_pred": x0,
-                                                   "x_next": x0, "P_next": P0})
-        self.declare_periodic_update(self._tick, period=float(dt), offset=0.0)
-        key = "x_hat" if is_feedthrough else "x_pred"
-        self.declare_output_port(lambda time, state, *inputs, **params: state.discrete_state[key],
-                                 name="x_hat", requires_inputs=False)
-
-    def _tick(self, time, state, u, y, **params):
-        """Correct x_hat[n|n-1] with y[n], then predict x_hat[n+1|n] with u[n] (the module docstring)."""
-        ds = state.discrete_state
-        u = jnp.reshape(jnp.asarray(u, jnp.float64), (-1,))
-        y = jnp.reshape(jnp.asarray(y, jnp.float64), (-1,))
-        x_pred = ds["x_next"]
-        x_hat, P_hat = self._correct(time, x_pred, ds["P_next"], u, y, params)
-        x_next, P_next = self._predict(time, x_hat, P_hat, u, params)
-        return {"x_hat": x_hat, "P_hat": P_hat, "x_pred": x_pred, "x_next": x_next, "P_next": P_next}
-
-    def _predict(self, t, x, P, u, params):  # pragma: no cover - abstract
-        raise NotImplementedError
-
-    def _correct(self, t, x, P, u, y, params):  # pragma: no cover - abstract
-        raise NotImplementedError
+    return np.eye(n), symmetric(Qd)
 
 
 class _LinearModel:
     """x[n+1] = x_eq + A (x - x_eq) + B (u - u_eq) + c,  y = y_eq + C (x - x_eq) + D (u - u_eq)."""
 
     def _declare_model(self, label, A, B, C, D, G, Q, R, x_eq=None, u_eq=None, y_eq=None, c=None):
-        A = _matrix(label, "A", A)
+        A = as_matrix(label, "A", A)
         n = A.shape[0]
         if A.shape != (n, n):
             raise ParameterError(f"{label}: A has shape {A.shape}; it must be square")
-        B = _matrix(label, "B", B, n, None, default=np.zeros((n, 0)))
+        B = as_matrix(label, "B", B, n, None, default=np.zeros((n, 0)))
         m = B.shape[1]
-        C = _matrix(label, "C", C, None, n, default=np.eye(n))
+        C = as_matrix(label, "C", C, None, n, default=np.eye(n))
         p = C.shape[0]
-        D = _matrix(label, "D", D, p, m, default=np.zeros((p, m)))
-        G = _matrix(label, "G", G, n, None, default=np.eye(n))
-        Q = _matrix(label, "Q", Q, G.shape[1], G.shape[1], default=np.eye(G.shape[1]))
-        R = _matrix(label, "R", R, p, p, default=np.eye(p))
+        D = as_matrix(label, "D", D, p, m, default=np.zeros((p, m)))
+        G = as_matrix(label, "G", G, n, None, default=np.eye(n))
+        Q = as_matrix(label, "Q", Q, G.shape[1], G.shape[1], default=np.eye(G.shape[1]))
+        R = as_matrix(label, "R", R, p, p, default=np.eye(p))
         self.n, self.m, self.p = n, m, p
         for name, value in zip("ABCDGQR", (A, B, C, D, G, Q, R)):
             self.declare_dynamic_parameter(name, value)
         self._offsets = any(v is not None for v in (x_eq, u_eq, y_eq, c))
         if self._offsets:
-            self.declare_dynamic_parameter("x_eq", _vector(label, "x_eq", x_eq, n))
-            self.declare_dynamic_parameter("u_eq", _vector(label, "u_eq", u_eq, m))
-            self.declare_dynamic_parameter("y_eq", _vector(label, "y_eq", y_eq, p))
-            self.declare_dynamic_parameter("c", _vector(label, "c", c, n))
+            self.declare_dynamic_parameter("x_eq", as_vector(label, "x_eq", x_eq, n))
+            self.declare_dynamic_parameter("u_eq", as_vector(label, "u_eq", u_eq, m))
+            self.declare_dynamic_parameter("y_eq", as_vector(label, "y_eq", y_eq, p))
+            self.declare_dynamic_parameter("c", as_vector(label, "c", c, n))
         return A, B, C, D, G, Q, R
 
     def _deviations(self, x, u, params):
@@ -208,8 +128,8 @@ def _continuous_model(label, plant, x_eq, u_eq, dt, G, Q, method, discretized_no
         raise ParameterError(f"{label}: discretization_method={method!r} is not one of {_DISCRETE_METHODS}")
     A, B, C, D, f0, y0 = linearize_plant(plant, x_eq, u_eq)
     n, m = B.shape
-    G = np.eye(n) if G is None else _matrix(label, "G", G, n, None)
-    Q = np.eye(G.shape[1]) if Q is None else _matrix(label, "Q", Q, G.shape[1], G.shape[1])
+    G = np.eye(n) if G is None else as_matrix(label, "G", G, n, None)
+    Q = np.eye(G.shape[1]) if Q is None else as_matrix(label, "Q", Q, G.shape[1], G.shape[1])
     cols = np.hstack([B, f0.reshape(n, 1)])
     Ad, Bc, _, _ = discretize_matrices(A, cols, np.zeros((1, n)), np.zeros((1, m + 1)), dt, method)
     Ad, Bc = np.asarray(Ad), np.asarray(Bc)
@@ -244,9 +164,7 @@ _OFFSET_DOCS = {
     "y_eq": ParamDoc("Operating-point output.", type="array"),
     "c": ParamDoc("Constant drift of the discrete model per sample (zero at an equilibrium).", type="array"),
 }
-_PORTS_IN = [PortDoc("u", "Input u[n], (m,), sampled at the tick: the input applied over [t[n], t[n+1])."),
-             PortDoc("y", "Measurement y[n], (p,).")]
-_PORT_OUT = [PortDoc("x_hat", "Estimate x_hat[n|n], held over [t[n], t[n+1]).", shape="(n,)")]
+
 
 
 @block_info(
@@ -262,8 +180,8 @@ _PORT_OUT = [PortDoc("x_hat", "Estimate x_hat[n|n], held over [t[n], t[n+1]).", 
     ),
     parameters={**_LINEAR_DOCS, **_OFFSET_DOCS,
                 "P_hat_0": ParamDoc("Prior covariance of x(t0), (n, n); identity when None.", type="array")},
-    inputs=_PORTS_IN,
-    outputs=_PORT_OUT,
+    inputs=PORTS_IN,
+    outputs=PORT_OUT,
     example="KalmanFilter(dt=0.1, A=[[1.0, 0.1], [0.0, 1.0]], B=[[0.0], [0.1]], C=[[1.0, 0.0]], Q=[[0.01]], "
             "G=[[0.0], [1.0]], R=[[0.1]])",
     example_args={"dt": 0.1, "A": [[1.0]], "B": [[0.1]]},
@@ -277,12 +195,12 @@ class KalmanFilter(KalmanFilterBase, _LinearModel):
 
     def _predict(self, t, x, P, u, params):
         A, G = params["A"], params["G"]
-        return self._propagate(x, u, params), _symmetric(A @ P @ A.T + G @ params["Q"] @ G.T)
+        return self._propagate(x, u, params), symmetric(A @ P @ A.T + G @ params["Q"] @ G.T)
 
     def _correct(self, t, x, P, u, y, params):
         C, R = params["C"], params["R"]
-        K = _gain(P, C, R)
-        return x + K @ self._innovation(x, u, y, params), _joseph(P, K, C, R)
+        K = kalman_gain(P, C, R)
+        return x + K @ self._innovation(x, u, y, params), joseph_update(P, K, C, R)
 
     @classmethod
     def for_continuous_plant(cls, plant, x_eq, u_eq, dt, Q=None, R=None, G=None, x_hat_bar_0=None,
@@ -326,7 +244,7 @@ def steady_state_kalman_gain(A, C, G, Q, R) -> tuple[np.ndarray, np.ndarray]:
     A, C, G, Q, R = (np.asarray(M, dtype=float) for M in (A, C, G, Q, R))
     P = scipy.linalg.solve_discrete_are(A.T, C.T, G @ Q @ G.T, R)
     K = np.linalg.solve(C @ P @ C.T + R, C @ P).T
-    return K, _symmetric(P)
+    return K, symmetric(P)
 
 
 @block_info(
@@ -339,8 +257,8 @@ def steady_state_kalman_gain(A, C, G, Q, R) -> tuple[np.ndarray, np.ndarray]:
         "next sample (u[n], y[n] sampled at the tick); each measurement is used once. K is computed at construction and stored as the dynamic parameter 'K'."
     ),
     parameters={**_LINEAR_DOCS, **_OFFSET_DOCS},
-    inputs=_PORTS_IN,
-    outputs=_PORT_OUT,
+    inputs=PORTS_IN,
+    outputs=PORT_OUT,
     example="InfiniteHorizonKalmanFilter(dt=0.1, A=[[1.0, 0.1], [0.0, 1.0]], B=[[0.0], [0.1]], C=[[1.0, 0.0]], "
             "D=[[0.0]], G=[[0.0], [1.0]], Q=[[0.01]], R=[[0.1]])",
     example_args={"dt": 0.1, "A": [[0.9]], "B": [[0.1]]},
@@ -412,12 +330,12 @@ class ContinuousTimeInfiniteHorizonKalmanFilter(LeafSystem, _LinearModel):
         except (np.linalg.LinAlgError, ValueError) as exc:
             raise ParameterError(f"{_label(self)}: the CARE has no stabilising solution ({exc}); check that "
                                  "(A, C) is detectable and (A, G Q^1/2) stabilisable") from None
-        self.P = _symmetric(P)
+        self.P = symmetric(P)
         self.L = np.linalg.solve(R, C @ self.P).T
         self.declare_dynamic_parameter("L", self.L)
         self.declare_input_port(name="u")
         self.declare_input_port(name="y")
-        x0 = _vector(_label(self), "x_hat_0", x_hat_0, self.n)
+        x0 = as_vector(_label(self), "x_hat_0", x_hat_0, self.n)
         self.declare_continuous_state(default_value=x0, ode=self._ode)
         self.declare_continuous_state_output(name="x_hat")
 
@@ -459,8 +377,8 @@ class RecursiveLeastSquares(LeafSystem):
             raise ParameterError(f"{_label(self)}: forgetting_factor={forgetting_factor} must be in (0, 1]")
         if not float(dt) > 0:
             raise ParameterError(f"{_label(self)}: dt={dt!r} must be a positive sample period")
-        theta0 = _vector(_label(self), "theta_0", theta_0, n)
-        P0 = _matrix(_label(self), "P_0", P_0, n, n, default=1e3 * np.eye(n))
+        theta0 = as_vector(_label(self), "theta_0", theta_0, n)
+        P0 = as_matrix(_label(self), "P_0", P_0, n, n, default=1e3 * np.eye(n))
         self.declare_static_parameters(dt=float(dt), n_params=n)
         self.declare_dynamic_parameter("forgetting_factor", float(forgetting_factor))
         self.declare_input_port(name="phi")
@@ -488,7 +406,7 @@ class RecursiveLeastSquares(LeafSystem):
         e = y - Phi @ theta
         S = lam * jnp.eye(y.size) + Phi @ P @ Phi.T
         K = jnp.linalg.solve(S, Phi @ P).T
-        P_new = _symmetric((P - K @ Phi @ P) / lam)
+        P_new = symmetric((P - K @ Phi @ P) / lam)
         return {"theta": theta + K @ e, "P": P_new}
 
 
@@ -511,8 +429,8 @@ class RecursiveLeastSquares(LeafSystem):
         "D": ParamDoc("Feedthrough matrix, (p, m); zeros when None.", type="array"),
         "x_hat_0": ParamDoc("Initial estimate of x(t0); zeros when None.", type="array"),
     },
-    inputs=_PORTS_IN,
-    outputs=_PORT_OUT,
+    inputs=PORTS_IN,
+    outputs=PORT_OUT,
     example="Luenberger(dt=0.1, A=[[1.0, 0.1], [0.0, 1.0]], B=[[0.0], [0.1]], C=[[1.0, 0.0]], L=[[0.5], [1.0]])",
     example_args={"dt": 0.1, "A": [[0.9]], "B": [[0.1]], "C": [[1.0]], "L": [[0.5]]},
 )
@@ -521,7 +439,7 @@ class Luenberger(KalmanFilterBase, _LinearModel):
         n = np.atleast_2d(np.asarray(A, dtype=float)).shape[0]
         super().__init__(dt, x_hat_0, np.zeros((n, n)), n=n, **kwargs)
         A, B, C, D, *_ = self._declare_model(_label(self), A, B, C, D, None, None, None)
-        self.declare_dynamic_parameter("L", _matrix(_label(self), "L", L, n, C.shape[0]))
+        self.declare_dynamic_parameter("L", as_matrix(_label(self), "L", L, n, C.shape[0]))
 
     def _predict(self, t, x, P, u, params):
         return self._propagate(x, u, params), P

@@ -61,11 +61,6 @@ def _segment(grid, u):
     return i, (u - x0) / (x1 - x0)
 
 
-def _safe_divide(num, den):
-    ok = den != 0
-    return jnp.where(ok, num / jnp.where(ok, den, 1.0), 0.0)
-
-
 def pchip_slopes(x, y):
     """Node derivatives of the monotone piecewise-cubic Hermite interpolant (Fritsch-Carlson with
     the weighted harmonic mean inside and the three-point rule at the ends), the same as
