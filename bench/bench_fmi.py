@@ -14,6 +14,13 @@ Run: `.venv/bin/python bench/bench_fmi.py [--rounds N]` (needs ../shared/fmi/ref
 
 Timings on a shared 2-core machine are noisy: read the ratios, not the
 absolute numbers.
+
+`--corpus [--only NAME ...]` prints errors instead of timings: every Reference
+FMU x interface x FMI version, our block against `fmpy.simulate_fmu` (CS: at
+the communication points, dt = 0.1 over [0, 3]; ME: rtol 1e-8 against CVode at
+rtol 1e-10) and against the closed form or an independent reference where one
+exists (Dahlquist exp(-t), BouncingBall's bounce times, Stair's whole seconds,
+StateSpace y = exp(t) u, VanDerPol our native block, Roberts SciPy Radau).
 """
 
 from __future__ import annotations
@@ -117,6 +124,12 @@ def _held(res, name, times):
     return np.asarray(res.outputs[name], dtype=float)[idx]
 
 
+def _held_at(time, values, t):
+    """A piecewise-constant record read at times t (the last sample at or before each)."""
+    idx = np.searchsorted(np.asarray(time), t, side="right") - 1
+    return np.asarray(values, dtype=float)[idx]
+
+
 def _pinned(blk):
     """Inputs held at their start values (what fmpy feeds an FMU given no input)."""
     for port, var in zip(blk.input_ports, blk.fmu_input_vars):
@@ -124,7 +137,7 @@ def _pinned(blk):
     return blk
 
 
-def corpus_table():
+def corpus_table(only: set | None = None):
     """Every Reference FMU x interface x version: max error against fmpy (and the closed form)."""
     from scipy.interpolate import CubicSpline
 
@@ -135,6 +148,8 @@ def corpus_table():
     for version in ("fmi2", "fmi3"):
         for path in sorted((root / version).glob("*.fmu")):
             name = path.stem
+            if only and name not in only:
+                continue
             md = fmpy.read_model_description(str(path))
             real_out = [v.name for v in md.modelVariables if v.causality == "output"
                         and v.type not in ("String", "Binary", "Clock")]
@@ -149,15 +164,35 @@ def corpus_table():
                                               - np.asarray(ref[n][:-1], dtype=float).reshape(len(ref) - 1, -1))))
                           for n in real_out)
                 yield (name, "CS", version, err, "-")
-            if md.modelExchange is not None and real_out and name not in ("Roberts",):
+            if md.modelExchange is not None and real_out:
                 blk = _pinned(ModelicaFMUME(str(path), name="me"))
                 ports = {p.name: p for p in blk.output_ports}
                 tf = 2.0 if name == "BouncingBall" else 10.0
-                res = jx.simulate(blk, blk.create_context(), (0.0, tf), options=tight,
+                stiff = jx.SimulatorOptions(ode_solver_method="bdf", rtol=1e-8, atol=1e-12)
+                res = jx.simulate(blk, blk.create_context(), (0.0, tf), options=stiff if name == "Roberts" else tight,
                                   recorded_signals={n: ports[n] for n in real_out})
                 ref = fmpy.simulate_fmu(str(path), fmi_type="ModelExchange", solver="CVode", relative_tolerance=1e-10,
                                         stop_time=tf, output_interval=tf / 4000, output=real_out)
+                ref = ref[np.concatenate([np.diff(ref["time"]) > 0, [True]])]  # one row per time
                 closed = "-"
+                if name == "Roberts":  # Robertson's stiff kinetics, against SciPy Radau at tight tolerances
+                    from scipy.integrate import solve_ivp
+
+                    def robertson(t, y):
+                        return [-0.04 * y[0] + 1e4 * y[1] * y[2], 0.04 * y[0] - 1e4 * y[1] * y[2] - 3e7 * y[1] ** 2,
+                                3e7 * y[1] ** 2]
+
+                    sol = solve_ivp(robertson, (0, tf), [1.0, 0.0, 0.0], method="Radau", rtol=1e-11, atol=1e-14,
+                                    dense_output=True)
+                    exact = sol.sol(np.asarray(res.time))
+                    ours = max(float(np.max(np.abs(exact[i] - res.outputs[n]))) for i, n in enumerate(real_out))
+                    theirs = max(float(np.max(np.abs(sol.sol(ref["time"])[i] - ref[n]))) for i, n in enumerate(real_out))
+                    late = np.asarray(res.time) >= 0.1  # past the fast transient, where fmpy's grid resolves it
+                    err = max(float(np.max(np.abs(CubicSpline(ref["time"], ref[n])(res.time[late])
+                                                  - np.asarray(res.outputs[n])[late]))) for n in real_out)
+                    yield (name, "ME", version, err, f"SciPy Radau {ours:.1e} (fmpy CVode vs Radau {theirs:.1e}); "
+                                                     "bdf; vs fmpy for t >= 0.1")
+                    continue
                 if name == "Dahlquist":
                     closed = f"{np.max(np.abs(res.outputs['x'] - np.exp(-res.time))):.1e}"
                 if name == "BouncingBall":
@@ -175,20 +210,24 @@ def corpus_table():
                     rn = jx.simulate(nat, nat.create_context(), (0.0, tf), options=tight,
                                      recorded_signals={"x": nat.output_ports[0]})
                     closed = f"native block {np.max(np.abs(np.asarray(rn.outputs['x'])[:, 0] - res.outputs['x0'])):.1e}"
-                smooth = real_out
-                if name in ("Feedthrough", "Stair", "Resource", "StateSpace"):
+                if name in ("Feedthrough", "Stair", "Resource"):  # piecewise constant: both held, between events
                     if name == "Stair":
                         c = np.asarray(res.outputs["counter"])
-                        closed = f"steps at whole seconds {np.max(np.abs(res.time[np.nonzero(np.diff(c))[0]] - np.arange(1, 10))):.1e} s"
-                    err = max(float(np.max(np.abs(_held(res, n, ref["time"][:-1]).reshape(len(ref) - 1, -1)
-                                                  - np.asarray(ref[n][:-1], dtype=float).reshape(len(ref) - 1, -1))))
-                              for n in real_out)
-                elif name == "Feedthrough":
-                    err = max(float(np.max(np.abs(np.interp(res.time, ref["time"], ref[n]) - res.outputs[n])))
-                              for n in real_out)
-                else:
-                    err = max(float(np.max(np.abs(CubicSpline(ref["time"], ref[n])(res.time) - res.outputs[n])))
-                              for n in smooth)
+                        closed = (f"steps at whole seconds "
+                                  f"{np.max(np.abs(res.time[np.nonzero(np.diff(c))[0]] - np.arange(1, 10))):.1e} s")
+                    mid = 0.5 * (ref["time"][1:] + ref["time"][:-1])
+                    err = max(float(np.max(np.abs(_held_at(res.time, res.outputs[n], mid)
+                                                  - _held_at(ref["time"], ref[n], mid)))) for n in real_out)
+                else:  # smooth: fmpy's fine grid, cubic, at our step times
+                    scale = 1.0
+                    if name == "StateSpace":  # A = B = C = D = I, x0 = 0, u = (1, 2, 3): y = exp(t) u
+                        exact = np.exp(res.time)[:, None] * np.array([1.0, 2.0, 3.0])
+                        scale = np.abs(exact)
+                        closed = f"y = exp(t) u: {np.max(np.abs(res.outputs['y'] - exact) / scale):.1e} relative"
+                    err = max(float(np.max(np.abs(CubicSpline(ref["time"], ref[n])(res.time) - res.outputs[n])
+                                           / scale)) for n in real_out)
+                    if name == "StateSpace":
+                        closed += " (vs fmpy: relative too)"
                 yield (name, "ME", version, err, closed)
 
 
@@ -196,10 +235,11 @@ def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--rounds", type=int, default=5)
     parser.add_argument("--corpus", action="store_true", help="print the corpus table (errors, not timings)")
+    parser.add_argument("--only", nargs="*", default=None, help="with --corpus: only these FMUs (e.g. Roberts)")
     args = parser.parse_args()
     if args.corpus:
         print(f"{'FMU':14s} {'type':4s} {'ver':5s} {'max err vs fmpy':>16s}  closed form / native")
-        for name, kind, version, err, closed in corpus_table():
+        for name, kind, version, err, closed in corpus_table(set(args.only) if args.only else None):
             print(f"{name:14s} {kind:4s} {version:5s} {err:16.1e}  {closed}", flush=True)
         return
     print(f"jaxonomy {jx.__version__}, fmpy {fmpy.__version__}, {args.rounds} rounds in alternation (medians)")
