@@ -15,7 +15,15 @@ import numpy as np
 from ..framework.errors import OptionsError
 from .solvers import SOLVER_ALIASES  # derived from the solver registry, the one list of solvers
 
-__all__ = ["SimulatorOptions", "SOLVER_ALIASES", "resolve_solver_name"]
+__all__ = ["SimulatorOptions", "SOLVER_ALIASES", "resolve_solver_name", "DEFAULT_RTOL", "DEFAULT_ATOL",
+           "ODE_SOLVER_DEFAULT_RTOL", "ODE_SOLVER_DEFAULT_ATOL"]
+
+# The error tolerances' defaults, read by SimulatorOptions, ODESolverOptions (runners.py) and the
+# model spec. ODESolverOptions keeps Jaxonomy 3.1's looser defaults for the solver settings alone.
+DEFAULT_RTOL = 1e-6
+DEFAULT_ATOL = 1e-8
+ODE_SOLVER_DEFAULT_RTOL = 1e-3
+ODE_SOLVER_DEFAULT_ATOL = 1e-6
 
 
 def resolve_solver_name(method: str, has_mass_matrix: bool) -> str:
@@ -84,8 +92,8 @@ class SimulatorOptions:
     max_steps: int | None = None
     buffer_length: int | None = None
     ode_solver_method: str = "auto"
-    rtol: float = 1e-6
-    atol: float = 1e-8
+    rtol: float = DEFAULT_RTOL
+    atol: float = DEFAULT_ATOL
     min_minor_step_size: float | None = None
     max_minor_step_size: float | None = None
     zc_bisection_loop_count: int = 40

@@ -25,6 +25,7 @@ from jax.flatten_util import ravel_pytree
 from ..framework.errors import OptionsError, SimulationError
 from ..framework.plan import get_plan
 from .options import SOLVER_ALIASES, SimulatorOptions, resolve_solver_name
+from .options import ODE_SOLVER_DEFAULT_ATOL, ODE_SOLVER_DEFAULT_RTOL
 from .results import SimulationResults
 from .simulator import simulate, simulate_segment
 
@@ -113,8 +114,8 @@ class ODESolverOptions:
     """
 
     method: str = "dopri5"
-    rtol: float = 1e-3
-    atol: float = 1e-6
+    rtol: float = ODE_SOLVER_DEFAULT_RTOL
+    atol: float = ODE_SOLVER_DEFAULT_ATOL
     min_step_size: float | None = None
     max_step_size: float | None = None
 

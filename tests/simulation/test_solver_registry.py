@@ -59,3 +59,13 @@ def test_the_docs_carry_the_registry_table():
     assert solver_table() in docs, "docs/runners.md: paste jaxonomy.simulation.solvers.solver_table() under '## Solvers'"
     for name, entry in SOLVERS.items():
         assert f'| `"{name}"` |' in solver_table() and entry.summary in solver_table()
+
+
+def test_tolerance_defaults_come_from_one_place():
+    from jaxonomy.simulation import options
+    from jaxonomy.simulation.runners import ODESolverOptions
+
+    assert (jx.SimulatorOptions().rtol, jx.SimulatorOptions().atol) == (options.DEFAULT_RTOL, options.DEFAULT_ATOL)
+    assert (SolverSpec().rtol, SolverSpec().atol) == (options.DEFAULT_RTOL, options.DEFAULT_ATOL)
+    assert (ODESolverOptions().rtol, ODESolverOptions().atol) == (options.ODE_SOLVER_DEFAULT_RTOL,
+                                                                  options.ODE_SOLVER_DEFAULT_ATOL)
