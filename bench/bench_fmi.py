@@ -202,7 +202,7 @@ def corpus_table(only: set | None = None):
                     exact = t1 + np.concatenate([[0.0], np.cumsum(2 * 0.7 ** np.arange(1, 8) * t1)])
                     exact = exact[exact < tf]
                     closed = f"bounce times {np.max(np.abs(jumps - exact)):.1e} s"
-                    rj = ref["time"][np.nonzero(np.diff(ref["v"]) > 0.1)[0]]
+                    rj = ref["time"][np.nonzero(np.diff(ref["v"]) > 0.1)[0] + 1]  # the row at the bounce
                     yield (name, "ME", version, float(np.max(np.abs(jumps - rj))), closed + " (fmpy: bounce times)")
                     continue
                 if name == "VanDerPol":
