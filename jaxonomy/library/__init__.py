@@ -5,44 +5,20 @@ Each family lives in its own module; this file only gathers their `__all__`.
 
 from __future__ import annotations
 
-import importlib
+from . import (  # each family module; their names are gathered in this order (a later one wins)
+    base, sources, random, math_ops, logic, routing, integrators, discrete, delay, nonlinear, tables,
+    containers, data_source, rotations, physics, custom, state_machine, expression, linear_system, pid, lqr,
+    state_estimators, mpc, nmpc, plants, math_extra, cost, neural, acausal_model, fmu_import,
+)
 
 _MODULES = (
-    "base",
-    "sources",
-    "random",
-    "math_ops",
-    "logic",
-    "routing",
-    "integrators",
-    "discrete",
-    "delay",
-    "nonlinear",
-    "tables",
-    "containers",
-    "data_source",
-    "rotations",
-    "physics",
-    "custom",
-    "state_machine",
-    "expression",
-    "linear_system",
-    "pid",
-    "lqr",
-    "state_estimators",
-    "mpc",
-    "nmpc",
-    "plants",
-    "math_extra",
-    "cost",
-    "neural",
-    "acausal_model",
-    "fmu_import",
+    base, sources, random, math_ops, logic, routing, integrators, discrete, delay, nonlinear, tables,
+    containers, data_source, rotations, physics, custom, state_machine, expression, linear_system, pid, lqr,
+    state_estimators, mpc, nmpc, plants, math_extra, cost, neural, acausal_model, fmu_import,
 )
 
 __all__: list[str] = []
-for _name in _MODULES:
-    _module = importlib.import_module(f"{__name__}.{_name}")
+for _module in _MODULES:
     for _attr in _module.__all__:
         globals()[_attr] = getattr(_module, _attr)
         __all__.append(_attr)
@@ -50,4 +26,4 @@ for _name in _MODULES:
 from .catalog import catalog, categories, get_block  # noqa: E402
 
 __all__ += ["catalog", "categories", "get_block"]
-del _name, _module, _attr, importlib
+del _module, _attr
