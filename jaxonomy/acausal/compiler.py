@@ -269,6 +269,7 @@ class AcausalCompiler:
         fluid_comps = [c for c in comps if any(p.domain == "fluid" for p in c.ports.values())]
         if not fluid_comps:
             return
+        from .fluid import FluidProperties
         parent: dict = {}
 
         def find(k):
@@ -287,7 +288,7 @@ class AcausalCompiler:
             first = next(p.name for p in c.ports.values() if p.domain == "fluid")
             networks.setdefault(find(port_set[(c.name, first)]), []).append(c)
         for members in networks.values():
-            props = [c for c in members if type(c).__name__ == "FluidProperties"]
+            props = [c for c in members if isinstance(c, FluidProperties)]
             names = ", ".join(sorted(c.name for c in members))
             if not props:
                 c = members[0]
@@ -300,6 +301,8 @@ class AcausalCompiler:
                     f"the fluid network of {names} has FluidProperties of different fluids "
                     f"({', '.join(f'{p.name}: {p.fluid.name}' for p in props)}); keep one")
             for c in members:
+                if not hasattr(c, "set_fluid"):  # a custom component with fluid ports writes its own equations
+                    continue
                 c.set_fluid(props[0].fluid)
                 for v in c.variables.values():
                     self.var_info[v.symbol] = v
