@@ -5,8 +5,8 @@
     .venv/bin/python bench/bench_uq.py --no-sobol --sizes 4096,16384   # the cluster rows alone
 
 Rows (one run, same problem, same tolerances rtol=1e-8, atol=1e-10):
-1. ours: `sobol_indices(diagram, ...)`, one fused `simulate_batch` of N (d + 2) runs, end to end
-   (first call, compilation included; then warm);
+1. ours: `sobol_indices(diagram, ...)`, one fused `simulate_batch` of N (d + 2) runs recorded on the
+   grid [0, T] (the quantity is x(T)), end to end (first call, compilation included; then warm);
 2. SALib sampling + a SciPy `solve_ivp` (RK45) loop, timed on a subset and extrapolated, + SALib analysis;
 3. SALib sampling + our `simulate_batch` + SALib analysis;
 4. the analysis step alone: SALib's `analyze.sobol` (100 bootstrap resamples) against our Jansen
@@ -19,6 +19,7 @@ Times are wall-clock seconds; this machine is shared (2 cores, other jobs runnin
 from __future__ import annotations
 
 import argparse
+import functools
 import os
 import sys
 import time
@@ -36,6 +37,7 @@ from jaxonomy.uq.sobol import jansen_indices  # noqa: E402
 T = 10.0
 OPTS = jx.SimulatorOptions(rtol=1e-8, atol=1e-10)
 DISTS = {"osc.k": Uniform(2.0, 6.0), "osc.c": Uniform(0.1, 0.8)}
+GRID = np.array([0.0, T])
 PROBLEM = {"num_vars": 2, "names": list(DISTS), "bounds": [[2.0, 6.0], [0.1, 0.8]]}
 
 
@@ -87,10 +89,12 @@ def sobol_rows(n: int, subset: int) -> list[tuple[str, float, str]]:
 
     diagram, rec = build()
     rows = []
+    # The quantity is x(T) alone: record on the grid [0, T] instead of resampling every solver step.
+    final_only = functools.partial(jx.simulate_batch, time_grid=GRID)
     t_first, ours = timed(lambda: sobol_indices(diagram, (0.0, T), DISTS, x_final, n_samples=n, options=OPTS,
-                                                recorded_signals=rec, key=0))
+                                                recorded_signals=rec, key=0, batch_runner=final_only))
     t_warm, ours = timed(lambda: sobol_indices(diagram, (0.0, T), DISTS, x_final, n_samples=n, options=OPTS,
-                                               recorded_signals=rec, key=0))
+                                               recorded_signals=rec, key=0, batch_runner=final_only))
     runs = n * (len(DISTS) + 2)
     rows.append(("ours: sobol_indices, one fused simulate_batch (first call)", t_first, f"{runs} runs"))
     rows.append(("ours: sobol_indices (warm)", t_warm, f"S1 k={ours['osc.k']['first_order']:.3f} "
@@ -104,8 +108,8 @@ def sobol_rows(n: int, subset: int) -> list[tuple[str, float, str]]:
                  f"max |x(T) err| {err_scipy:.1e}"))
 
     batch = {"osc.k": x[:, 0], "osc.c": x[:, 1]}
-    jx.simulate_batch(diagram, (0.0, T), batch, options=OPTS, recorded_signals=rec)  # compile this shape
-    t_batch, res = timed(lambda: jx.simulate_batch(diagram, (0.0, T), batch, options=OPTS, recorded_signals=rec))
+    final_only(diagram, (0.0, T), batch, options=OPTS, recorded_signals=rec)  # compile this shape
+    t_batch, res = timed(lambda: final_only(diagram, (0.0, T), batch, options=OPTS, recorded_signals=rec))
     y = x_final(res)
     err_ours = np.max(np.abs(y - closed_form(x[:, 0], x[:, 1])))
     t_an, si = timed(lambda: salib_sobol.analyze(PROBLEM, y, calc_second_order=False, num_resamples=100,
