@@ -29,6 +29,7 @@ from ..schemas import (
     ModelSummary, ParametersSet, ProblemOut, RemovedBlock, Validation,
 )
 from ..summaries import rnd_list
+from ..values import check_arguments
 from ._common import (
     ADDITIVE, ADDITIVE_IDEMPOTENT, DESTRUCTIVE_IDEMPOTENT, READ_ONLY, ToolError, answer, app_of, light, session_of,
 )
@@ -97,6 +98,7 @@ def parse_spec(spec: dict | str, max_bytes: int) -> ModelSpec:
                         "export_model(format='json') returns") from None
     if not isinstance(data, dict):
         raise ToolError("the spec must be a JSON object with 'name' and 'blocks'; see export_model(format='json')")
+    check_arguments("import_model", {"spec": data})  # JSON text can hide '\\ud800' escapes and huge integers
     try:
         return ModelSpec.model_validate(data)
     except ValidationError as exc:

@@ -124,7 +124,16 @@ def test_the_reproductions_answer_with_the_value_and_the_limit():
                 "time_column": "time"}
         out["data file"] = await add("DataSource", "e", dict(base, file_name="/etc/passwd"))
         out["data inline"] = await add("DataSource", "f", {"data": [[0.0, 1.0], [1.0, "x"]]})
+        out["import surrogate"] = await client.call_tool("import_model", {
+            "spec": '{"name": "i", "description": "a\\ud800", "blocks": []}'})
         out["models"] = await client.call_tool("list_models", {})
+        shapes = (await client.call_tool("create_model", {"name": "shapes"})).structured_content["model_id"]
+        for block_type, name, parameters in (("Constant", "c", {"value": [1.0, 2.0]}),
+                                             ("Gain", "g", {"gain": [1.0, 2.0, 3.0]})):
+            await client.call_tool("add_block", {"model_id": shapes, "block_type": block_type, "name": name,
+                                                 "parameters": parameters})
+        await client.call_tool("connect", {"model_id": shapes, "source": "c.out_0", "target": "g.in_0"})
+        out["shapes"] = await client.call_tool("simulate", {"model_id": shapes, "plot": False})
         return out
 
     out = anyio.run(_session, steps)
@@ -141,7 +150,10 @@ def test_the_reproductions_answer_with_the_value_and_the_limit():
     assert "description holds a lone surrogate" in _text(out["description"])
     assert "DataSource 'e': file_name='/etc/passwd': this server reads no files" in _text(out["data file"])
     assert "DataSource 'f': data is not a table of numbers" in _text(out["data inline"])
+    assert "spec.description holds a lone surrogate (U+D800 at position 1)" in _text(out["import surrogate"])
     assert [m["name"] for m in json.loads(_text(out["models"]))["models"]] == ["m"]  # failed calls changed nothing
+    assert out["shapes"].is_error and "Gain 'g'" in _text(out["shapes"]), _text(out["shapes"])  # names the block
+    assert "(3,), (2,)" in _text(out["shapes"])
 
 
 def test_exports_of_descriptions_with_escapes_compile_and_keep_the_text():
