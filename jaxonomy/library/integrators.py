@@ -63,8 +63,9 @@ class IntegratorState(NamedTuple):
 
 
 class DiscreteIntegratorState(NamedTuple):
-    """State of `IntegratorDiscrete` before the tick at t_k: x[k] (before a reset at t_k) and the trigger
-    seen at the previous tick."""
+    """State of `IntegratorDiscrete` with a reset trigger, before the tick at t_k: x[k] (before a reset at
+    t_k) and the trigger seen at the previous tick. Without a reset trigger the state is x[k] itself, a
+    plain array with the dtype of initial_state (as Jaxonomy 3.1)."""
 
     x: Any
     last_trigger: Any
@@ -76,12 +77,18 @@ def _truthy(value) -> jnp.ndarray:
 
 
 class _IntegratorBase(LeafSystem):
+    _keeps_initial_dtype = False  # IntegratorDiscrete: True
+
     def _declare_common(self, initial_state, enable_reset, enable_limits, lower_limit, upper_limit, enable_hold,
                         enable_external_reset):
         if enable_external_reset and not enable_reset:
             raise _error(self, "enable_external_reset=True needs enable_reset=True (the reset_value input is read "
                                "when the reset trigger rises)")
-        x0 = np.asarray(resolve(initial_state), dtype=float)
+        x0 = np.asarray(resolve(initial_state))
+        # A floating initial_state keeps its dtype for the discrete integrator (float32 stays float32, as
+        # Jaxonomy 3.1); anything else, and the continuous state, is float64.
+        keep = self._keeps_initial_dtype and np.issubdtype(x0.dtype, np.floating)
+        x0 = x0 if keep else x0.astype(float)
         self.declare_dynamic_parameter("initial_state", x0)
         self._shape = x0.shape
         self._limits = bool(enable_limits)
@@ -297,6 +304,8 @@ class Integrator(_IntegratorBase):
     example_args={"dt": 0.1, "initial_state": 0.0},
 )
 class IntegratorDiscrete(_IntegratorBase):
+    _keeps_initial_dtype = True
+
     def __init__(self, dt, initial_state, enable_reset=False, enable_hold=False, enable_limits=False,
                  lower_limit=None, upper_limit=None, enable_external_reset=False, dtype=None, **kwargs):
         super().__init__(**kwargs)
@@ -308,7 +317,10 @@ class IntegratorDiscrete(_IntegratorBase):
         self._dtype = dtype
         x0 = self._dynamic_parameters["initial_state"]
         y0 = x0 if dtype is None else jnp.asarray(x0, dtype)
-        self.declare_discrete_state(default_value=DiscreteIntegratorState(x0, jnp.asarray(False)))
+        # The previous trigger is kept only where an edge has to be detected.
+        self._plain_state = "trigger" not in self._port
+        self.declare_discrete_state(default_value=x0 if self._plain_state
+                                    else DiscreteIntegratorState(x0, jnp.asarray(False)))
         # y[k] reads the reset inputs at the tick (a reset at t_k shows at once), never u or hold.
         reads = [self._port[k] for k in ("trigger", "value") if k in self._port]
         self.declare_output_port(self._output, period=dt, offset=0.0, default_value=y0,
@@ -317,6 +329,8 @@ class IntegratorDiscrete(_IntegratorBase):
 
     def _current(self, state, inputs, params):
         """x[k] after a reset at t_k and the limits, and the trigger seen now."""
+        if self._plain_state:
+            return self._clip(state.discrete_state, params), jnp.asarray(False)
         x, last_trigger = state.discrete_state
         trigger = jnp.asarray(False)
         if "trigger" in self._port:
@@ -334,4 +348,5 @@ class IntegratorDiscrete(_IntegratorBase):
         step = self._dt * u
         if "hold" in self._port:
             step = jnp.where(_truthy(self._input(inputs, "hold")), 0.0, step)
-        return DiscreteIntegratorState(self._clip(x + step, params), trigger)
+        x_next = self._clip(x + step, params).astype(jnp.result_type(x))
+        return x_next if self._plain_state else DiscreteIntegratorState(x_next, trigger)

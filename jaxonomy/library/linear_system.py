@@ -109,6 +109,29 @@ class _LTIShapes:
         return x0.reshape(self.n)
 
 
+class _StateSpaceMembers:
+    """Jaxonomy 3.1's read-only members of the state-space blocks: the matrices as
+    they are now (the block's defaults, after `with_parameter`), the sizes `n`,
+    `m`, `p` (set in `_setup_shapes`), `is_feedthrough` and `ss`, a python-control
+    `StateSpace` (discrete with `dt` for the discrete block)."""
+
+    A = property(lambda self: np.asarray(self.get_parameter("A")))
+    B = property(lambda self: np.asarray(self.get_parameter("B")))
+    C = property(lambda self: np.asarray(self.get_parameter("C")))
+    D = property(lambda self: np.asarray(self.get_parameter("D")))
+
+    @property
+    def is_feedthrough(self) -> bool:
+        """True when y depends on u directly (D has a non-zero entry at construction)."""
+        return self._has_feedthrough
+
+    @property
+    def ss(self):
+        import control
+
+        return control.ss(self.A, self.B, self.C, self.D, getattr(self, "dt", 0))
+
+
 class LTISystemBase(LeafSystem, _LTIShapes):
     """Continuous LTI block; subclasses say where (A, B, C, D) come from.
 
@@ -161,7 +184,7 @@ _MATRIX_DOCS = {
     example="LTISystem(A=[[0.0, 1.0], [-1.0, -0.5]], B=[[0.0], [1.0]], C=[[1.0, 0.0]], D=[[0.0]])",
     example_args={"A": [[-1.0]], "B": [[1.0]], "C": [[1.0]], "D": [[0.0]]},
 )
-class LTISystem(LTISystemBase):
+class LTISystem(_StateSpaceMembers, LTISystemBase):
     def __init__(self, A, B, C, D, initialize_states=None, **kwargs):
         super().__init__(**kwargs)
         scalar_output = np.ndim(C) < 2
@@ -252,8 +275,8 @@ def pid_state_space(kp, ki, kd, n) -> tuple:
         "kp": ParamDoc("Proportional gain."),
         "ki": ParamDoc("Integral gain.", unit="1/s"),
         "kd": ParamDoc("Derivative gain.", unit="s"),
-        "n": ParamDoc("Derivative filter coefficient (bandwidth of the derivative filter); must be > 0.",
-                      unit="rad/s"),
+        "n": ParamDoc("Derivative filter coefficient (bandwidth of the derivative filter); must be > 0 "
+                      "(0 is allowed with kd = 0: a PI controller).", unit="rad/s"),
         "initial_state": ParamDoc("Initial value of the integral of e, so u starts with ki * initial_state."),
         "enable_external_initial_state": ParamDoc(
             "Add input 'initial_state' whose value at the start time replaces initial_state.", type="bool"),
@@ -267,16 +290,23 @@ class PID(LTISystemBase):
     def __init__(self, kp=1.0, ki=1.0, kd=1.0, n=100.0, initial_state=0.0, enable_external_initial_state=False,
                  **kwargs):
         super().__init__(**kwargs)
-        if not float(n) > 0:
+        # n = 0 with kd = 0 is a plain PI (Jaxonomy 3.1 allows it): then x2 is the integral of e.
+        if not (float(n) > 0 or (float(n) == 0 and float(kd) == 0)):
             raise ParameterError(f"{_label(self)}: n={n!r} must be positive (it is the derivative filter "
-                                 "bandwidth); use a large n such as 100 for a nearly ideal derivative")
+                                 "bandwidth); use a large n such as 100 for a nearly ideal derivative "
+                                 "(n=0 is allowed only with kd=0, a PI controller)")
         for name, value in (("kp", kp), ("ki", ki), ("kd", kd), ("n", n), ("initial_state", initial_state)):
             self.declare_dynamic_parameter(name, float(value))
         self.declare_static_parameter("enable_external_initial_state", bool(enable_external_initial_state))
         A, B, C, D = pid_state_space(float(kp), float(ki), float(kd), float(n))
         self._external_ic = bool(enable_external_initial_state)
         # The initial integral value enters as a state offset: n x1 + x2 is the integral of e.
-        x0 = np.zeros(2) if self._external_ic else np.array([float(initial_state) / float(n), 0.0])
+        if self._external_ic:
+            x0 = np.zeros(2)
+        elif float(n) == 0:
+            x0 = np.array([0.0, float(initial_state)])
+        else:
+            x0 = np.array([float(initial_state) / float(n), 0.0])
         self._setup_shapes(A, B, C, D, scalar_output=True)
         self._has_feedthrough = True
         self.declare_input_port()
@@ -390,7 +420,7 @@ class _DiscreteLTIBase(LeafSystem, _LTIShapes):
     example="LTISystemDiscrete(A=[[0.9]], B=[[0.1]], C=[[1.0]], D=[[0.0]], dt=0.1)",
     example_args={"A": [[0.9]], "B": [[0.1]], "C": [[1.0]], "D": [[0.0]], "dt": 0.1},
 )
-class LTISystemDiscrete(_DiscreteLTIBase):
+class LTISystemDiscrete(_StateSpaceMembers, _DiscreteLTIBase):
     def __init__(self, A, B, C, D, dt, initialize_states=None, **kwargs):
         super().__init__(**kwargs)
         scalar_output = np.ndim(C) < 2

@@ -167,15 +167,17 @@ _LOGIC = {
     "and": jnp.logical_and, "or": jnp.logical_or, "xor": jnp.logical_xor,
     "nand": lambda a, b: ~jnp.logical_and(a, b), "nor": lambda a, b: ~jnp.logical_or(a, b),
     "xnor": lambda a, b: ~jnp.logical_xor(a, b),
+    "not": jnp.logical_not,  # one input (Jaxonomy 3.1's LogicalOperator('not'))
 }
 
 
 @block_info(
     category="logic",
-    summary="A boolean operator of two inputs.",
-    description="Inputs are taken as booleans (non-zero is true). function is and, or, xor, nand, nor or xnor.",
+    summary="A boolean operator of two inputs (one for 'not').",
+    description="Inputs are taken as booleans (non-zero is true). function is and, or, xor, nand, nor or xnor "
+                "of two inputs, or not of one input.",
     parameters={"function": ParamDoc("The operator.", choices=tuple(_LOGIC))},
-    inputs=[PortDoc("in_0", "Operand a."), PortDoc("in_1", "Operand b.")],
+    inputs=[PortDoc("in_0", "Operand a."), PortDoc("in_1", "Operand b (no such input for 'not').")],
     outputs=[PortDoc("out_0", "function(a, b) (bool).")],
     differentiable=False,
     example="LogicalOperator('xor')",
@@ -186,9 +188,13 @@ class LogicalOperator(LeafSystem):
         super().__init__(**kwargs)
         self.function = _choice(self, "function", function, tuple(_LOGIC))
         self.declare_static_parameter("function", self.function)
-        self.declare_input_port()
-        self.declare_input_port()
         fn = _LOGIC[self.function]
+        self.declare_input_port()
+        if self.function == "not":
+            self.declare_output_port(lambda time, state, a, **p: fn(jnp.asarray(a).astype(bool)),
+                                     requires_inputs=True)
+            return
+        self.declare_input_port()
         self.declare_output_port(
             lambda time, state, a, b, **p: fn(jnp.asarray(a).astype(bool), jnp.asarray(b).astype(bool)),
             requires_inputs=True)

@@ -284,10 +284,11 @@ class MatrixTransposition(FeedthroughBlock):
 @block_info(
     category="math",
     summary="Broadcasts a scalar to an (m, n) matrix.",
-    description="y = u * ones((m, n)); with n=None the output is the vector u * ones(m).",
+    description="y = u * ones((m, n)); with n None (or 0) the output is the vector u * ones(m), with m None "
+                "(or 0) the vector u * ones(n).",
     parameters={
-        "m": ParamDoc("Number of rows.", type="int"),
-        "n": ParamDoc("Number of columns, or None for an (m,) vector.", type="int"),
+        "m": ParamDoc("Number of rows, or None/0 for an (n,) vector.", type="int"),
+        "n": ParamDoc("Number of columns, or None/0 for an (m,) vector.", type="int"),
     },
     inputs=[PortDoc("in_0", "Scalar u.", shape="scalar")],
     outputs=[PortDoc("out_0", "The broadcast value.", shape="(m, n)")],
@@ -297,8 +298,17 @@ class MatrixTransposition(FeedthroughBlock):
 class ScalarBroadcast(FeedthroughBlock):
     def __init__(self, m, n, **kwargs):
         super().__init__(lambda u: jnp.broadcast_to(u, self.shape), **kwargs)
-        self.shape = (_count(self, "m", m),) if n is None else (_count(self, "m", m), _count(self, "n", n))
-        self.declare_static_parameters(m=self.shape[0], n=None if n is None else self.shape[1])
+        m, n = resolve(m), resolve(n)
+        m, n = (None if v is None or (not isinstance(v, bool) and v == 0) else v for v in (m, n))
+        if m is None and n is None:
+            _fail(self, "m and n are both None (or 0); give at least one length")
+        if m is None:
+            self.shape = (_count(self, "n", n),)
+        elif n is None:
+            self.shape = (_count(self, "m", m),)
+        else:
+            self.shape = (_count(self, "m", m), _count(self, "n", n))
+        self.declare_static_parameters(m=None if m is None else int(m), n=None if n is None else int(n))
 
 
 # -- several inputs ---------------------------------------------------------------

@@ -312,18 +312,23 @@ class UniformRandomNumber(_RandomBlock):
 
 @block_info(
     category="random",
-    summary="Gaussian white noise of a given power spectral density, sampled every correlation_time.",
+    summary="Gaussian white noise, sampled every correlation_time.",
     description=(
-        "Zero-order-held samples N(0, noise_power / correlation_time) every correlation_time: the discrete "
-        "approximation of white noise with two-sided PSD noise_power (its integral is a random walk with "
-        "variance noise_power * t). The stream is generated num_samples samples per key: sample k is element "
+        "Zero-order-held Gaussian samples every correlation_time. With convention='variance' (the default, "
+        "as Jaxonomy 3.1) each sample is N(0, noise_power). With convention='psd' noise_power is a two-sided "
+        "power spectral density and each sample is N(0, noise_power / correlation_time): the discrete "
+        "approximation of white noise whose integral is a random walk with variance noise_power * t. "
+        "The stream is generated num_samples samples per key: sample k is element "
         "k % num_samples of a draw from fold_in(key(seed), k // num_samples); num_samples changes which stream "
         "is drawn, never its statistics."
     ),
     parameters={
         "correlation_time": ParamDoc("Sample period (the noise is white up to about 1/(2*correlation_time)).",
                                      unit="s"),
-        "noise_power": ParamDoc("Power spectral density (dynamic).", unit="signal^2/Hz"),
+        "noise_power": ParamDoc("Sample variance (convention='variance') or two-sided power spectral density "
+                                "(convention='psd'); dynamic."),
+        "convention": ParamDoc("What noise_power means: 'variance' (default) or 'psd'.",
+                               choices=("variance", "psd")),
         "num_samples": ParamDoc("Samples generated per random key (>= 1).", type="int"),
         "seed": _SEED_DOC,
         "dtype": ParamDoc("Optional dtype of the samples.", type="str"),
@@ -336,8 +341,13 @@ class UniformRandomNumber(_RandomBlock):
 )
 class WhiteNoise(_RandomBlock):
     def __init__(self, correlation_time, noise_power=1.0, num_samples=10, seed=None, dtype=None, shape=(),
-                 **kwargs):
+                 convention="variance", **kwargs):
         super().__init__(**kwargs)
+        convention = resolve(convention)
+        if convention not in ("variance", "psd"):
+            _fail(self, f"convention={convention!r} is not one of ('variance', 'psd'): 'variance' makes "
+                        "noise_power the sample variance, 'psd' a power spectral density")
+        self.convention = convention
         self._declare_stream("correlation_time", correlation_time, seed)
         self.shape, self.dtype = self._shape(shape), self._dtype(dtype)
         n = resolve(num_samples)
@@ -347,14 +357,15 @@ class WhiteNoise(_RandomBlock):
         if np.ndim(resolve(noise_power)) == 0 and float(resolve(noise_power)) < 0:
             _fail(self, f"noise_power={noise_power!r} must be non-negative")
         self.declare_dynamic_parameter("noise_power", noise_power)
-        self.declare_static_parameters(num_samples=self.num_samples, shape=self.shape)
+        self.declare_static_parameters(num_samples=self.num_samples, shape=self.shape, convention=convention)
         self._declare_counter_output()
 
     def _counter_output(self, time, state, **params):
         k = jnp.maximum(state.discrete_state - 1, 0)
         block = jax.random.normal(self._key(params, k // self.num_samples), (self.num_samples,) + self.shape,
                                   dtype=self.dtype or jnp.float64)
-        scale = jnp.sqrt(params["noise_power"] / self.dt)
+        variance = params["noise_power"] if self.convention == "variance" else params["noise_power"] / self.dt
+        scale = jnp.sqrt(variance)
         return (scale * block[k % self.num_samples]).astype(self.dtype or jnp.float64)
 
 

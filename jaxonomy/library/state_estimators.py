@@ -23,7 +23,10 @@ Each measurement is used exactly once. The discrete state is a dict
 `x_next`, `P_next`: the prediction x_hat[n+1|n] the next sample corrects).
 
 Noise models: the process noise enters as x[n+1] = F(x[n], u[n]) + G w[n] with
-Cov(w) = Q; measurements are y = h(x, u) + v with Cov(v) = R. For the
+Cov(w) = Q; measurements are y = h(x, u) + v with Cov(v) = R. G=None means
+G = B: the noise enters through the input channel and Q is (m, m), the
+convention of Jaxonomy 3.1 and of python-control's `lqe` (a filter without
+inputs, B of shape (n, 0), takes G = I). For the
 `for_continuous_plant` constructors, `discretized_noise=False` takes G and Q
 as the discrete model above, and `discretized_noise=True` takes Q as the
 intensity of continuous white noise in x' = f(x, u) + G w and discretises it
@@ -88,7 +91,7 @@ class _LinearModel:
         C = as_matrix(label, "C", C, None, n, default=np.eye(n))
         p = C.shape[0]
         D = as_matrix(label, "D", D, p, m, default=np.zeros((p, m)))
-        G = as_matrix(label, "G", G, n, None, default=np.eye(n))
+        G = as_matrix(label, "G", G, n, None, default=_noise_input(B))
         Q = as_matrix(label, "Q", Q, G.shape[1], G.shape[1], default=np.eye(G.shape[1]))
         R = as_matrix(label, "R", R, p, p, default=np.eye(p))
         self.n, self.m, self.p = n, m, p
@@ -119,6 +122,12 @@ class _LinearModel:
         return y - (y_hat + params["y_eq"] if self._offsets else y_hat)
 
 
+def _noise_input(B) -> np.ndarray:
+    """The default process-noise input matrix: B (noise through the input channel), or I without inputs."""
+    B = np.asarray(B, dtype=float)
+    return B.copy() if B.shape[1] else np.eye(B.shape[0])
+
+
 def _continuous_model(label, plant, x_eq, u_eq, dt, G, Q, method, discretized_noise):
     """Discretised linearisation of `plant` at (x_eq, u_eq): (Ad, Bd, C, D, Gd, Qd, y_eq, c).
 
@@ -128,11 +137,12 @@ def _continuous_model(label, plant, x_eq, u_eq, dt, G, Q, method, discretized_no
         raise ParameterError(f"{label}: discretization_method={method!r} is not one of {_DISCRETE_METHODS}")
     A, B, C, D, f0, y0 = linearize_plant(plant, x_eq, u_eq)
     n, m = B.shape
-    G = np.eye(n) if G is None else as_matrix(label, "G", G, n, None)
-    Q = np.eye(G.shape[1]) if Q is None else as_matrix(label, "Q", Q, G.shape[1], G.shape[1])
     cols = np.hstack([B, f0.reshape(n, 1)])
     Ad, Bc, _, _ = discretize_matrices(A, cols, np.zeros((1, n)), np.zeros((1, m + 1)), dt, method)
     Ad, Bc = np.asarray(Ad), np.asarray(Bc)
+    # G=None: the input channel, continuous B for continuous noise, the discretised B for discrete noise.
+    G = _noise_input(B if discretized_noise else Bc[:, :m]) if G is None else as_matrix(label, "G", G, n, None)
+    Q = np.eye(G.shape[1]) if Q is None else as_matrix(label, "Q", Q, G.shape[1], G.shape[1])
     Gd, Qd = _noise_discretisation(A, G, Q, dt, method, discretized_noise)
     return Ad, Bc[:, :m], C, D, Gd, Qd, y0, Bc[:, m]
 
@@ -152,8 +162,10 @@ _LINEAR_DOCS = {
     "B": ParamDoc("Input matrix, (n, m); None for no input (the u port is then ignored).", type="array"),
     "C": ParamDoc("Output matrix, (p, n); identity when None.", type="array"),
     "D": ParamDoc("Feedthrough matrix, (p, m); zeros when None.", type="array"),
-    "G": ParamDoc("Process-noise input matrix, (n, q); identity when None.", type="array"),
-    "Q": ParamDoc("Process-noise covariance Cov(w), (q, q); identity when None.", type="array"),
+    "G": ParamDoc("Process-noise input matrix, (n, q); B when None (noise through the input channel; "
+                  "identity without inputs).", type="array"),
+    "Q": ParamDoc("Process-noise covariance Cov(w), (q, q) with q = G's columns (m when G is None); "
+                  "identity when None.", type="array"),
     "R": ParamDoc("Measurement-noise covariance Cov(v), (p, p); identity when None.", type="array"),
     "x_hat_0": ParamDoc("Prior mean of x(t0), (n,); zeros when None.", type="array"),
 }
@@ -338,6 +350,19 @@ class ContinuousTimeInfiniteHorizonKalmanFilter(LeafSystem, _LinearModel):
         x0 = as_vector(_label(self), "x_hat_0", x_hat_0, self.n)
         self.declare_continuous_state(default_value=x0, ode=self._ode)
         self.declare_continuous_state_output(name="x_hat")
+
+    @classmethod
+    def for_continuous_plant(cls, plant, x_eq, u_eq, Q=None, R=None, G=None, x_hat_bar_0=None, **kwargs):
+        """A Kalman-Bucy filter for `plant` linearised at (x_eq, u_eq), in deviation coordinates.
+
+        Its inputs are u - u_eq and y - y_eq and it estimates x - x_eq
+        (`x_hat_bar_0` is the prior mean of that deviation). `Q` and `R` are the
+        continuous noise intensities; G=None means G = B. The plant must have
+        one input port (u, as a vector); its output port 0 is the measurement.
+        (x_eq, u_eq) should be an equilibrium: the deviation model has no drift term.
+        """
+        A, B, C, D, _, _ = linearize_plant(plant, x_eq, u_eq)
+        return cls(A, B, C, D, G, Q, R, x_hat_bar_0, **kwargs)
 
     def _ode(self, time, state, u, y, **params):
         x = state.continuous_state

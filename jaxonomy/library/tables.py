@@ -96,6 +96,12 @@ def _extrapolate(u, inside, left, right, lo, hi, extrapolation):
     return jnp.where(u < lo, left, jnp.where(u > hi, right, inside))
 
 
+def _upper_node(frac, interpolation):
+    """Whether 'nearest' or 'flat' picks the upper node of a cell at fraction `frac` into it. 'nearest'
+    resolves a tie exactly half-way to the lower node (as Jaxonomy 3.1); 'flat' takes the upper node only on it."""
+    return frac > 0.5 if interpolation == "nearest" else frac >= 1.0
+
+
 def interpolate_1d(x, y, u, interpolation="linear", extrapolation="clip"):
     """`y(u)` from breakpoints `x` (strictly increasing) and values `y`, elementwise in `u`."""
     x, y, u = jnp.asarray(x, float), jnp.asarray(y), jnp.asarray(u, float)
@@ -106,9 +112,9 @@ def interpolate_1d(x, y, u, interpolation="linear", extrapolation="clip"):
     if interpolation == "linear":
         inside = y0 + frac * (y1 - y0)
     elif interpolation == "nearest":
-        inside = jnp.where(frac >= 0.5, y1, y0)
+        inside = jnp.where(_upper_node(frac, "nearest"), y1, y0)
     elif interpolation == "flat":
-        inside = jnp.where(frac >= 1.0, y1, y0)
+        inside = jnp.where(_upper_node(frac, "flat"), y1, y0)
     elif interpolation == "pchip":
         d = pchip_slopes(x, y)
         h = x[i + 1] - x[i]
@@ -145,8 +151,7 @@ def interpolate_grid(axes: Sequence, table, point, interpolation="linear", extra
                 weight = weight * (f if c else 1.0 - f)
             value = value + weight * table[tuple(i + c for i, c in zip(idx, corner))]
     else:
-        threshold = 0.5 if interpolation == "nearest" else 1.0
-        value = table[tuple(i + (f >= threshold).astype(i.dtype) for i, f in zip(idx, fracs))]
+        value = table[tuple(i + _upper_node(f, interpolation).astype(i.dtype) for i, f in zip(idx, fracs))]
     if extrapolation == "nan":
         value = jnp.where(outside, jnp.nan, value)
     return value
@@ -187,7 +192,8 @@ def _cast(value, dtype):
     summary="1-D lookup table y = f(u) through the points (input_array, output_array).",
     description=(
         "Interpolation 'linear'; 'pchip' (monotone cubic, as scipy's PchipInterpolator); 'nearest' (nearest "
-        "breakpoint, ties to the right); 'flat' (value of the breakpoint at or below u). Elementwise in u. "
+        "breakpoint; a tie half-way goes to the lower one); 'flat' (value of the breakpoint at or below u). "
+        "Elementwise in u. "
         "Both arrays are dynamic parameters, and the output is differentiable in u and output_array. "
         "LookupTable1d.fit_from_data fits output_array to data."
     ),
@@ -223,12 +229,10 @@ class LookupTable1d(LeafSystem):
                 interpolate_1d(input_array, output_array, u, interpolation, extrapolation), dtype),
             requires_inputs=True)
         if interpolation in ("nearest", "flat"):
-            threshold = 0.5 if interpolation == "nearest" else 1.0
-
             def cell(t, s, u, input_array, output_array):
                 uc = jnp.clip(jnp.asarray(u, float), input_array[0], input_array[-1])
                 i, frac = _segment(input_array, uc)
-                return _cell_guard(i + (frac >= threshold))
+                return _cell_guard(i + _upper_node(frac, interpolation))
 
             self.declare_zero_crossing(cell, direction="edge_detection", name="cell")
 
@@ -265,7 +269,6 @@ class _GridTable(LeafSystem):
     def _declare_cell_event(self, point_of) -> None:
         if self._interpolation == "linear":
             return
-        threshold = 0.5 if self._interpolation == "nearest" else 1.0
 
         def cell(t, s, *inputs, **params):
             axes, point = point_of(inputs, params)
@@ -273,7 +276,7 @@ class _GridTable(LeafSystem):
             for k, axis in enumerate(axes):
                 p = jnp.clip(jnp.asarray(point[k], float), axis[0], axis[-1])
                 i, frac = _segment(axis, p)
-                code = code * (axis.shape[0] + 1) + i + (frac >= threshold)
+                code = code * (axis.shape[0] + 1) + i + _upper_node(frac, self._interpolation)
             return _cell_guard(code)
 
         self.declare_zero_crossing(cell, direction="edge_detection", name="cell")
@@ -454,8 +457,7 @@ class InterpolationUsingPrelookup(LeafSystem):
                         weight = weight * (f if c else 1.0 - f)
                     value = value + weight * output_array[tuple(i + c for i, c in zip(idx, corner))]
                 return value
-            threshold = 0.5 if interpolation == "nearest" else 1.0
-            return output_array[tuple(i + (f >= threshold).astype(i.dtype) for i, f in zip(idx, frac))]
+            return output_array[tuple(i + _upper_node(f, interpolation).astype(i.dtype) for i, f in zip(idx, frac))]
 
         self.declare_output_port(evaluate, requires_inputs=True)
 

@@ -192,7 +192,7 @@ def test_blocks_inside_a_simulation():
     (lambda: M.Logarithm("ln", name="l"), "Logarithm 'l': base='ln'"),
     (lambda: M.Logarithm(1.0, name="l"), "Logarithm 'l': base=1.0"),
     (lambda: M.Trigonometric("sec", name="t"), "Trigonometric 't': function='sec'"),
-    (lambda: M.ScalarBroadcast(0, 2, name="s"), "ScalarBroadcast 's': m=0"),
+    (lambda: M.ScalarBroadcast(-1, 2, name="s"), "ScalarBroadcast 's': m=-1"),
     (lambda: M.ScalarBroadcast(2, -1, name="s"), "ScalarBroadcast 's': n=-1"),
     (lambda: M.MatrixMultiplication(1, name="mm"), "MatrixMultiplication 'mm': n_in=1"),
     (lambda: M.MatrixConcatenation(2, axis=0.5, name="mc"), "MatrixConcatenation 'mc': axis=0.5"),

@@ -49,7 +49,7 @@ def _build():
         R.RandomNumber(DT, "normal", seed=11, shape=(2000,), loc=1.0, scale=0.5, name="normal"),
         R.RandomNumber(DT, "uniform", seed=12, shape=(2000,), minval=-2.0, maxval=4.0, name="uniform_rn"),
         R.UniformRandomNumber(DT, low=-1.0, high=3.0, seed=13, shape=(2000,), name="uniform"),
-        R.WhiteNoise(DT, noise_power=0.2, num_samples=4, seed=14, shape=(2000,), name="white"),
+        R.WhiteNoise(DT, noise_power=0.2, num_samples=4, seed=14, shape=(2000,), convention="psd", name="white"),
         R.RandomSource(DT, "beta", params={"a": 2.0, "b": 3.0}, seed=15, shape=(2000,), name="beta"),
         R.PRBS(DT, amplitude=2.0, seed=16, name="prbs"),
         R.PRBSLFSR(DT, amplitude=1.5, register_length=7, seed=1, name="lfsr"),

@@ -1,0 +1,176 @@
+"""Jaxonomy 3.1 compatibility: library blocks and estimators (API-GAPS.md sections 5 and 6).
+
+References are independent of the blocks: python-control (`lqe`, `StateSpace`),
+SciPy (`solve_discrete_are`), closed forms and sample statistics."""
+
+from __future__ import annotations
+
+import control
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+import scipy.linalg
+
+import jaxonomy as jx
+from jaxonomy import library as lib
+from jaxonomy.framework.errors import ParameterError
+
+# -- estimators (section 6) ------------------------------------------------------------
+
+A = np.array([[1.0, 0.1], [0.0, 1.0]])
+B = np.array([[0.005], [0.1]])
+C = np.array([[1.0, 0.0]])
+Q1 = np.array([[0.3]])
+R1 = np.array([[0.02]])
+
+
+def test_kalman_filter_g_none_means_g_is_b_and_q_is_nu_by_nu():
+    kf = lib.KalmanFilter(0.1, A, B, C, None, None, Q1, R1, np.zeros(2), np.eye(2), name="kf")
+    np.testing.assert_array_equal(kf.get_parameter("G"), B)
+    np.testing.assert_array_equal(kf.get_parameter("Q"), Q1)
+    # Q of shape (nx, nx) no longer fits G = B (one noise input).
+    with pytest.raises(ParameterError, match="Q"):
+        lib.KalmanFilter(0.1, A, B, C, None, None, np.eye(2), R1, np.zeros(2), np.eye(2), name="kf2")
+    # Without inputs there is no input channel: G = I.
+    no_u = lib.KalmanFilter(0.1, A, None, C, None, None, np.eye(2) * 0.1, R1, np.zeros(2), name="kf3")
+    np.testing.assert_array_equal(no_u.get_parameter("G"), np.eye(2))
+
+
+def test_infinite_horizon_filter_g_none_solves_the_dare_with_b_q_b():
+    ih = lib.InfiniteHorizonKalmanFilter(0.1, A, B, C, None, None, Q1, R1, np.zeros(2), name="ih")
+    # Reference: the predictor covariance of the DARE with process noise B Q B', then the filter gain.
+    P = scipy.linalg.solve_discrete_are(A.T, C.T, B @ Q1 @ B.T, R1)
+    K = P @ C.T @ np.linalg.inv(C @ P @ C.T + R1)
+    np.testing.assert_allclose(np.asarray(ih.get_parameter("K")), K, rtol=1e-9)
+
+
+def test_continuous_kalman_bucy_g_none_and_for_continuous_plant():
+    Ac = np.array([[0.0, 1.0], [-2.0, -0.3]])
+    Bc = np.array([[0.0], [1.0]])
+    Cc = np.array([[1.0, 0.0]])
+    L_ref, P_ref, _ = control.lqe(Ac, Bc, Cc, Q1, R1)  # G = B
+    f = lib.ContinuousTimeInfiniteHorizonKalmanFilter(Ac, Bc, Cc, np.zeros((1, 1)), None, Q1, R1, name="kb")
+    np.testing.assert_allclose(f.L, L_ref, rtol=1e-8)
+    plant = lib.LTISystem(Ac, Bc, Cc, np.zeros((1, 1)), name="plant")
+    g = lib.ContinuousTimeInfiniteHorizonKalmanFilter.for_continuous_plant(
+        plant, np.zeros(2), np.zeros(1), Q=Q1, R=R1, name="kb2")
+    np.testing.assert_allclose(g.L, L_ref, rtol=1e-6)
+    np.testing.assert_allclose(np.asarray(g.get_parameter("A")), Ac, atol=1e-9)
+
+
+def test_for_continuous_plant_g_none_uses_the_discretised_input_matrix():
+    Ac = np.array([[0.0, 1.0], [-2.0, -0.3]])
+    Bc = np.array([[0.0], [1.0]])
+    plant = lib.LTISystem(Ac, Bc, np.array([[1.0, 0.0]]), np.zeros((1, 1)), name="plant")
+    kf = lib.KalmanFilter.for_continuous_plant(plant, np.zeros(2), np.zeros(1), 0.1, Q=Q1, R=R1,
+                                               discretization_method="zoh", name="kf")
+    Bd = np.asarray(kf.get_parameter("B"))
+    np.testing.assert_allclose(np.asarray(kf.get_parameter("G")), Bd)
+    # Continuous noise (discretized_noise=True): G = B of the continuous model; Van Loan gives Qd.
+    vl = lib.KalmanFilter.for_continuous_plant(plant, np.zeros(2), np.zeros(1), 0.1, Q=Q1, R=R1,
+                                               discretization_method="zoh", discretized_noise=True, name="kv")
+    taus = np.linspace(0.0, 0.1, 2001)
+    vals = np.array([scipy.linalg.expm(Ac * s) @ Bc @ Q1 @ Bc.T @ scipy.linalg.expm(Ac * s).T for s in taus])
+    G, Qd = np.asarray(vl.get_parameter("G")), np.asarray(vl.get_parameter("Q"))
+    np.testing.assert_allclose(G @ Qd @ G.T, np.trapezoid(vals, taus, axis=0), rtol=1e-6, atol=1e-14)
+
+
+# -- LTISystem members (section 5) --------------------------------------------------------
+
+
+def test_lti_members_and_state_space():
+    sys = lib.LTISystem([-2.0], [1.0], [[3.0]], [0.0], name="lag")  # 1-D A is 1x1
+    assert sys.A.shape == (1, 1) and float(sys.A[0, 0]) == -2.0
+    assert (sys.n, sys.m, sys.p) == (1, 1, 1) and sys.is_feedthrough is False
+    ref = control.ss(-2.0, 1.0, 3.0, 0.0)
+    np.testing.assert_allclose(control.dcgain(sys.ss), control.dcgain(ref))
+    d = lib.LTISystemDiscrete([[0.9]], [[0.1]], [[1.0]], [[0.5]], dt=0.1, name="d")
+    assert d.is_feedthrough is True and d.ss.dt == 0.1
+    np.testing.assert_allclose(d.ss.D, [[0.5]])
+    assert float(d.with_parameter("A", [[0.5]]).A[0, 0]) == 0.5
+
+
+# -- PID, LogicalOperator, ScalarBroadcast, WhiteNoise (section 5) ------------------------------
+
+
+def _run_pi(n):
+    b = jx.DiagramBuilder()
+    e = b.add(lib.Constant(1.0, name="e"))
+    pid = b.add(lib.PID(kp=2.0, ki=0.5, kd=0.0, n=n, initial_state=0.4, name="pid"))
+    b.connect(e.output_ports[0], pid.input_ports[0])
+    d = b.build()
+    res = jx.simulate(d, d.create_context(), (0.0, 2.0), recorded_signals={"u": pid.output_ports[0]},
+                      options=jx.SimulatorOptions(rtol=1e-10, atol=1e-12))
+    return res
+
+
+def test_pid_with_n_zero_and_kd_zero_is_a_pi():
+    res = _run_pi(0.0)
+    t, u = np.asarray(res.time), np.asarray(res.outputs["u"])
+    np.testing.assert_allclose(u, 2.0 + 0.5 * (0.4 + t), atol=1e-9)  # kp e + ki (initial + integral of e)
+    with pytest.raises(ParameterError, match="n=0 is allowed only with kd=0"):
+        lib.PID(kp=1.0, ki=1.0, kd=0.1, n=0.0, name="p")
+
+
+def test_logical_not():
+    b = jx.DiagramBuilder()
+    c = b.add(lib.Constant(jnp.array([0.0, 2.0, -1.0]), name="c"))
+    n = b.add(lib.LogicalOperator("not", name="n"))
+    assert len(n.input_ports) == 1
+    b.connect(c.output_ports[0], n.input_ports[0])
+    d = b.build()
+    np.testing.assert_array_equal(n.output_ports[0].eval(d.create_context()), [True, False, False])
+
+
+@pytest.mark.parametrize("m, n, shape", [(3, None, (3,)), (None, 4, (4,)), (0, 2, (2,)), (2, 0, (2,)),
+                                         (2, 3, (2, 3))])
+def test_scalar_broadcast_with_none_or_zero(m, n, shape):
+    blk = lib.ScalarBroadcast(m, n, name="sb")
+    blk.input_ports[0].fix_value(1.5)
+    y = blk.output_ports[0].eval(blk.create_context())
+    assert y.shape == shape and np.all(np.asarray(y) == 1.5)
+    with pytest.raises(ValueError, match="give at least one length"):
+        lib.ScalarBroadcast(None, 0, name="bad")
+
+
+@pytest.mark.parametrize("convention, variance", [("variance", 0.2), ("psd", 0.2 / 0.01)])
+def test_white_noise_variance_convention(convention, variance):
+    kw = {} if convention == "variance" else {"convention": "psd"}
+    blk = lib.WhiteNoise(0.01, noise_power=0.2, seed=5, shape=(20000,), name="w", **kw)
+    x = np.asarray(blk.output_ports[0].eval(blk.create_context()))
+    # Sample variance of 20000 normal draws: relative standard error sqrt(2/n) = 1 %.
+    assert abs(x.var() / variance - 1.0) < 0.05
+    with pytest.raises(ValueError, match="convention='watts'"):
+        lib.WhiteNoise(0.01, convention="watts", name="w2")
+
+
+def test_integrator_discrete_state_is_a_plain_array_with_the_initial_state_dtype():
+    blk = lib.IntegratorDiscrete(0.1, jnp.array([1.0, 2.0], dtype=jnp.float32), name="i")
+    ctx = blk.create_context()
+    assert isinstance(ctx.discrete_state, jax.Array) and ctx.discrete_state.dtype == jnp.float32
+    b = jx.DiagramBuilder()
+    u = b.add(lib.Constant(jnp.array([0.5, -1.0], dtype=jnp.float32), name="u"))
+    i = b.add(lib.IntegratorDiscrete(0.1, jnp.array([1.0, 2.0], dtype=jnp.float32), name="i"))
+    b.connect(u.output_ports[0], i.input_ports[0])
+    d = b.build()
+    res = jx.simulate(d, d.create_context(), (0.0, 1.05))
+    final = res.context[i.system_id].discrete_state
+    assert final.dtype == jnp.float32
+    # Forward Euler over the ticks at 0, 0.1, ..., 1.0: 11 updates.
+    np.testing.assert_allclose(np.asarray(final), np.array([1.0, 2.0]) + 11 * 0.1 * np.array([0.5, -1.0]),
+                               rtol=1e-6)
+    # With a reset trigger the state also keeps the trigger seen at the previous tick.
+    r = lib.IntegratorDiscrete(0.1, 0.0, enable_reset=True, name="r")
+    assert hasattr(r.create_context().discrete_state, "last_trigger")
+
+
+def test_lookup_table_nearest_tie_goes_to_the_lower_breakpoint():
+    t = lib.LookupTable1d([0.0, 1.0, 2.0], [10.0, 20.0, 30.0], "nearest", name="t")
+    for u, want in ((0.5, 10.0), (1.5, 20.0), (0.5000001, 20.0), (1.4999999, 20.0), (2.0, 30.0)):
+        t.input_ports[0].fix_value(u)
+        assert float(t.output_ports[0].eval(t.create_context())) == want, u
+    g = lib.LookupTable2d([0.0, 1.0], [0.0, 1.0], [[1.0, 2.0], [3.0, 4.0]], "nearest", name="g")
+    g.input_ports[0].fix_value(0.5)
+    g.input_ports[1].fix_value(0.5)
+    assert float(g.output_ports[0].eval(g.create_context())) == 1.0  # the same rule on every axis
