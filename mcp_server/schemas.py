@@ -10,7 +10,7 @@ __all__ = [
     "BlockBrief", "BlockList", "ParameterInfo", "PortInfo", "BlockDescription", "ModelRef", "ModelList",
     "BlockInfoOut", "ModelSummary", "ExportedModel", "ImportedModel", "AddedBlock", "RemovedBlock",
     "ParametersSet", "Connected", "Disconnected", "ProblemOut", "Validation", "SignalSummary", "SimulationAnswer",
-    "SignalData", "Comparison", "FitAnswer", "Eigenvalue", "LinearizationAnswer", "SweepRow", "SweepAnswer", "Deleted",
+    "SignalData", "Comparison", "FitAnswer", "Eigenvalue", "LinearizationAnswer", "SweepAnswer", "Deleted",
 ]
 
 
@@ -244,15 +244,14 @@ class LinearizationAnswer(_Out):
     natural_frequencies: list[float | None]
 
 
-class SweepRow(_Out):
-    value: Any
-    signals: dict[str, SignalSummary]
-
-
 class SweepAnswer(_Out):
     model_id: str
     parameter: str
-    rows: list[SweepRow]
+    values: list[Any] = Field(description="The values swept, in order.")
+    table: dict[str, dict[str, list[float | None]]] = Field(
+        description="Per signal, per statistic (simulate's summary fields): one entry per value, in the order of "
+                    "values; null where it is not defined for that run (e.g. settling_time of a run that did not "
+                    "settle). Statistics null for every value are left out.")
     wall_time_s: float
 
 
