@@ -22,6 +22,7 @@ from .limits import Limits
 from .errors import ToolError, describe_unexpected
 from .execution import Workers, allocation_budget, call_time_error, watchdog
 from .files import FilePolicy, installed
+from . import guides
 from .sessions import SessionRegistry
 from .values import check_arguments
 from .tools import arguments, catalog, fit, linearize, models, simulate, sweep, uq
@@ -39,6 +40,8 @@ connect('block.port', 'block.port') -> validate_model -> simulate (summaries + s
 samples). Then fit_parameters (exact gradients), linearize (A, B, C, D, poles), sweep (one batched run).
 Custom equations: ExpressionODE / Expression blocks with formula strings (no Python code).
 Errors say what to change in their first line; a failed call leaves the model as it was.
+Resources: jaxonomy://skill (how to use the tools), jaxonomy://blocks/{block_type}, jaxonomy://answers/{tool}
+(answer schemas); prompts: the six canonical tasks.
 """
 
 
@@ -145,4 +148,5 @@ def build_server(limits: Limits | None = None, start_workers: bool = False,
     server.files = files
     for module in (catalog, models, simulate, fit, linearize, sweep, uq, arguments):  # arguments: last
         module.register(server)
+    guides.register(server)  # resources and prompts
     return server

@@ -20,7 +20,7 @@ from typing import Any
 from ..framework.metadata import BlockInfo, ParamSpec
 from .catalog import catalog, categories
 
-__all__ = ["generate", "default_path", "main"]
+__all__ = ["generate", "default_path", "main", "block_markdown"]
 
 _CATEGORY_TITLES = {
     "containers": "Containers",
@@ -102,6 +102,11 @@ def _block_section(info: BlockInfo) -> list[str]:
         lines.append("")
     lines += ["```python", info.example, "```", ""]
     return lines
+
+
+def block_markdown(info: BlockInfo) -> str:
+    """One block's reference section (as in docs/blocks.md): summary, parameters, ports, example."""
+    return "\n".join(_block_section(info)).rstrip() + "\n"
 
 
 def generate() -> str:
