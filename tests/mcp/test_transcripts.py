@@ -66,3 +66,20 @@ def test_every_transcript_over_stdio(stdio_params):
     failures, tools = anyio.run(run)
     assert failures == []
     assert {"simulate", "fit_parameters", "linearize", "sweep"} <= tools
+
+
+CATALOG_TOOLS = {"list_blocks", "describe_block"}
+CANONICAL = ["task_pid_step", "task_lqr_pendulum", "task_fit_first_order", "task_bouncing_ball",
+             "task_damping_sweep", "task_kalman_filter"]
+
+
+@pytest.mark.parametrize("name", CANONICAL)
+def test_canonical_tasks_fit_their_budget(name):
+    """Each canonical task in at most 6 calls after the catalog look-up, every answer at most 4 kB of text
+    (checked as the transcript replays: each step carries a max_text_bytes expectation)."""
+    transcript = load_transcript(ROOT / "transcripts" / f"{name}.jsonl")
+    calls = [s for s in transcript.steps if s["tool"] not in CATALOG_TOOLS]
+    assert len(calls) <= 6, f"{name}: {len(calls)} calls"
+    for step in transcript.steps:
+        limits = [e["max_text_bytes"] for e in step.get("expect", []) if "max_text_bytes" in e]
+        assert limits and limits[0] <= 4096, f"{name}: {step['tool']} has no 4 kB check"
