@@ -43,7 +43,7 @@ def component_types() -> dict[str, type]:
         mod = importlib.import_module(f"jaxonomy.acausal.{domain}")
         for name in getattr(mod, "__all__", []):
             obj = getattr(mod, name)
-            if isinstance(obj, type) and issubclass(obj, Component) and name != "ElecTwoPin":
+            if isinstance(obj, type) and issubclass(obj, Component) and name not in ("ElecTwoPin", "FluidComponent"):
                 out[f"{domain}.{name}"] = obj
     return out
 
