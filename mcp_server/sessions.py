@@ -192,7 +192,10 @@ class SessionRegistry:
             try:
                 if connection not in self._by_connection:
                     self._by_connection[connection] = key
-                    weakref.finalize(connection, self._drop, key)
+                    stack = getattr(connection, "exit_stack", None)
+                    if stack is not None:  # the SDK unwinds it when the connection closes (DELETE, idle, crash)
+                        stack.callback(self._drop, key)
+                    weakref.finalize(connection, self._drop, key)  # and whenever it is collected
             except TypeError:  # an object that cannot be weakly referenced: idle expiry frees it
                 pass
         return session

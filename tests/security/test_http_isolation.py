@@ -158,3 +158,51 @@ def test_a_non_loopback_host_without_tokens_and_stateless_without_tokens_refuse_
                               capture_output=True, text=True, timeout=180)
         assert proc.returncode == 2, proc.stderr[-2000:]
         assert "--token-file" in proc.stderr
+
+
+def _resident_mb(pid: int) -> float:
+    with open(f"/proc/{pid}/status") as status:
+        for line in status:
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1]) / 1024
+    return float("nan")
+
+
+def _close(server: HttpServer, client: Client) -> int:
+    conn = http.client.HTTPConnection("127.0.0.1", server.port, timeout=60)
+    conn.request("DELETE", "/mcp", headers={"Authorization": f"Bearer {client.token}",
+                                            "Mcp-Session-Id": client.session, "MCP-Protocol-Version": PROTOCOL})
+    status = conn.getresponse().status
+    conn.close()
+    return status
+
+
+@pytest.mark.slow
+def test_closed_sessions_free_their_runs(server):
+    # Eight sessions (four per token) keep four runs each of two 1,000-value signals, then close: the
+    # server's resident memory falls back (the review saw 338 -> 1072 MB kept for an hour).
+    n = 1000
+    spec = {"name": "wide", "stop_time": 10.0, "solver": {"max_step": 0.01},
+            "blocks": [{"name": "c", "type": "Constant", "parameters": {"value": [1.0] * n}},
+                       {"name": "x", "type": "Integrator", "parameters": {"initial_state": [0.0] * n}}],
+            "connections": [{"source": "c.out_0", "target": "x.in_0"}]}
+    before = _resident_mb(server.proc.pid)
+    clients = [Client(server, TOKENS["alice" if k % 2 else "bob"]).open() for k in range(8)]
+    for client in clients:
+        mid = client.tool("import_model", {"spec": spec})["structuredContent"]["model_id"]
+        for _ in range(4):
+            result = client.tool("simulate", {"model_id": mid, "plot": False})
+            assert not result.get("isError"), result
+    held = _resident_mb(server.proc.pid)
+    assert all(_close(server, client) in (200, 204) for client in clients)
+    deadline = time.monotonic() + 30
+    while _resident_mb(server.proc.pid) > before + 0.25 * (held - before) and time.monotonic() < deadline:
+        time.sleep(0.5)  # the SDK tears each transport down in its own task
+    after = _resident_mb(server.proc.pid)
+    print(f"\nserver resident MB: before {before:.0f}, 8 sessions x 4 runs held {held:.0f}, after closing {after:.0f}")
+    assert held - before > 200  # the runs were really kept (8 x 4 x 2 x 1,001 x 1,000 x 8 B = 512 MB)
+    assert after - before < 0.25 * (held - before)
+    status, _, _ = server.post({"jsonrpc": "2.0", "id": 5, "method": "tools/call",
+                                "params": {"name": "list_models", "arguments": {}}}, TOKENS["alice"],
+                               clients[1].session)
+    assert status == 404  # the session is gone, not just emptied
