@@ -66,7 +66,8 @@ def describe_component(type_name: str) -> dict:
     cls = _component_class(type_name, "describe_component")
     sig = inspect.signature(cls.__init__)
     params = {k: (None if p.default is inspect.Parameter.empty else p.default)
-              for k, p in sig.parameters.items() if k not in ("self", "ev", "name") and p.kind == p.POSITIONAL_OR_KEYWORD}
+              for k, p in sig.parameters.items()
+              if k not in ("self", "ev", "name") and p.kind == p.POSITIONAL_OR_KEYWORD}
     comp = cls(EqnEnv(), name="x")
     return {
         "type": type_name,

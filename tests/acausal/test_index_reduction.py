@@ -115,7 +115,8 @@ def test_verbose_stages_and_condition_number_threshold(capsys):
     ad.connect(c2, "n", vs, "n")
     ad.connect(vs, "n", g, "p")
     compiler = AcausalCompiler(ev, ad, verbose=True, condition_number_threshold=0.5)
-    with pytest.warns(UserWarning, match=r"pivot on .*der_c2_V has condition number .*\(above condition_number_threshold=0.5\)"):
+    pattern = r"pivot on .*der_c2_V has condition number .*\(above condition_number_threshold=0.5\)"
+    with pytest.warns(UserWarning, match=pattern):
         compiler.index_reduction()
     err = capsys.readouterr().err
     assert "[acausal par] pantelides:" in err and "dummy derivatives: [" in err and "'der_c2_V'" in err
