@@ -3,7 +3,7 @@
 - `jaxonomy demo [--out DIR] [--transcript NAME]`: replay a bundled MCP session
   against the server in process, print each step's summary and write the
   plots as PNG files.
-- `jaxonomy run model.json [--stop-time T] [--signals a.out_0 ...] [--plot FILE]`:
+- `jaxonomy run model.json` (or `jaxonomy_cli run --model model.json`) `[--stop-time T] [--signals a.out_0 ...] [--plot FILE]`:
   simulate a model spec file and print a summary per signal.
 - `jaxonomy transcripts`: list the bundled sessions.
 - `jaxonomy mcp [--transport ...]`: run the MCP server (same as `jaxonomy-mcp`), so
@@ -89,45 +89,48 @@ def _demo(args: argparse.Namespace) -> int:
 
 
 def _run(args: argparse.Namespace) -> int:
-    import time
-
+    from jaxonomy.framework.errors import JaxonomyError
     from jaxonomy.models.spec import ModelSpec
     from jaxonomy.models.validate import validate_spec
     from mcp_server.errors import ToolError
     from mcp_server.limits import Limits
+    from mcp_server.operations import simulate_op
     from mcp_server.plots import line_plot
-    from mcp_server.runner import run_simulation
-    from mcp_server.sessions import Session
+    from mcp_server.tools._common import simulate_request
     from mcp_server.tools.simulate import summaries_of
 
+    model_path = args.model_option or args.model
+    if not model_path:
+        print("give the model spec file: jaxonomy run model.json (or --model model.json)", file=sys.stderr)
+        return 2
     try:
-        spec = ModelSpec.model_validate_json(pathlib.Path(args.model).read_text())
+        spec = ModelSpec.model_validate_json(pathlib.Path(model_path).read_text())
     except (OSError, ValueError) as exc:
-        print(f"cannot read {args.model}: {str(exc).splitlines()[0]}", file=sys.stderr)
+        print(f"cannot read {model_path}: {str(exc).splitlines()[0]}", file=sys.stderr)
         return 2
     problems = validate_spec(spec)
     if problems:
         for p in problems:
             print(f"problem: {p.message}; fix: {p.fix}", file=sys.stderr)
         return 1
-    session = Session("cli", Limits.from_env(), time.monotonic)
     stop = args.stop_time or spec.stop_time
+    request = simulate_request(Limits.from_env(), {"stop_time": stop, "signals": args.signals})
     try:
-        outcome = run_simulation(session, spec, stop, args.signals)
-    except ToolError as exc:
+        out = simulate_op(spec.model_dump(mode="json"), request)
+    except (ToolError, JaxonomyError) as exc:
         print(f"simulation failed: {exc}", file=sys.stderr)
         return 1
-    print(f"{spec.name}: simulated 0 to {stop:g} s in {outcome.wall_time_s:.2f} s, "
-          f"{outcome.stats.accepted_steps} steps, events {outcome.stats.event_counts or 'none'}")
-    for name, summary in summaries_of(outcome.time, outcome.outputs).items():
+    print(f"{spec.name}: simulated 0 to {stop:g} s in {out['wall_time_s']:.2f} s, "
+          f"{out['steps']} steps, events {out['event_counts'] or 'none'}")
+    summaries = summaries_of(out["time"], out["outputs"])
+    for name, summary in summaries.items():
         print(f"  {name}: " + ", ".join(f"{k}={v}" for k, v in summary.model_dump(exclude_none=True).items()))
     if args.plot:
-        series = [(n, outcome.time, v) for n, v in outcome.outputs.items()]
+        series = [(n, out["time"], v) for n, v in out["outputs"].items()]
         pathlib.Path(args.plot).write_bytes(line_plot(series, spec.name))
         print(f"plot: {args.plot}")
     if args.json:
-        print(json.dumps({n: s.model_dump(exclude_none=True) for n, s in
-                          summaries_of(outcome.time, outcome.outputs).items()}))
+        print(json.dumps({n: s.model_dump(exclude_none=True) for n, s in summaries.items()}))
     return 0
 
 
@@ -149,7 +152,10 @@ def _parser() -> argparse.ArgumentParser:
                       help=f"bundled transcript name or a .jsonl path (default {DEFAULT_TRANSCRIPT})")
     demo.set_defaults(func=_demo)
     run = sub.add_parser("run", help="simulate a model spec (JSON) and print signal summaries")
-    run.add_argument("model", help="model spec file, as written by export_model(format='json')")
+    run.add_argument("model", nargs="?", default=None,
+                     help="model spec file, as written by export_model(format='json')")
+    run.add_argument("--model", dest="model_option", default=None, help="the model spec file (same as the "
+                     "positional argument)")
     run.add_argument("--stop-time", type=float, default=None, help="end time (default: the model's stop_time)")
     run.add_argument("--signals", nargs="*", default=None, help="signals 'block.port' (default: every output)")
     run.add_argument("--plot", default=None, help="write a PNG plot to this file")
