@@ -38,6 +38,7 @@ from typing import Any, Literal, Union
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 from ..simulation.options import DEFAULT_ATOL, DEFAULT_RTOL
+from ..simulation.solvers import SOLVER_NAMES
 
 __all__ = [
     "BlockSpec",
@@ -162,7 +163,7 @@ class PortExport(_Strict):
 class SolverSpec(_Strict):
     """Solver settings (a subset of `SimulatorOptions`)."""
 
-    method: Literal["auto", "dopri5", "tsit5", "rk4", "bdf"] = Field("auto", description="ODE solver.")
+    method: Literal[SOLVER_NAMES] = Field("auto", description="ODE solver.")
     rtol: float = Field(DEFAULT_RTOL, gt=0, le=0.1, description="Relative tolerance.")
     atol: float = Field(DEFAULT_ATOL, gt=0, le=0.1, description="Absolute tolerance.")
     max_step: float | None = Field(None, gt=0, description="Largest solver step (also the rk4 step), seconds.")
