@@ -116,6 +116,16 @@ class _Group:
             values = (ctypes_of[accessor] * total)()
             view = np.ctypeslib.as_array(values) if total else np.zeros(0)
             self.calls.append((accessor, idx, vrs, sizes, total, vr_buf, values, view))
+        # How `HostFmu.get` reads each variable out of its buffer: a scalar as one NumPy scalar of its
+        # dtype (a slice, astype and reshape cost some 4 us more a call), an array as a typed copy.
+        self.readers = []
+        for accessor, idx, vrs, sizes, total, vr_buf, values, view in self.calls:
+            pos, reads = 0, []
+            for i, n in zip(idx, sizes):
+                v = self.variables[i]
+                reads.append((i, pos, n, np.dtype(v.dtype), v.shape, not v.shape))
+                pos += n
+            self.readers.append(reads)
 
 
 def _release(fmu, flags: dict, archive: FmuArchive, callbacks: Any = None) -> None:
@@ -249,18 +259,15 @@ class HostFmu:
     def get(self, group: _Group) -> list[np.ndarray]:
         out: list[Any] = [None] * len(group.variables)
         prefix = "fmi2Get" if self.version == "2.0" else "fmi3Get"
-        for accessor, idx, vrs, sizes, total, vr_buf, values, view in group.calls:
+        for (accessor, idx, vrs, sizes, total, vr_buf, values, view), reads in zip(group.calls, group.readers):
             if self.version == "2.0":
                 status = self._raw(prefix + accessor)(self.fmu.component, vr_buf, len(vrs), values)
             else:
                 status = self._raw(prefix + accessor)(self.fmu.component, vr_buf, len(vrs), values, total)
             if status > 1:
                 self._failed(prefix + accessor, status)
-            pos = 0
-            for i, n in zip(idx, sizes):
-                v = group.variables[i]
-                out[i] = view[pos:pos + n].astype(v.dtype).reshape(v.shape)
-                pos += n
+            for i, pos, n, dtype, shape, scalar in reads:
+                out[i] = dtype.type(view[pos]) if scalar else view[pos:pos + n].astype(dtype).reshape(shape)
         return out
 
     def set(self, group: _Group, values_in: Sequence[Any]) -> None:
