@@ -76,4 +76,9 @@ def check_arguments(tool: str, arguments: Any) -> None:
                                     "Unicode text; remove it")
                 stack.append((item, path + (key,)))
         elif isinstance(value, (list, tuple)):
-            stack.extend((item, path + (k,)) for k, item in enumerate(value))
+            for k, item in enumerate(value):
+                kind = type(item)
+                if kind is float or item is None or kind is bool or (
+                        kind is int and -MAX_INTEGER <= item <= MAX_INTEGER):
+                    continue  # the common case, arrays of numbers: no path is built for them
+                stack.append((item, path + (k,)))
