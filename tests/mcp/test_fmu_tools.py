@@ -148,6 +148,7 @@ def test_export_model_writes_an_fmu_into_the_output_directory_only(tmp_path, mon
     assert not (tmp_path / "elsewhere.fmu").exists()
 
 
+@pytest.mark.slow  # the same FMU as tests/fmi/test_export.py's round trip, here through export_model
 def test_exported_fmu_round_trip_matches_simulate(tmp_path, monkeypatch):
     """The FMU export_model writes, run by fmpy in another process, against our simulate of the spec."""
     pytest.importorskip("pythonfmu", reason="FMU export needs pythonfmu")
