@@ -21,6 +21,8 @@ from .models import ModelId
 
 __all__ = ["register", "uncertainty_op", "sensitivity_op", "UncertaintyAnswer", "SensitivityAnswer"]
 
+MAX_TEXT_BYTES = 4000  # an answer's JSON text; the failures listed shrink to fit
+
 Distributions = Annotated[dict[str, list[Any]], Field(
     description="{'block.param': [dist, *args]}: uniform low high, normal loc scale, lognormal mu sigma, "
                 "triangular low mode high, exponential rate, beta, gamma, weibull, pareto.")]
@@ -115,9 +117,13 @@ def register(server: MCPServer) -> None:
                        stop_time=stop_time, seed=seed)
         out = await heavy(ctx, uncertainty_op, spec.model_dump(mode="json"), request, session.limits,
                           what="uncertainty study")
-        return answer(UncertaintyAnswer(model_id=model_id, n_samples=out["n_samples"], n_failed=out["n_failed"],
-                                        failures={str(k): v for k, v in out["failures"].items()},
-                                        signals=out["signals"], wall_time_s=out["wall_time_s"]), out["png"])
+        failures = {str(k): v for k, v in out["failures"].items()}
+        result = UncertaintyAnswer(model_id=model_id, n_samples=out["n_samples"], n_failed=out["n_failed"],
+                                   failures=failures, signals=out["signals"], wall_time_s=out["wall_time_s"])
+        while failures and len(result.model_dump_json(exclude_none=True)) > MAX_TEXT_BYTES:
+            failures.popitem()  # the count stays in n_failed; the first indices are kept
+            result = result.model_copy(update={"failures": dict(failures)})
+        return answer(result, out["png"])
 
     @server.tool(annotations=READ_ONLY)
     async def sensitivity(
