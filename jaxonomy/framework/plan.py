@@ -75,6 +75,8 @@ class EvaluationPlan:
                          if up.callback is not None]
         self.has_continuous = [leaf._continuous is not None for leaf in self.leaves]
         self.num_external_inputs = len(root.input_ports)
+        # What the simulator keeps between host calls on this plan (`simulation.simulator.HostCache`).
+        self.host_cache: Any = None
 
     # -- structure --------------------------------------------------------------
     @staticmethod

@@ -239,8 +239,8 @@ def _member_inputs(param_slots, state_slots, states, params, pvals, svals):
 
 def _pilot_rows(diagram, plan, t0, tf, states, params, ext, options, ports, param_slots, state_slots,
                 batched_params, batched_states) -> int:
-    """Buffer rows for the batch, from a host run of member 0 (about 0.1 ms once
-    compiled). Every member's buffer is allocated and filled on each call, so
+    """Buffer rows for the batch, from a host run of member 0 (cheap once compiled:
+    bench/README.md, "Host path"). Every member's buffer is allocated and filled on each call, so
     sizing them to the run saves more than the pilot costs; a member that needs
     more rows makes the batch run again with 4x the rows."""
     states0, params0 = _member_inputs(param_slots, state_slots, states, params,

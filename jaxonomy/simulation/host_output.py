@@ -1,9 +1,9 @@
 """A host program's results as one float64 array.
 
-Each output array of a compiled call costs the caller about 1.5-3 us on CPU
-(an output buffer, a `jax.Array`, a read back): a host chunk that returned its
-packed carry, recording buffers and final states as five arrays spent some
-11 us of a 60 us bouncing-ball run on that alone. `Flat64` lays arrays of fixed
+Each output array of a compiled call costs the caller time on CPU (an output
+buffer, a `jax.Array`, a read back): a host chunk that returned its packed
+carry, recording buffers and final states as five arrays spent a sixth of a
+bouncing-ball run on that alone (bench/README.md, "Host path"). `Flat64` lays arrays of fixed
 shapes and dtypes end to end in one float64 vector, losslessly, so a call
 returns one array and the host reads views of it:
 
@@ -181,7 +181,7 @@ class HostOutput:
 
     def final_states(self, host: np.ndarray) -> tuple:
         """The states at the chunk's end, as NumPy arrays (built without
-        `tree_unflatten`, which costs about 1.5 us per `LeafState`)."""
+        `tree_unflatten`, which is slow per `LeafState`)."""
         leaves = [r(host) for r in self._final]
         states, at = [], 0
         for name, fields in self._states:

@@ -168,7 +168,7 @@ class HybridLoop:
         """The carry at t0. With `isolate`, everything but the zeroed buffers is
         computed inside a conditional: XLA's CPU runtime then sees a top level of a
         few operations and runs it on the calling thread, instead of handing the
-        program to its thread pool (a fixed 30-70 us). `resume=(go_on, packs)` makes
+        program to its thread pool (a fixed cost, bench/README.md). `resume=(go_on, packs)` makes
         that conditional continue a host run instead when `go_on` holds: the carry
         comes from `packs()` (the pack groups of the previous chunk's last carry,
         which ended flushed), with an empty stage and buffers."""

@@ -17,8 +17,10 @@ Two ways to run:
 
 from __future__ import annotations
 
+import dataclasses
 import threading
 from itertools import chain
+from typing import Any, Callable, NamedTuple
 from operator import is_
 from time import monotonic
 
@@ -49,9 +51,9 @@ from .results import ResultsOptions, SimulationResults, SimulationStats
 
 __all__ = ["simulate", "simulate_segment", "Program", "compile_count", "get_program", "prepare_inputs"]
 
-# Host chunks: a run past this many rows takes another call of the same program (some
-# 20 us each); each chunk's buffers are zeroed and copied out whole, so a short run
-# pays for them (2048 rows: ~1 us more per call on the bouncing ball).
+# Host chunks: a run past this many rows takes another call of the same program; each
+# chunk's buffers are zeroed and copied out whole, so a short run pays for larger ones
+# (bench/README.md, "Host path").
 _DEFAULT_CHUNK_ROWS = 1024
 _DEFAULT_TRACED_ROWS = 2048
 _DEFAULT_REVERSE_STEPS = 4096
@@ -99,7 +101,7 @@ class Program:
         the array that starts a run. `run(t0, tf, origin, prev, *leaves)` runs one
         chunk: from t0 when `prev` is `blank`, else on from the chunk `prev` returned.
         One program does both, so a long run compiles once. A flat argument list
-        dispatches about 1 us faster than nested pytrees."""
+        dispatches faster than nested pytrees (bench/README.md, "Host path")."""
         entry = self._host_entries.get(tree)
         if entry is None:
             with self._entry_lock:
@@ -128,7 +130,7 @@ class Program:
     def _host_out(self, carry):
         """The packed carry, the recording buffers and the final states, in one
         float64 array (`host_output.py`: every output array of a call costs the
-        host some 1.5-3 us). The stage is not handed over: a chunk ends flushed,
+        host time). The stage is not handed over: a chunk ends flushed,
         and the next one starts with an empty stage."""
         return self.out.encode(carry, self._host_arrays(carry, self.pack)[0])
 
@@ -258,14 +260,37 @@ def _conv(a, dtype=None):
     return arr
 
 
+@dataclasses.dataclass(slots=True)
+class HostCache:
+    """What the simulator keeps on a plan between calls (`EvaluationPlan.host_cache`),
+    dropped with the plan when the structure changes.
+
+    - `param_dtypes`: per leaf, per parameter, the dtype values are converted to;
+    - `time_values`: device scalars of the t_span numbers seen (at most 256);
+    - `states_seen`: the state objects of the last call whose conversion changed nothing;
+    - `last_call`: the last host call's inputs and program (`_LastHostCall`).
+    """
+
+    param_dtypes: tuple | None = None
+    time_values: dict = dataclasses.field(default_factory=dict)
+    states_seen: tuple | None = None
+    last_call: Any = None
+
+
+def _host_cache(plan) -> HostCache:
+    cache = plan.host_cache
+    if cache is None:
+        cache = plan.host_cache = HostCache()
+    return cache
+
+
 def _param_dtypes(plan) -> tuple:
     """Per leaf, per parameter: the dtype (array parameters) or a pytree of dtypes."""
-    cached = getattr(plan, "_param_dtypes", None)
-    if cached is None:
-        cached = tuple({k: jax.tree_util.tree_map(lambda a: np.asarray(a).dtype, v)
-                        for k, v in leaf.default_parameters().items()} for leaf in plan.leaves)
-        plan._param_dtypes = cached
-    return cached
+    cache = _host_cache(plan)
+    if cache.param_dtypes is None:
+        cache.param_dtypes = tuple({k: jax.tree_util.tree_map(lambda a: np.asarray(a).dtype, v)
+                                    for k, v in leaf.default_parameters().items()} for leaf in plan.leaves)
+    return cache.param_dtypes
 
 
 def _conv_param(value, dtypes):
@@ -282,7 +307,7 @@ def _time_value(plan, t):
     (t_span values recur, and a jit input already on the device needs no copy);
     a value first seen inside the user's `jit` is staged there and never kept."""
     if isinstance(t, (float, int)) and not isinstance(t, bool):
-        cache = plan.__dict__.setdefault("_time_values", {})
+        cache = _host_cache(plan).time_values
         value = cache.get(float(t))
         if value is None:
             value = jax.device_put(np.float64(t))  # no conversion to compile (`time_array`)
@@ -299,12 +324,13 @@ def _conv_states(plan, states: tuple) -> tuple:
     """`_conv` on every state leaf. States are frozen; when the same state objects
     come back (a context reused, or `with_parameters` views of it) and converting
     them changed nothing, the previous result is reused without a tree walk."""
-    seen = getattr(plan, "_states_seen", None)
+    cache = _host_cache(plan)
+    seen = cache.states_seen
     if seen is not None and len(seen) == len(states) and all(a is b for a, b in zip(seen, states)):
         return states
     converted = jax.tree_util.tree_map(_conv, states)
     same = all(a is b for a, b in zip(jax.tree_util.tree_leaves(converted), jax.tree_util.tree_leaves(states)))
-    plan._states_seen = states if same else None
+    cache.states_seen = states if same else None
     return converted
 
 
@@ -436,7 +462,7 @@ class _LastHostCall:
     """The last host-mode call on a plan: its raw inputs, their conversions, its program.
 
     A plain `simulate` spends most of its Python time converting the context's
-    leaves and looking up the program (some 5 us of a 70 us Van der Pol run).
+    leaves and looking up the program (bench/README.md, "Host path").
     When the next call brings the same objects -- the same context again, or one
     sharing its states, parameter values and fixed inputs -- with the same
     options and recorded ports, that work is reused. Leaves are compared by
@@ -481,13 +507,33 @@ class _LastHostCall:
         return recorded_signals == recorded
 
 
-def _reuse_last_host_call(system, context, t_span, options, recorded_signals, tick_origin):
-    """The arguments of `_run_host` when this call repeats the last host call's
-    inputs (`_LastHostCall`), else None."""
+class HostCall(NamedTuple):
+    """One host run: the program and its compiled entry (`run`, `blank`, from
+    `Program.host_entry`), the flat input `leaves`, and what the results are built
+    from (plan, context, recorded names, t0, tf, params, external inputs, tick origin)."""
+
+    program: Program
+    run: Callable
+    blank: Any
+    leaves: list
+    plan: Any
+    context: Any
+    names: list
+    t0: Any
+    tf: Any
+    params: tuple
+    ext: tuple
+    origin: Any
+
+
+def _reuse_last_host_call(system, context, t_span, options, recorded_signals, tick_origin) -> HostCall | None:
+    """The `HostCall` of this call when it repeats the last host call's inputs
+    (`_LastHostCall`), else None."""
     if context is None or t_span is None or len(t_span) != 2 or not _belongs_to(context, system):
         return None
     plan = get_plan(system)
-    last = plan.__dict__.get("_last_host_call")
+    cache = plan.host_cache
+    last = None if cache is None else cache.last_call
     if last is None:
         return None
     _, raw_states, raw_params = context_arrays(plan, context)
@@ -504,8 +550,8 @@ def _reuse_last_host_call(system, context, t_span, options, recorded_signals, ti
     origin = None if tick_origin is None else _time_value(plan, tick_origin)
     if isinstance(origin, jax.core.Tracer):
         return None
-    return (last.program, last.run, last.blank, last.leaves, plan, context, last.names, t0, tf, last.params,
-            last.ext, origin)
+    return HostCall(last.program, last.run, last.blank, last.leaves, plan, context, last.names, t0, tf, last.params,
+                    last.ext, origin)
 
 
 def _under_reverse_mode(leaves) -> bool:
@@ -536,7 +582,7 @@ def _simulate(system, context, t_span, options, recorded_signals, tick_origin) -
             return _simulate(system, context, t_span, options, recorded_signals, tick_origin)
     repeat = _reuse_last_host_call(system, context, t_span, options, recorded_signals, tick_origin)
     if repeat is not None:
-        return _run_host(*repeat)
+        return _run_host(repeat)
     plan, t0, tf, states, params, ext = prepare_inputs(system, context, t_span)
     origin = None if tick_origin is None else _time_value(plan, tick_origin)
     names, ports = _resolve_recorded(plan, recorded_signals)
@@ -557,33 +603,35 @@ def _simulate(system, context, t_span, options, recorded_signals, tick_origin) -
     program = get_program(system, plan, states, params, options, ports, mode, flat)
     if traced:
         return _finish_traced(program, plan, context, names, t0, tf, states, params, ext, origin=origin)
-    last = plan._last_host_call = _LastHostCall(plan, context, options, recorded_signals, names, ports, states,
-                                                params, ext, program, t_span, (t0, tf), origin)
-    return _run_host(program, last.run, last.blank, last.leaves, plan, context, names, t0, tf, params, ext, origin)
+    last = _host_cache(plan).last_call = _LastHostCall(plan, context, options, recorded_signals, names, ports,
+                                                       states, params, ext, program, t_span, (t0, tf), origin)
+    return _run_host(HostCall(program, last.run, last.blank, last.leaves, plan, context, names, t0, tf, params, ext,
+                              origin))
 
 
-def _run_host(program: Program, run, blank, leaves, plan, context, names, t0, tf, params, ext,
-              origin) -> SimulationResults:
-    """A host run: `run, blank = program.host_entry(...)` for the flat input `leaves`."""
-    out = run(t0, tf, origin, blank, *leaves)
-    # `np.asarray` is a view of the CPU buffer: about 1 us, against 10 us for `jax.device_get`.
+def _run_host(call: HostCall) -> SimulationResults:
+    """A host run of `call`: its first chunk, and the next ones while it runs on."""
+    program = call.program
+    out = call.run(call.t0, call.tf, call.origin, call.blank, *call.leaves)
+    # `np.asarray` is a view of the CPU buffer (`jax.device_get` copies).
     host = np.asarray(out)
     layout = program.out
     status = layout.status(host)
     if status == Status.RUNNING:  # more than one chunk
-        return _run_host_chunks(program, run, leaves, plan, context, names, t0, tf, params, ext, origin, out, host)
+        return _run_host_chunks(call, out, host)
     time = outputs = None
     if layout.n_buffers:
         time, rows = layout.buffers(host, layout.rows(host))
         # Writable copies (as NumPy users expect: `res.outputs["y"][0] = ...`), not
         # read-only views of the device buffer; a few hundred ns for a typical run.
         time = time.copy()
-        outputs = dict(zip(names, [r.copy() for r in rows]))
-    return _host_results(program, plan, context, tf, params, ext, layout, host, status, time, outputs)
+        outputs = dict(zip(call.names, [r.copy() for r in rows]))
+    return _host_results(call, host, status, time, outputs)
 
 
-def _run_host_chunks(program: Program, run, leaves, plan, context, names, t0, tf, params, ext, origin, out, host):
-    """A host run past its first chunk: the next chunks, until the run ends."""
+def _run_host_chunks(call: HostCall, out, host):
+    """A host run past its first chunk (`out`, `host`): the next chunks, until the run ends."""
+    program, tf = call.program, call.tf
     limit = program.options.wall_time_limit
     deadline = None if limit is None else monotonic() + limit
     layout = program.out
@@ -603,26 +651,28 @@ def _run_host_chunks(program: Program, run, leaves, plan, context, names, t0, tf
                 f"simulation stopped at t={t_now:.6g} of t_end={float(tf):.6g}: the wall-time limit of {limit:g} s "
                 "was reached; shorten the run, loosen rtol/atol, or raise wall_time_limit"
             )
-        out = run(t0, tf, origin, out, *leaves)
+        out = call.run(call.t0, tf, call.origin, out, *call.leaves)
         host = np.asarray(out)
     time = outputs = None
     if recording:
         time = np.concatenate(times)
-        outputs = {name: np.concatenate([r[j] for r in rows]) for j, name in enumerate(names)}
-    return _host_results(program, plan, context, tf, params, ext, layout, host, status, time, outputs)
+        outputs = {name: np.concatenate([r[j] for r in rows]) for j, name in enumerate(call.names)}
+    return _host_results(call, host, status, time, outputs)
 
 
-def _host_results(program: Program, plan, context, tf, params, ext, layout, host, status, time, outputs):
+def _host_results(call: HostCall, host, status, time, outputs):
+    program, plan, tf, params = call.program, call.plan, call.tf, call.params
+    layout = program.out
     if status not in (Status.DONE, Status.TERMINAL):
         _raise_for_status(program, plan, status, program.pack.unpack(layout.packs(host), (None, None, None, ())),
-                          float(tf), layout.final_states(host), params, ext)
+                          float(tf), layout.final_states(host), params, call.ext)
     final_context = None
     if program.options.return_context:
         # A finished run lands exactly on tf (the last step is cut to end there); only a
         # terminal event stops it earlier, and then the pack has the time.
         t_end = tf if status == Status.DONE else program.pack.field(layout.packs(host), "t")
-        final_context = context_from_arrays(plan, context, t_end, layout.final_states(host), params)
-    # Positional: a NamedTuple built from keywords costs 0.2 us more, on every call.
+        final_context = context_from_arrays(plan, call.context, t_end, layout.final_states(host), params)
+    # Positional: a NamedTuple built from keywords costs more, on every call.
     return SimulationResults(final_context, time, outputs, None, _LazyStats(plan, layout, host),
                              None if time is None else len(time))
 
