@@ -186,10 +186,14 @@ class ModelicaFMUME(FmuBlockMixin, LeafSystem):
             host.call("setContinuousStates", xs.ctypes.data_as(ctypes.POINTER(ctypes.c_double)), self._nx)
         group = self._in_group if group is None else group
         if not event:
-            keep = [i for i, v in enumerate(group.variables) if v.variability != "discrete"]
-            if len(keep) != len(group.variables):
-                group, u = self._continuous_groups.setdefault(id(group), (host.group(
-                    [group.variables[i] for i in keep]), None))[0], [u[i] for i in keep]
+            cached = self._continuous_groups.get(id(group))
+            if cached is None:  # the continuous inputs of `group`, made once
+                keep = [i for i, v in enumerate(group.variables) if v.variability != "discrete"]
+                sub = group if len(keep) == len(group.variables) else host.group([group.variables[i] for i in keep])
+                cached = self._continuous_groups[id(group)] = (group, sub, keep)
+            _, sub, keep = cached
+            if sub is not group:
+                group, u = sub, [u[i] for i in keep]
         if group.variables:
             host.set(group, u)
 
