@@ -303,7 +303,9 @@ class CompiledModel:
         from ..analysis import linearize
 
         ins = [self.canonical_input(r) for r in inputs]
-        outs = [self.canonical_output(r) for r in outputs]
+        # Outputs name signals as simulate does: 'block.port' or one component 'block.port[i]' (rows of C, D).
+        wanted = [signal_component(r) for r in outputs]
+        outs = list(dict.fromkeys(self.canonical_output(base) for base, _ in wanted))
         for block, value in (states or {}).items():
             leaf = find_system(self.diagram, block)
             sub = context[leaf.system_id]
@@ -324,7 +326,37 @@ class CompiledModel:
                 raise ParameterError(f"operating point inputs name {sorted(unknown)}, which are not among the "
                                      f"opened inputs {ins}")
             u0 = canonical
-        return ins, outs, linearize(self.diagram, context, inputs=ins, outputs=outs, u0=u0)
+        lin = linearize(self.diagram, context, inputs=ins, outputs=outs, u0=u0)
+        if all(not index for _, index in wanted) and len(outs) == len(outputs):
+            return ins, outs, lin
+        return ins, *self._output_rows(context, lin, outs, wanted)
+
+    def _output_rows(self, context: DiagramContext, lin, ports: list[str], wanted: list) -> tuple[list[str], Any]:
+        """`lin` with the rows of C and D of each wanted signal, in order (a component is one row; a port
+        carrying one value is its own component 0)."""
+        shapes = {p: np.shape(find_output_port(self.diagram, p).eval(context)) for p in ports}
+        offsets, start = {}, 0
+        for p in ports:
+            offsets[p] = start
+            start += int(np.prod(shapes[p]))
+        rows, names = [], []
+        for base, index in wanted:
+            port = self.canonical_output(base)
+            shape, size = shapes[port], int(np.prod(shapes[port]))
+            if not index:
+                rows += list(range(offsets[port], offsets[port] + size))
+                names.append(port)
+                continue
+            try:
+                flat = int(np.ravel_multi_index(index, shape)) if shape else int(np.ravel_multi_index(index, (1,)))
+            except ValueError:
+                raise ParameterError(f"output '{base}{list(index)}': the port carries shape {list(shape)}; index "
+                                     "out of range") from None
+            rows.append(offsets[port] + flat)
+            names.append(f"{port}[{','.join(map(str, index))}]")
+        C, D = np.asarray(lin.C)[rows], np.asarray(lin.D)[rows]
+        row_names = tuple(lin.output_names[r] for r in rows) if lin.output_names else ()
+        return names, dataclasses.replace(lin, C=C, D=D, output_names=row_names)
 
 
 class ModelCache:
