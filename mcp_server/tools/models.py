@@ -206,7 +206,10 @@ def register(server: MCPServer) -> None:
         problems = await light(_problems, parsed)
         fatal = [p for p in problems if p.kind in _FATAL]
         if fatal:
-            raise ToolError(f"the spec cannot be built: {fatal[0].message}; {fatal[0].fix}"
+            # No model exists yet: the fix is in the spec (validate_model's fixes name tools on a model).
+            what = f"block '{fatal[0].block}'" if fatal[0].block else "it"
+            raise ToolError(f"the spec cannot be built: {fatal[0].message}; correct {what} in the spec and call "
+                            "import_model again (nothing was created)"
                             + (f" ({len(fatal) - 1} more problems)" if len(fatal) > 1 else ""))
         entry = session.add_model(parsed)
         app_of(ctx).warm_up()

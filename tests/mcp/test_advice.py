@@ -27,3 +27,39 @@ def test_validate_with_a_wired_block_proposes_the_free_output_of_another():
     ], connections=[ConnectionSpec(source="c.0", target="a.0")])
     (problem,) = validate_spec(spec)
     assert problem.block == "b" and problem.fix.startswith("connect('a.out_0', 'b.in_0')")
+
+
+def _call(tool, arguments):
+    import anyio
+    from mcp import Client
+
+    from mcp_server import build_server
+
+    async def main():
+        async with Client(build_server()) as client:
+            result = await client.call_tool(tool, arguments)
+            models = (await client.call_tool("list_models", {})).structured_content["models"]
+            return result, models
+
+    return anyio.run(main)
+
+
+def test_failed_import_advises_fixing_the_spec_not_a_model_that_does_not_exist():
+    result, models = _call("import_model", {"spec": {"name": "x", "blocks": [
+        {"type": "Gain", "name": "g", "parameters": {"gian": 2.0}}]}})
+    text = result.content[0].text
+    assert result.is_error and models == []
+    assert "did you mean gain" in text and "correct block 'g' in the spec and call import_model again" in text
+    assert "set_parameters" not in text and "remove_block" not in text
+
+
+def test_unknown_type_suggests_usable_blocks_other_tools_names_first():
+    from jaxonomy.library.catalog import catalog
+
+    result, _ = _call("describe_block", {"block_type": "PIDController"})
+    text = result.content[0].text
+    assert result.is_error and "closest: PID," in text
+    suggested = text.split("closest: ")[1].split(".")[0].split(", ")
+    assert all(catalog()[name].mcp for name in suggested)
+    result, _ = _call("describe_block", {"block_type": "Conditionl"})
+    assert "Conditional" not in result.content[0].text  # needs Python code: never offered over MCP
