@@ -281,6 +281,99 @@ def bench_grad(repeats: int) -> None:
     row("  ratio (target <= 1.5)", f"{ours / dfx:.2f}")
 
 
+def bench_host(repeats: int) -> None:
+    """The rows where the host path or a peer led: each of ours beside the same work jitted,
+    or beside its peer, in alternation."""
+    # Van der Pol: a plain simulate against the same call inside the user's jit.
+    blk = VanDerPol(mu=1.0)
+    ctx = blk.create_context()
+    opts = jx.SimulatorOptions(rtol=1e-6, atol=1e-8)
+
+    def vdp_jit_fn(mu):
+        c = blk.create_context()
+        c.parameters["mu"] = mu
+        return jx.simulate(blk, c, (0.0, 20.0), options=opts).context.continuous_state
+
+    vdp_jit = jax.jit(vdp_jit_fn)
+    mu = jnp.asarray(1.0)
+    plain, jitted = median_times([lambda: jx.simulate(blk, ctx, (0.0, 20.0), options=opts).context.continuous_state,
+                                  lambda: vdp_jit(mu).block_until_ready()], 50 * repeats)
+    row("VdP mu=1 [0,20]: plain simulate / inside jax.jit (ms)", f"{plain * 1e3:.3f} / {jitted * 1e3:.3f}")
+    row("  ratio plain / jitted (host-path overhead)", f"{plain / jitted:.2f}")
+
+    # Bouncing ball over [0, 8] inside jit (no recording) against the plain host call.
+    ball = Ball()
+
+    def ball_fn(e):
+        c = ball.create_context()
+        c.parameters["e"] = e
+        return jx.simulate(ball, c, (0.0, 8.0)).context.continuous_state
+
+    ball_jit = jax.jit(ball_fn)
+    e = jnp.asarray(0.85)
+    bctx = ball.create_context()
+    bj, bp = median_times([lambda: ball_jit(e).block_until_ready(),
+                           lambda: jx.simulate(ball, bctx, (0.0, 8.0)).context.continuous_state], 50 * repeats)
+    row("Bouncing ball [0,8] inside jax.jit / plain simulate (ms)", f"{bj * 1e3:.3f} / {bp * 1e3:.3f}")
+
+    # The seed's 1000-member batch: the whole call against its compiled runner alone.
+    from jaxonomy.simulation import batch as batch_module
+
+    builder = jx.DiagramBuilder()
+    plant = builder.add(SpringMass(name="plant"))
+    diagram = builder.build()
+    masses = np.linspace(0.5, 2.0, 1000)
+    rec = {"x": plant.output_ports[0]}
+    bopts = jx.SimulatorOptions(max_major_steps=200)
+
+    def batch():
+        return jx.simulate_batch(diagram, (0.0, 5.0), {"plant.mass": masses}, options=bopts, recorded_signals=rec)
+
+    seen = {}
+    runner_of = batch_module._runner
+
+    def spy(program, param_slots, state_slots):
+        run = runner_of(program, param_slots, state_slots)
+
+        def call(*args):
+            seen["run"], seen["args"] = run, args
+            return run(*args)
+        return call
+
+    batch_module._runner = spy
+    try:
+        batch()
+    finally:
+        batch_module._runner = runner_of
+    run, args = seen["run"], seen["args"]
+    whole, compiled = median_times([batch, lambda: jax.block_until_ready(run(*args))], repeats)
+    row("1000-member batch: simulate_batch / its compiled runner alone (ms)", f"{whole * 1e3:.1f} / {compiled * 1e3:.1f}")
+    row("  host work of the call (ms)", f"{(whole - compiled) * 1e3:.1f}")
+
+    # The seed's Example 3: reverse-mode gradient of the spring-damper, max_major_steps=200.
+    sd = SpringMass()
+    gopts = jx.SimulatorOptions(enable_autodiff=True, max_major_steps=200)
+
+    def loss(theta):
+        c = sd.create_context()
+        c.parameters["k"], c.parameters["c"] = theta[0], theta[1]
+        return jnp.sum(jx.simulate(sd, c, (0.0, 1.5), options=gopts).context.continuous_state ** 2)
+
+    def dloss(theta):
+        sol = diffrax_solve(lambda t, y, a: jnp.array([y[1], -(a[0] * y[0] + a[1] * y[1])]), jnp.array([1.0, 0.0]),
+                            1.5, diffrax.Dopri5(), 1e-6, 1e-8, args=theta, max_steps=4096,
+                            adjoint=diffrax.RecursiveCheckpointAdjoint())
+        return jnp.sum(sol.ys[-1] ** 2)
+
+    g, gd = jax.jit(jax.grad(loss)), jax.jit(jax.grad(dloss))
+    theta = jnp.array([4.0, 0.5])
+    np.testing.assert_allclose(g(theta), gd(theta), rtol=1e-4)
+    ours, dfx = median_times([lambda: g(theta).block_until_ready(), lambda: gd(theta).block_until_ready()],
+                             10 * repeats)
+    row("Reverse-mode grad, spring-damper, max_major_steps=200 / diffrax (ms)", f"{ours * 1e3:.3f} / {dfx * 1e3:.3f}")
+    row("  ratio (target <= 1.0)", f"{ours / dfx:.2f}")
+
+
 _MEMORY_SCRIPT = r"""
 import sys, jax
 jax.config.update("jax_enable_x64", True)
@@ -369,13 +462,13 @@ def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--quick", action="store_true")
     parser.add_argument("--json", help="write the table as JSON to this file")
-    parser.add_argument("--only", help="run one group: vdp, stiff, ball, batch, grad, memory, latency")
+    parser.add_argument("--only", help="run one group: vdp, stiff, ball, batch, grad, host, memory, latency")
     args = parser.parse_args()
     repeats = 5 if args.quick else 21
     print(f"jax {jax.__version__}, diffrax {diffrax.__version__}, cores {os.cpu_count()}")
     groups = {"vdp": lambda: bench_vdp(repeats), "stiff": lambda: bench_stiff(repeats),
               "ball": lambda: bench_ball(repeats), "batch": lambda: bench_batch(repeats),
-              "grad": lambda: bench_grad(repeats), "memory": bench_memory, "latency": bench_latency}
+              "grad": lambda: bench_grad(repeats), "host": lambda: bench_host(repeats), "memory": bench_memory, "latency": bench_latency}
     for name, run in groups.items():
         if args.only in (None, name):
             run()
