@@ -149,9 +149,17 @@ def block_arguments(info: BlockInfo, spec: BlockSpec, params: Mapping[str, Any] 
     params = params or {}
     where = f"{info.name} '{spec.name}'"
     known = {p.name: p for p in info.parameters}
+    extra = _extra_keywords(info)
     kwargs = {}
     for key, value in spec.parameters.items():
         p = known.get(key)
+        if p is None and extra and key not in ("name", "ui_id"):
+            # The constructor takes named extra keywords (RandomNumber's distribution parameters, e.g. loc,
+            # scale) and checks them itself; here they are numbers or model parameters.
+            kwargs[key] = _convert(value, ParamSpec(name=key, type="float", default=None, required=False,
+                                                    description="", unit=None, choices=None),
+                                   params, f"{where}, parameter '{key}'")
+            continue
         if p is None:
             close = difflib.get_close_matches(key, list(known), n=3)
             hint = f" (did you mean {', '.join(close)}?)" if close else ""
@@ -170,6 +178,17 @@ def block_arguments(info: BlockInfo, spec: BlockSpec, params: Mapping[str, Any] 
             f"{where}: required parameter(s) {', '.join(missing)} missing; example: {info.example}"
         )
     return kwargs
+
+
+def _extra_keywords(info: BlockInfo) -> str | None:
+    """The name of the constructor's `**keywords` when it takes extra named parameters by design (not the
+    `**kwargs` that only passes name/ui_id on), else None."""
+    import inspect
+
+    for p in inspect.signature(info.cls.__init__).parameters.values():
+        if p.kind is p.VAR_KEYWORD and p.name != "kwargs":
+            return p.name
+    return None
 
 
 def make_block(spec: BlockSpec, params: Mapping[str, Any] | None = None) -> LeafSystem:

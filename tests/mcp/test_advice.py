@@ -63,3 +63,17 @@ def test_unknown_type_suggests_usable_blocks_other_tools_names_first():
     assert all(catalog()[name].mcp for name in suggested)
     result, _ = _call("describe_block", {"block_type": "Conditionl"})
     assert "Conditional" not in result.content[0].text  # needs Python code: never offered over MCP
+
+
+def test_random_number_takes_the_distribution_parameters_describe_block_names():
+    from jaxonomy.models.build import make_block
+
+    desc, _ = _call("describe_block", {"block_type": "RandomNumber"})
+    assert "'normal' takes loc and scale" in desc.structured_content["description"]
+    block = make_block(BlockSpec(type="RandomNumber", name="n", parameters={
+        "dt": 0.1, "distribution": "normal", "loc": 1.0, "scale": "s"}), {"s": 2.0})
+    assert float(block.dynamic_parameters["loc"]) == 1.0 and float(block.dynamic_parameters["scale"]) == 2.0
+    result, models = _call("import_model", {"spec": {"name": "x", "blocks": [{"type": "RandomNumber", "name": "n",
+                                                                              "parameters": {"dt": 0.1, "sclae": 2.0}}]}})
+    assert result.is_error and models == []
+    assert "no parameter(s) ['sclae']" in result.content[0].text and "'scale'" in result.content[0].text
