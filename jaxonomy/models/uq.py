@@ -28,7 +28,8 @@ import numpy as np
 
 from ..framework.errors import JaxonomyError, SimulationError, StaticParameterError
 from ..uq import distributions as _d
-from .build import build_diagram, find_output_port
+from .build import find_output_port
+from .runtime import CompiledModel
 from .spec import ModelSpec
 
 __all__ = ["StudyBudget", "DISTRIBUTIONS", "STATISTICS", "parse_distribution", "uncertainty_study",
@@ -99,11 +100,10 @@ def _stop_time(spec: ModelSpec, stop_time: float | None, budget: StudyBudget) ->
     return t
 
 
-def _distributions(diagram, parameters: Any) -> dict:
+def _distributions(diagram, context, parameters: Any) -> dict:
     if not isinstance(parameters, dict) or not parameters:
         raise ValueError("parameters must name at least one 'block.param' with a distribution, e.g. "
                          "{\"msd.k\": [\"uniform\", 1.5, 2.5]}")
-    context = diagram.create_context()
     dists = {}
     for path, value in parameters.items():
         try:
@@ -137,6 +137,32 @@ def _signals(diagram, refs: Any, budget: StudyBudget) -> tuple[dict, list[tuple[
         recorded[base] = find_output_port(diagram, base)
         chosen.append((str(ref).strip(), base, None if match["index"] is None else int(match["index"])))
     return recorded, chosen
+
+
+def _setup(spec: Any, model: CompiledModel | None, context: Any, parameters: Any):
+    """(parsed spec, the diagram with the spec's other values, the distributions, a batch runner that
+    starts every member from the spec's initial states). `model` / `context`: a `CompiledModel` of the
+    spec's structure and its context for the spec (a cached model reuses its compiled programs)."""
+    from ..simulation.batch import simulate_batch
+
+    spec = _spec(spec)
+    model = model or CompiledModel(spec)
+    context = context if context is not None else model.context_for(spec)
+    diagram = model.diagram
+    dists = _distributions(diagram, context, parameters)
+    view = diagram.with_parameters({p: v for p, v in context.parameters.items() if p not in dists})
+    states = {}
+    for path, leaf in diagram.leaf_paths().items():
+        x = context[leaf.system_id].continuous_state
+        if x is not None:
+            states[path] = np.asarray(x)
+
+    def runner(diagram, t_span, param_batches, **kwargs):
+        n = len(next(iter(param_batches.values())))
+        initial = {p: np.broadcast_to(x, (n,) + x.shape) for p, x in states.items()}
+        return simulate_batch(diagram, t_span, param_batches=param_batches, initial_states=initial, **kwargs)
+
+    return spec, view, dists, runner
 
 
 def _component(values: np.ndarray, name: str, index: int | None) -> np.ndarray:
@@ -193,7 +219,8 @@ def _r(x: Any, digits: int = 4) -> Any:
 
 def uncertainty_study(spec: Any, parameters: dict, signals: list[str], n_samples: int = 256,
                       stop_time: float | None = None, sampler: str = "lhs", seed: int = 0,
-                      budget: StudyBudget = StudyBudget(), plot: bool = True) -> dict:
+                      budget: StudyBudget = StudyBudget(), plot: bool = True, *,
+                      model: CompiledModel | None = None, context: Any = None) -> dict:
     """Run `n_samples` draws of `parameters` ({"block.param": distribution}) and summarise `signals`
     over the successful runs. Returns `{"n_samples", "n_failed", "failures": {index: reason} (first
     10), "sampler", "signals": {name: {"final": {mean, std, q05, q50, q95}, "mean_peak": {value,
@@ -202,10 +229,8 @@ def uncertainty_study(spec: Any, parameters: dict, signals: list[str], n_samples
     from ..uq.plots import plot_percentile_bands
     from ..uq.propagation import propagate_uncertainty
 
-    spec = _spec(spec)
+    spec, diagram, dists, runner = _setup(spec, model, context, parameters)
     t_end = _stop_time(spec, stop_time, budget)
-    diagram = build_diagram(spec)
-    dists = _distributions(diagram, parameters)
     recorded, chosen = _signals(diagram, signals, budget)
     if isinstance(n_samples, bool) or not isinstance(n_samples, int) or n_samples < 2:
         raise ValueError(f"n_samples must be an integer >= 2, got {n_samples!r}")
@@ -213,7 +238,8 @@ def uncertainty_study(spec: Any, parameters: dict, signals: list[str], n_samples
     grid = np.linspace(0.0, t_end, _GRID_POINTS)
     result = propagate_uncertainty(diagram, (0.0, t_end), dists, n_samples, recorded, sampler=sampler,
                                    key=int(seed), options=_options(spec, budget, t_end), time_grid=grid,
-                                   chunk_size=min(budget.chunk_size, n_samples), percentiles=(5.0, 50.0, 95.0))
+                                   chunk_size=min(budget.chunk_size, n_samples), percentiles=(5.0, 50.0, 95.0),
+                                   batch_runner=runner)
     out_signals = {}
     if result.n_succeeded:
         for name, base, index in chosen:
@@ -237,10 +263,9 @@ def uncertainty_study(spec: Any, parameters: dict, signals: list[str], n_samples
             "stop_time": t_end, "signals": out_signals, "png": png}
 
 
-def _chunked_runner(grid: np.ndarray, chunk: int):
+def _chunked_runner(simulate_batch, grid: np.ndarray, chunk: int):
     """A `simulate_batch` replacement that runs the members in chunks of one shape on `grid` and names
     failed members by their index in the whole batch."""
-    from ..simulation.batch import simulate_batch
 
     def run(diagram, t_span, param_batches, options=None, recorded_signals=None, **_):
         n = len(next(iter(param_batches.values())))
@@ -276,7 +301,7 @@ def _chunked_runner(grid: np.ndarray, chunk: int):
 def sensitivity_study(spec: Any, parameters: dict, signal: str, statistic: str = "final", method: str = "sobol",
                       n_samples: int = 256, n_trajectories: int = 20, levels: int = 4,
                       stop_time: float | None = None, seed: int = 0, budget: StudyBudget = StudyBudget(),
-                      plot: bool = True) -> dict:
+                      plot: bool = True, *, model: CompiledModel | None = None, context: Any = None) -> dict:
     """Global sensitivity of one quantity (`statistic` of `signal` per run, see `quantity_of_interest`)
     to `parameters` ({"block.param": distribution}).
 
@@ -291,10 +316,8 @@ def sensitivity_study(spec: Any, parameters: dict, signal: str, statistic: str =
     from ..uq.plots import plot_indices
     from ..uq.sobol import sobol_indices
 
-    spec = _spec(spec)
+    spec, diagram, dists, runner = _setup(spec, model, context, parameters)
     t_end = _stop_time(spec, stop_time, budget)
-    diagram = build_diagram(spec)
-    dists = _distributions(diagram, parameters)
     recorded, chosen = _signals(diagram, [signal], budget)
     name, base, index = chosen[0]
     if statistic not in STATISTICS:
@@ -320,7 +343,7 @@ def sensitivity_study(spec: Any, parameters: dict, signal: str, statistic: str =
         return values
 
     common = dict(options=_options(spec, budget, t_end), recorded_signals=recorded, key=int(seed),
-                  batch_runner=_chunked_runner(grid, budget.chunk_size))
+                  batch_runner=_chunked_runner(runner, grid, budget.chunk_size))
     if method == "sobol":
         raw = sobol_indices(diagram, (0.0, t_end), dists, qoi, n_samples, n_bootstrap=200, sampling="sobol",
                             **common)

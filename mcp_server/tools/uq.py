@@ -68,18 +68,26 @@ def _timed(fn, *args, **kwargs) -> dict:
     return out
 
 
+def _model(spec: dict, limits: Limits) -> dict:
+    """The process's compiled model of the spec's structure (shared with the other tools) and its context."""
+    from ..operations import model_for
+
+    model, context, parsed, _ = model_for(spec, limits.max_compiled_per_session)
+    return dict(spec=parsed, model=model, context=context)
+
+
 def uncertainty_op(spec: dict, request: dict, limits: Limits) -> dict:
     """Plain data in and out (runs in the worker process): `jaxonomy.models.uq.uncertainty_study`."""
     from jaxonomy.models.uq import uncertainty_study
 
-    return _timed(uncertainty_study, spec, budget=_budget(limits), **request)
+    return _timed(uncertainty_study, budget=_budget(limits), **_model(spec, limits), **request)
 
 
 def sensitivity_op(spec: dict, request: dict, limits: Limits) -> dict:
     """Plain data in and out (runs in the worker process): `jaxonomy.models.uq.sensitivity_study`."""
     from jaxonomy.models.uq import sensitivity_study
 
-    return _timed(sensitivity_study, spec, budget=_budget(limits), **request)
+    return _timed(sensitivity_study, budget=_budget(limits), **_model(spec, limits), **request)
 
 
 uncertainty_op.__jaxonomy_worker__ = True
