@@ -14,6 +14,7 @@ scalar when m == 1; the output is a scalar when `C` is given as a scalar or a
 
 from __future__ import annotations
 
+import abc
 from typing import Any
 
 import jax.numpy as jnp
@@ -132,7 +133,7 @@ class _StateSpaceMembers:
         return control.ss(self.A, self.B, self.C, self.D, getattr(self, "dt", 0))
 
 
-class LTISystemBase(LeafSystem, _LTIShapes):
+class LTISystemBase(LeafSystem, _LTIShapes, abc.ABC):
     """Continuous LTI block; subclasses say where (A, B, C, D) come from.
 
     `_matrices(params)` returns the four matrices from the block's dynamic
@@ -146,8 +147,9 @@ class LTISystemBase(LeafSystem, _LTIShapes):
         self.declare_continuous_state(default_value=jnp.asarray(x0, dtype=jnp.float64), ode=self._ode)
         self.declare_output_port(self._output, requires_inputs=self._has_feedthrough)
 
+    @abc.abstractmethod
     def _matrices(self, params: dict) -> tuple:
-        raise NotImplementedError
+        """(A, B, C, D) for these parameter values."""
 
     def _ode(self, time, state, u, **params):
         A, B, _, _ = self._matrices(params)
@@ -369,7 +371,7 @@ class Derivative(LTISystemBase):
         return (xp.reshape(-N, (1, 1)), xp.ones((1, 1)), xp.reshape(-N * N, (1, 1)), xp.reshape(N, (1, 1)))
 
 
-class _DiscreteLTIBase(LeafSystem, _LTIShapes):
+class _DiscreteLTIBase(LeafSystem, _LTIShapes, abc.ABC):
     """x[k+1] = A x[k] + B u[k] each dt; y[k] = C x[k] + D u[k] held over [t_k, t_k + dt)."""
 
     def _declare_discrete_lti(self, dt, A, B, C, D, initialize_states, scalar_output: bool) -> None:
@@ -388,8 +390,9 @@ class _DiscreteLTIBase(LeafSystem, _LTIShapes):
                                  requires_inputs=self._has_feedthrough)
         self.declare_periodic_update(self._update, period=dt, offset=0.0)
 
+    @abc.abstractmethod
     def _matrices(self, params: dict) -> tuple:
-        raise NotImplementedError
+        """(A, B, C, D) for these parameter values."""
 
     def _update(self, time, state, u, **params):
         A, B, _, _ = self._matrices(params)
