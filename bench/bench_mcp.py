@@ -1,6 +1,7 @@
 """MCP server performance, one run: the numbers the server promises, printed as a table.
 
-    python bench/bench_mcp.py
+    python bench/bench_mcp.py            # everything
+    python bench/bench_mcp.py --quick    # issue 13's targets and the fit only (about a minute)
 
 - list_blocks latency (in-memory client), median and max of 50 calls (target <= 50 ms)
 - server start to first answer over stdio, `jaxonomy-mcp` as a subprocess (target <= 3 s)
@@ -8,10 +9,14 @@
 - fit_parameters on a first-order plant, 2 parameters, 200 samples (target <= 5 s), and the number of
   simulations against a finite-difference L-BFGS-B fit reaching the same loss (target >= 5x fewer)
 - list_blocks latency while 8 simulations run (target <= 200 ms)
+- issue 13's targets, beside the numbers the issue measured before: tools/list <= 16 kB, first simulate of
+  a session <= 1.5 s, warm simulate <= 30 ms without a plot and <= 120 ms with one, value changes (initial
+  state, a parameter set for the first time, another stop time) without compiling, fit <= 3 s
 """
 
 from __future__ import annotations
 
+import json
 import os
 import pathlib
 import platform
@@ -31,11 +36,12 @@ from mcp import Client, StdioServerParameters  # noqa: E402
 
 from mcp_server import Limits, build_server  # noqa: E402
 
-ROWS: list[tuple[str, str, str, str]] = []
+ROWS: list[tuple[str, str, str, str, str]] = []
 
 
-def row(what: str, value: float, unit: str, target: str, ok: bool) -> None:
-    ROWS.append((what, f"{value:.3g} {unit}", target, "ok" if ok else "MISSED"))
+def row(what: str, value: float, unit: str, target: str, ok: bool, before: str = "") -> None:
+    """One table row; `before`: the number issue 13 measured before the runtime object (for comparison)."""
+    ROWS.append((what, f"{value:.3g} {unit}", target, "ok" if ok else "MISSED", before))
 
 
 async def call(client, tool: str, /, **arguments):
@@ -45,18 +51,113 @@ async def call(client, tool: str, /, **arguments):
     return result.structured_content
 
 
-async def five_block_model(client, kp: float = 10.0) -> str:
+async def five_block_model(client, kp: float = 10.0, suffix: str = "") -> str:
+    """The PID loop; another `suffix` names the blocks differently, so it is another structure."""
     mid = (await call(client, "create_model", name="bench"))["model_id"]
     blocks = [("ref", "Step", {"step_time": 0.5}), ("err", "Adder", {"n_in": 2, "operators": "+-"}),
               ("pid", "PID", {"kp": kp, "ki": 5.0, "kd": 2.0}),
               ("plant", "TransferFunction", {"num": [1.0], "den": [1.0, 0.5, 2.0]}),
               ("sensor", "Gain", {"gain": 1.0})]
     for name, block_type, params in blocks:
-        await call(client, "add_block", model_id=mid, block_type=block_type, name=name, parameters=params)
+        await call(client, "add_block", model_id=mid, block_type=block_type, name=name + suffix, parameters=params)
     for src, dst in [("ref.0", "err.0"), ("sensor.0", "err.1"), ("err.0", "pid.0"), ("pid.0", "plant.0"),
                      ("plant.0", "sensor.0")]:
-        await call(client, "connect", model_id=mid, source=src, target=dst)
+        (a, pa), (b, pb) = src.split("."), dst.split(".")
+        await call(client, "connect", model_id=mid, source=f"{a}{suffix}.{pa}", target=f"{b}{suffix}.{pb}")
     return mid
+
+
+def cpu_seconds() -> float:
+    """CPU time of this process and its live children (the server's worker process), in seconds: on a
+    loaded machine wall time counts the other jobs too, so the rows print both."""
+    total = time.process_time()
+    tick = os.sysconf("SC_CLK_TCK") if hasattr(os, "sysconf") else 100
+    try:
+        tasks = os.listdir("/proc/self/task")
+    except OSError:
+        return total
+    for task in tasks:
+        try:
+            children = open(f"/proc/self/task/{task}/children").read().split()
+        except OSError:
+            continue
+        for pid in children:
+            try:
+                fields = open(f"/proc/{pid}/stat").read().rsplit(")", 1)[1].split()
+                total += (int(fields[11]) + int(fields[12])) / tick  # utime, stime
+            except (OSError, IndexError, ValueError):
+                pass
+    return total
+
+
+class Timer:
+    """Wall and CPU seconds of a block (`with Timer() as t: ...; t.wall, t.cpu`)."""
+
+    def __enter__(self):
+        self.w0, self.c0 = time.perf_counter(), cpu_seconds()
+        return self
+
+    def __exit__(self, *exc):
+        self.wall, self.cpu = time.perf_counter() - self.w0, cpu_seconds() - self.c0
+
+
+async def bench_simulate_targets() -> None:
+    """Issue 13's targets: first simulate of a session, warm simulate with and without a plot, value changes
+    (initial state, a default set, other stop times, other signals) without compiling, sweeps of new sizes,
+    and the size of tools/list. The server starts its worker process before the first request, as the
+    command line does."""
+    async with Client(build_server(start_workers=True)) as client:
+        tools = await client.list_tools()
+        size = len(json.dumps([t.model_dump(mode="json", by_alias=True, exclude_none=True) for t in tools.tools]))
+        row("tools/list size", size / 1024, "kB", "<= 16 kB", size <= 16 * 1024, "32 kB")
+        blocks = await client.call_tool("list_blocks", {})
+        size = len(blocks.content[0].text)
+        row("list_blocks() answer size", size / 1024, "kB", "<= 4 kB", size <= 4 * 1024, "16 kB")
+        mid = await five_block_model(client, suffix="_cold")
+        signals = ["plant_cold.out_0", "pid_cold.out_0"]
+        with Timer() as t:
+            first = await call(client, "simulate", model_id=mid, stop_time=10.0, signals=signals, plot=False)
+        assert first["recompiled"]
+        row(f"first simulate of a session (new structure, no plot; CPU {t.cpu:.2f} s)", t.wall, "s", "<= 1.5 s",
+            t.wall <= 1.5, "1.4-2.6 s")
+        for plot, target, before in ((False, 30, "7-70 ms"), (True, 120, "120-500 ms")):
+            times, cpus = [], []
+            for k in range(10):
+                await call(client, "set_parameters", model_id=mid, block="pid_cold", parameters={"kp": 11.0 + k})
+                with Timer() as t:
+                    again = await call(client, "simulate", model_id=mid, stop_time=10.0, signals=signals, plot=plot)
+                times.append(t.wall)
+                cpus.append(t.cpu)
+                assert not again["recompiled"]
+            med = statistics.median(times) * 1e3
+            row(f"warm simulate, new kp, {'with' if plot else 'no'} plot (median of 10; CPU "
+                f"{statistics.median(cpus) * 1e3:.0f} ms)", med, "ms", f"<= {target} ms", med <= target, before)
+        value_changes = [("pid_cold", {"initial_state": 0.2}, 10.0, signals),
+                         ("pid_cold", {"n": 50.0}, 10.0, signals),  # left at its default until now
+                         ("sensor_cold", {"gain": 0.9}, 37.0, signals), ("sensor_cold", {"gain": 0.8}, 0.9, signals),
+                         ("sensor_cold", {"gain": 0.7}, 500.0, signals), ("sensor_cold", {"gain": 0.6}, 10.0,
+                                                                          ["err_cold"])]
+        times, cpus, compiled = [], [], 0
+        for block, params, stop, names in value_changes:
+            await call(client, "set_parameters", model_id=mid, block=block, parameters=params)
+            with Timer() as t:
+                again = await call(client, "simulate", model_id=mid, stop_time=stop, signals=names, plot=False)
+            times.append(t.wall)
+            cpus.append(t.cpu)
+            compiled += again["recompiled"]
+        value_times, value_cpus = times[:4] + times[5:], cpus[:4] + cpus[5:]
+        worst = max(value_times) * 1e3
+        row(f"initial state, a default set, stop_time 37 s / 0.9 s, other signals: slowest simulate "
+            f"({compiled} of 6 compiled; CPU {max(value_cpus) * 1e3:.0f} ms)", worst, "ms", "<= 30 ms",
+            worst <= 30 and compiled == 0, "1.4-2.6 s (recompiled)")
+        row(f"stop_time 500 s (50x the model's, 50x the samples; CPU {cpus[4] * 1e3:.0f} ms)", times[4] * 1e3,
+            "ms", "", True)
+        for n, what in ((5, "first sweep (compiles the batch, padded to 8)"), (7, "sweep of a new size, 7 (same bucket)"),
+                        (50, "sweep of 50 values (new bucket of 64: compiles)"), (40, "sweep of 40 values (bucket 64)")):
+            with Timer() as t:
+                await call(client, "sweep", model_id=mid, parameter="pid_cold.kp", values=list(np.linspace(1, 20, n)),
+                           signals=["plant_cold.out_0"])
+            row(f"{what} (CPU {t.cpu:.2f} s)", t.wall, "s", "", True, "5 s cold per new size" if n == 7 else "")
 
 
 async def bench_list_blocks() -> None:
@@ -122,12 +223,12 @@ async def bench_fit() -> tuple[float, int]:
         await call(client, "add_block", model_id=mid, block_type="ExpressionODE", name="plant",
                    parameters=FIRST_ORDER)
         await call(client, "connect", model_id=mid, source="u.0", target="plant.u")
-        t0 = time.perf_counter()
-        fit = await call(client, "fit_parameters", model_id=mid, parameters=["plant.K", "plant.tau"],
-                         data={"time": t.tolist(), "plant.out_0[0]": y.tolist()},
-                         bounds={"plant.tau": [0.01, None]})
-        elapsed = time.perf_counter() - t0
-    row("fit_parameters, 2 parameters, 200 samples", elapsed, "s", "<= 5 s", elapsed <= 5.0)
+        with Timer() as timer:
+            fit = await call(client, "fit_parameters", model_id=mid, parameters=["plant.K", "plant.tau"],
+                             data={"time": t.tolist(), "plant.out_0[0]": y.tolist()},
+                             bounds={"plant.tau": [0.01, None]})
+    row(f"fit_parameters, 2 parameters, 200 samples (first fit; CPU {timer.cpu:.2f} s)", timer.wall, "s", "<= 3 s",
+        timer.wall <= 3.0, "13-17 s")
     return fit["loss_final"], fit["simulations"]
 
 
@@ -201,7 +302,11 @@ async def bench_concurrent() -> None:
     row(f"list_blocks while 8 simulations run (max of {len(latencies)})", worst, "ms", "<= 200 ms", worst <= 200)
 
 
-async def main() -> None:
+async def main(quick: bool = False) -> None:
+    await bench_simulate_targets()
+    if quick:  # issue 13's targets only
+        await bench_fit()
+        return
     await bench_list_blocks()
     await bench_start()
     await bench_build_simulate()
@@ -215,13 +320,13 @@ async def main() -> None:
 
 
 if __name__ == "__main__":
-    anyio.run(main)
+    anyio.run(main, "--quick" in sys.argv)
     import jax
 
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     print(f"\nMCP server benchmark ({platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
           f"load {load:.1f}, Python {platform.python_version()}, jax {jax.__version__})\n")
     width = max(len(r[0]) for r in ROWS)
-    print(f"{'measure':{width}}  {'value':>12}  {'target':>10}  result")
-    for what, value, target, ok in ROWS:
-        print(f"{what:{width}}  {value:>12}  {target:>10}  {ok}")
+    print(f"{'measure':{width}}  {'value':>12}  {'target':>10}  result  before (issue 13)")
+    for what, value, target, ok, before in ROWS:
+        print(f"{what:{width}}  {value:>12}  {target:>10}  {ok:6}  {before}")
