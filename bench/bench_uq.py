@@ -93,15 +93,19 @@ def sobol_rows(n: int, subset: int) -> list[tuple[str, float, str]]:
     final_only = functools.partial(jx.simulate_batch, time_grid=GRID)
     t_first, ours = timed(lambda: sobol_indices(diagram, (0.0, T), DISTS, x_final, n_samples=n, options=OPTS,
                                                 recorded_signals=rec, key=0, batch_runner=final_only))
+    cpu0 = time.process_time()
     t_warm, ours = timed(lambda: sobol_indices(diagram, (0.0, T), DISTS, x_final, n_samples=n, options=OPTS,
                                                recorded_signals=rec, key=0, batch_runner=final_only))
+    cpu_warm = time.process_time() - cpu0
     runs = n * (len(DISTS) + 2)
     rows.append(("ours: sobol_indices, one fused simulate_batch (first call)", t_first, f"{runs} runs"))
     rows.append(("ours: sobol_indices (warm)", t_warm, f"S1 k={ours['osc.k']['first_order']:.3f} "
                  f"c={ours['osc.c']['first_order']:.3f}"))
 
     x = salib_sample.sample(PROBLEM, n, calc_second_order=False, seed=1)
+    cpu0 = time.process_time()
     t_sub, y_sub = timed(lambda: np.array([scipy_run(k, c) for k, c in x[:subset]]))
+    cpu_scipy = (time.process_time() - cpu0) * len(x) / subset
     t_scipy = t_sub * len(x) / subset
     err_scipy = np.max(np.abs(y_sub - closed_form(x[:subset, 0], x[:subset, 1])))
     rows.append((f"SALib sample + SciPy solve_ivp loop (from {subset} runs, extrapolated)", t_scipy,
@@ -118,6 +122,9 @@ def sobol_rows(n: int, subset: int) -> list[tuple[str, float, str]]:
                  f"max |x(T) err| {err_ours:.1e}; ST k={si['ST'][0]:.3f}"))
     rows.append(("SciPy loop / ours (warm), end to end", t_scipy / t_warm, "ratio"))
     rows.append(("SciPy loop / ours (first call), end to end", t_scipy / t_first, "ratio"))
+    # CPU seconds of this process: less sensitive to other jobs on a shared machine than wall time
+    rows.append(("SciPy loop / ours (warm), CPU time", cpu_scipy / cpu_warm,
+                 f"ratio; {cpu_scipy:.0f} s / {cpu_warm:.2f} s CPU"))
 
     y_abc = y.reshape(n, len(DISTS) + 2)
     y_a, y_b, y_ab = y_abc[:, 0], y_abc[:, -1], y_abc[:, 1:-1].T
