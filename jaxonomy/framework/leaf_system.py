@@ -18,7 +18,7 @@ import numpy as np
 
 from .context import LeafContext, time_array
 from .errors import BuildError, ParameterError, StaticParameterError
-from .parameters import resolve
+from .parameters import Parameter, resolve
 from .ports import DependencyTicket, InputPort, OutputPort
 from .state import LeafState
 from .system_base import SystemBase
@@ -112,6 +112,7 @@ class LeafSystem(SystemBase):
     def __init__(self, name: str | None = None, ui_id: str | None = None):
         super().__init__(name=name, ui_id=ui_id)
         self._dynamic_parameters: dict[str, Any] = {}
+        self._parameter_sources: dict[str, tuple] = {}  # name -> (Parameter, dtype, as_array, first value)
         self._static_parameters: dict[str, Any] = {}
         self._continuous: ContinuousStateSpec | None = None
         self._discrete_default: Any = None
@@ -131,6 +132,12 @@ class LeafSystem(SystemBase):
         if value is None:
             raise ParameterError(f"{type(self).__name__} '{self.name}': dynamic parameter '{name}' needs a value")
         self._dynamic_parameters[name] = value
+        # A value given as a `Parameter` (or an expression of them) is read again by each `create_context`,
+        # so `Parameter.set(v)` then a new context sees v (as Jaxonomy 3.1).
+        if isinstance(default_value, Parameter):
+            self._parameter_sources[name] = (default_value, dtype, as_array, value)
+        else:
+            self._parameter_sources.pop(name, None)
         self._structure_changed()
 
     def declare_static_parameter(self, name: str, value: Any) -> None:
@@ -195,6 +202,7 @@ class LeafSystem(SystemBase):
         other = copy.copy(self)
         other._dynamic_parameters = dict(self._dynamic_parameters)
         other._dynamic_parameters[name] = new
+        other._parameter_sources = {k: v for k, v in self._parameter_sources.items() if k != name}
         return other
 
     # -- ports ------------------------------------------------------------------
@@ -457,7 +465,16 @@ class LeafSystem(SystemBase):
         return LeafState(name=self.name, continuous_state=cont, discrete_state=discrete, mode=mode, cache=caches)
 
     def default_parameters(self) -> dict:
-        return dict(self._dynamic_parameters)
+        params = dict(self._dynamic_parameters)
+        for name, (source, dtype, as_array, first) in self._parameter_sources.items():
+            value = jax.tree_util.tree_map(_strong_array, _array_default(name, self, source, None, dtype, as_array))
+            if jax.tree_util.tree_map(np.shape, value) != jax.tree_util.tree_map(np.shape, first):
+                raise ParameterError(
+                    f"{type(self).__name__} '{self.name}': Parameter {source.name or '<expr>'} now gives "
+                    f"'{name}' shape {np.shape(value)}, but the block was built for {np.shape(first)}; set a "
+                    "value of the same shape, or build the block again")
+            params[name] = jnp.asarray(value, dtype=jnp.result_type(first)) if as_array else value
+        return params
 
     def create_context(self, time: float = 0.0, check_types: bool = True) -> LeafContext:
         from .plan import resolve_deferred_defaults

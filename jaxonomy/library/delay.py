@@ -200,34 +200,48 @@ def _signal_default(block: LeafSystem, name: str, value, shape) -> jnp.ndarray:
         raise _error(block, f"{name}={value!r} does not broadcast to signal_shape={shape}") from None
 
 
+def _output_form(block, output, choices=("delayed", "buffer")) -> str:
+    output = resolve(output)
+    if output not in choices:
+        raise _error(block, f"output={output!r} is not one of {choices}: 'delayed' outputs one delayed sample "
+                            "(Jaxonomy 3.1), 'buffer' the stored samples")
+    return output
+
+
 @block_info(
     category="dynamics",
-    summary="Keeps the last n_steps samples of its input.",
+    summary="A delay line of n_steps samples (or the register of the last n_steps samples).",
     description=(
-        "Every dt the register shifts by one and takes in u(t_k). The output is the register, newest first: "
-        "y[0] = u[k], y[i] = u[k - i]; slots not filled yet hold initial_value."
+        "Every dt the register shifts by one and takes in u(t_k). With output='delayed' (the default, as "
+        "Jaxonomy 3.1) the output is the sample taken n_steps ticks earlier, y(t_k) = u(t_{k - n_steps}), held "
+        "between ticks (initial_value until the register is full). With output='buffer' it is the register "
+        "after the update, newest first: y[0] = u[k], y[i] = u[k - i]; slots not filled yet hold initial_value."
     ),
     parameters={
-        "n_steps": ParamDoc("Number of samples kept.", type="int"),
+        "n_steps": ParamDoc("Number of samples kept (the delay in ticks).", type="int"),
         "signal_shape": ParamDoc("Shape of one sample.", type="array"),
         "initial_value": "Value of unfilled slots (broadcast to signal_shape); zeros when None.",
         "dt": ParamDoc("Sample period.", unit="s"),
+        "output": ParamDoc("'delayed' (one delayed sample) or 'buffer' (the whole register).",
+                           choices=("delayed", "buffer")),
     },
     inputs=[PortDoc("in_0", "Signal u of shape signal_shape.")],
-    outputs=[PortDoc("out_0", "The register.", shape="(n_steps,) + signal_shape")],
+    outputs=[PortDoc("out_0", "The delayed sample, or the register.",
+                     shape="signal_shape, or (n_steps,) + signal_shape for output='buffer'")],
     example="ShiftRegister(n_steps=4, dt=0.1)",
     example_args={"n_steps": 4},
 )
 class ShiftRegister(LeafSystem):
-    def __init__(self, n_steps, signal_shape=(), initial_value=None, dt=0.01, **kwargs):
+    def __init__(self, n_steps, signal_shape=(), initial_value=None, dt=0.01, output="delayed", **kwargs):
         super().__init__(**kwargs)
+        self.output = _output_form(self, output)
         dt = check_period(self, "dt", dt)
         n = int(resolve(n_steps))
         if n < 1:
             raise _error(self, f"n_steps={n_steps!r} must be at least 1")
         sample = _signal_default(self, "initial_value", initial_value, signal_shape)
         check_elements(self, f"n_steps={n}", float(n) * max(1, int(np.prod(sample.shape))), "Use fewer steps")
-        self.declare_static_parameters(n_steps=n, dt=dt)
+        self.declare_static_parameters(n_steps=n, dt=dt, output=self.output)
         register = jnp.broadcast_to(sample, (n,) + sample.shape)
         self.declare_input_port()
         self.declare_discrete_state(default_value=register)
@@ -236,8 +250,13 @@ class ShiftRegister(LeafSystem):
             x = state.discrete_state
             return jnp.concatenate([jnp.reshape(jnp.asarray(u, x.dtype), (1,) + x.shape[1:]), x[:-1]], axis=0)
 
+        if self.output == "delayed":
+            # Sampled at each tick before the shift (declared first), when the oldest slot holds u(t_{k-n}).
+            self.declare_output_port(lambda t, s, *u: s.discrete_state[-1], period=dt, offset=0.0,
+                                     default_value=register[-1], requires_inputs=False)
         self.declare_periodic_update(shift, period=dt, offset=0.0)
-        self.declare_output_port(lambda t, s, *u: s.discrete_state, requires_inputs=False)
+        if self.output == "buffer":
+            self.declare_output_port(lambda t, s, *u: s.discrete_state, requires_inputs=False)
 
 
 class MaskedBuffer(NamedTuple):
@@ -247,42 +266,62 @@ class MaskedBuffer(NamedTuple):
 
 @block_info(
     category="dynamics",
-    summary="The last max_steps samples of its input with a mask of the filled slots.",
+    summary="A variable delay of up to max_steps samples (or the stored samples with a mask).",
     description=(
-        "Every dt the buffer shifts by one and takes in u(t_k). out_0 is the buffer, newest first; out_1 is a "
-        "boolean mask, true for slots that hold a sample (the first k + 1 after k + 1 ticks). Empty slots are 0."
+        "Every dt the buffer shifts by one and takes in u(t_k). With output='delayed' (the default, as "
+        "Jaxonomy 3.1) the inputs are (u, delay_steps) and the output is the sample taken d ticks earlier, "
+        "y(t_k) = u(t_{k - d}) with d = delay_steps(t_k) rounded and clipped to [1, max_steps], held between "
+        "ticks (0 before that sample exists). With output='buffer' the one input is u, out_0 is the buffer after "
+        "the update, newest first, and out_1 a boolean mask, true for slots that hold a sample (the first k + 1 "
+        "after k + 1 ticks). Empty slots are 0."
     ),
     parameters={
-        "max_steps": ParamDoc("Number of samples kept.", type="int"),
+        "max_steps": ParamDoc("Number of samples kept (the longest delay in ticks).", type="int"),
         "signal_shape": ParamDoc("Shape of one sample.", type="array"),
         "dt": ParamDoc("Sample period.", unit="s"),
+        "output": ParamDoc("'delayed' (inputs u, delay_steps; one output) or 'buffer' (input u; samples and "
+                           "mask).", choices=("delayed", "buffer")),
     },
-    inputs=[PortDoc("in_0", "Signal u of shape signal_shape.")],
-    outputs=[PortDoc("out_0", "Samples, newest first.", shape="(max_steps,) + signal_shape"),
-             PortDoc("out_1", "Which slots are filled.", shape="(max_steps,)")],
+    inputs=[PortDoc("in_0", "Signal u of shape signal_shape."),
+            PortDoc("delay_steps", "Delay in ticks, 1..max_steps (output='delayed' only).", shape="()")],
+    outputs=[PortDoc("out_0", "The delayed sample; or the samples, newest first (output='buffer').",
+                     shape="signal_shape, or (max_steps,) + signal_shape"),
+             PortDoc("out_1", "Which slots are filled (output='buffer' only).", shape="(max_steps,)")],
     example="MaskedDelayBuffer(max_steps=8, dt=0.1)",
     example_args={"max_steps": 8},
 )
 class MaskedDelayBuffer(LeafSystem):
-    def __init__(self, max_steps, signal_shape=(), dt=0.01, **kwargs):
+    def __init__(self, max_steps, signal_shape=(), dt=0.01, output="delayed", **kwargs):
         super().__init__(**kwargs)
+        self.output = _output_form(self, output)
         dt = check_period(self, "dt", dt)
         n = int(resolve(max_steps))
         if n < 1:
             raise _error(self, f"max_steps={max_steps!r} must be at least 1")
         sample = _signal_default(self, "signal_shape", None, signal_shape)
         check_elements(self, f"max_steps={n}", float(n) * (1 + int(np.prod(sample.shape))), "Use fewer steps")
-        self.declare_static_parameters(max_steps=n, dt=dt)
+        self.declare_static_parameters(max_steps=n, dt=dt, output=self.output)
         empty = MaskedBuffer(jnp.zeros((n,) + sample.shape), jnp.zeros((n,), bool))
         self.declare_input_port()
+        if self.output == "delayed":
+            self.declare_input_port("delay_steps")
         self.declare_discrete_state(default_value=empty)
 
-        def shift(time, state, u):
+        def shift(time, state, u, *delay):
             values, mask = state.discrete_state
             u = jnp.reshape(jnp.asarray(u, values.dtype), (1,) + values.shape[1:])
             return MaskedBuffer(jnp.concatenate([u, values[:-1]], axis=0),
                                 jnp.concatenate([jnp.ones((1,), bool), mask[:-1]]))
 
+        if self.output == "delayed":
+            def delayed(t, s, u, delay_steps):
+                # Before the shift (declared first) slot i holds u(t_{k-1-i}); slot d - 1 is d ticks old.
+                d = jnp.clip(jnp.round(jnp.reshape(jnp.asarray(delay_steps, float), ())), 1, n).astype(int)
+                return s.discrete_state.values[d - 1]
+
+            self.declare_output_port(delayed, period=dt, offset=0.0, default_value=empty.values[0],
+                                     requires_inputs=[1])
         self.declare_periodic_update(shift, period=dt, offset=0.0)
-        self.declare_output_port(lambda t, s, *u: s.discrete_state.values, requires_inputs=False)
-        self.declare_output_port(lambda t, s, *u: s.discrete_state.mask, requires_inputs=False)
+        if self.output == "buffer":
+            self.declare_output_port(lambda t, s, *u: s.discrete_state.values, requires_inputs=False)
+            self.declare_output_port(lambda t, s, *u: s.discrete_state.mask, requires_inputs=False)

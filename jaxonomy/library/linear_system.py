@@ -24,6 +24,7 @@ from ..framework.errors import block_label as _label
 from ..framework.errors import ParameterError
 from ..framework.leaf_system import LeafSystem
 from ..framework.metadata import ParamDoc, PortDoc, block_info
+from ..framework.parameters import Parameter
 # Re-exported for Jaxonomy 3.1, where these lived in the library. Analysis imports no library module
 # at import time (only `LinearizedSystem.to_lti`, when called, builds an LTI block).
 from ..analysis import (
@@ -80,6 +81,11 @@ class _LTIShapes:
         self._scalar_output = bool(scalar_output and self.p == 1)
         self._has_feedthrough = bool(np.any(D != 0))
 
+    @property
+    def is_feedthrough(self) -> bool:
+        """True when y depends on u directly (D has a non-zero entry at construction), as Jaxonomy 3.1."""
+        return self._has_feedthrough
+
     def _input_vector(self, u):
         u = jnp.asarray(u)
         if u.size != self.m:
@@ -113,18 +119,13 @@ class _LTIShapes:
 class _StateSpaceMembers:
     """Jaxonomy 3.1's read-only members of the state-space blocks: the matrices as
     they are now (the block's defaults, after `with_parameter`), the sizes `n`,
-    `m`, `p` (set in `_setup_shapes`), `is_feedthrough` and `ss`, a python-control
+    `m`, `p` (set in `_setup_shapes`), `is_feedthrough` (`_LTIShapes`) and `ss`, a python-control
     `StateSpace` (discrete with `dt` for the discrete block)."""
 
     A = property(lambda self: np.asarray(self.get_parameter("A")))
     B = property(lambda self: np.asarray(self.get_parameter("B")))
     C = property(lambda self: np.asarray(self.get_parameter("C")))
     D = property(lambda self: np.asarray(self.get_parameter("D")))
-
-    @property
-    def is_feedthrough(self) -> bool:
-        """True when y depends on u directly (D has a non-zero entry at construction)."""
-        return self._has_feedthrough
 
     @property
     def ss(self):
@@ -298,7 +299,9 @@ class PID(LTISystemBase):
                                  "bandwidth); use a large n such as 100 for a nearly ideal derivative "
                                  "(n=0 is allowed only with kd=0, a PI controller)")
         for name, value in (("kp", kp), ("ki", ki), ("kd", kd), ("n", n), ("initial_state", initial_state)):
-            self.declare_dynamic_parameter(name, float(value))
+            # A Parameter is kept (re-read by each create_context); the gains only enter the matrices.
+            self.declare_dynamic_parameter(name, value if isinstance(value, Parameter) and name != "n"
+                                           and name != "initial_state" else float(value), dtype=jnp.float64)
         self.declare_static_parameter("enable_external_initial_state", bool(enable_external_initial_state))
         A, B, C, D = pid_state_space(float(kp), float(ki), float(kd), float(n))
         self._external_ic = bool(enable_external_initial_state)

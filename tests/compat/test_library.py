@@ -174,3 +174,44 @@ def test_lookup_table_nearest_tie_goes_to_the_lower_breakpoint():
     g.input_ports[0].fix_value(0.5)
     g.input_ports[1].fix_value(0.5)
     assert float(g.output_ports[0].eval(g.create_context())) == 1.0  # the same rule on every axis
+
+
+def test_shift_register_is_a_delay_line_and_masked_buffer_a_variable_delay():
+    b = jx.DiagramBuilder()
+    ramp = b.add(lib.SourceBlock(lambda t: 10.0 * t, name="ramp"))  # u(t_k) = k on the 0.1 grid
+    reg = b.add(lib.ShiftRegister(3, initial_value=-1.0, dt=0.1, name="reg"))
+    two = b.add(lib.Constant(2.0, name="two"))
+    ten = b.add(lib.Constant(10, name="ten"))
+    var = b.add(lib.MaskedDelayBuffer(4, dt=0.1, name="var"))
+    clip = b.add(lib.MaskedDelayBuffer(4, dt=0.1, name="clip"))
+    assert len(reg.output_ports) == 1 and len(var.input_ports) == 2 and len(var.output_ports) == 1
+    for blk, d in ((var, two), (clip, ten)):
+        b.connect(ramp.output_ports[0], blk.input_ports[0])
+        b.connect(d.output_ports[0], blk.input_ports[1])
+    b.connect(ramp.output_ports[0], reg.input_ports[0])
+    d = b.build()
+    rec = {"reg": reg.output_ports[0], "var": var.output_ports[0], "clip": clip.output_ports[0]}
+    res = jx.simulate(d, d.create_context(), (0.0, 0.75), recorded_signals=rec)
+
+    def at(name, t):
+        return float(res.outputs[name][np.searchsorted(res.time, t, side="right") - 1])
+
+    # y(t_k) = u(t_{k-3}) held, initial_value until then.
+    for t, want in ((0.05, -1.0), (0.25, -1.0), (0.35, 0.0), (0.45, 1.0), (0.72, 4.0)):
+        assert at("reg", t) == pytest.approx(want, abs=1e-12), t
+    # y(t_k) = u(t_{k-2}), 0 before that sample exists; a delay of 10 is clipped to max_steps = 4.
+    for t, want in ((0.05, 0.0), (0.15, 0.0), (0.25, 0.0), (0.35, 1.0), (0.55, 3.0)):
+        assert at("var", t) == pytest.approx(want, abs=1e-12), t
+    for t, want in ((0.35, 0.0), (0.45, 0.0), (0.55, 1.0), (0.72, 3.0)):
+        assert at("clip", t) == pytest.approx(want, abs=1e-12), t
+    with pytest.raises(ValueError, match="output='register'"):
+        lib.ShiftRegister(3, output="register", name="bad")
+
+
+def test_is_feedthrough_on_the_linear_filter_blocks():
+    # A proper transfer function feeds through exactly when its relative degree is 0 (D != 0).
+    assert lib.TransferFunction([1.0], [1.0, 1.0], name="lag").is_feedthrough is False
+    assert lib.TransferFunction([1.0, 0.0], [1.0, 1.0], name="hp").is_feedthrough is True
+    assert lib.PID(kp=1.0, ki=1.0, kd=0.0, name="pi").is_feedthrough is True
+    assert lib.Derivative(name="d").is_feedthrough is True
+    assert lib.LTISystem(-1.0, 1.0, 1.0, 0.0, name="s").is_feedthrough is False

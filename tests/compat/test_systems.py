@@ -237,3 +237,28 @@ def test_with_parameter_checks_the_shape():
         leaf_ctx.with_parameter("gain", [1.0, 2.0])
     with pytest.raises(ValueError, match=r"'gain' \(osc.gain\) has shape \(\), got a value of shape \(2,\)"):
         osc.with_parameter("gain", [1.0, 2.0])
+
+
+def test_parameter_set_then_a_new_context_re_reads_block_parameters():
+    from jaxonomy.framework.parameters import Parameter
+
+    kp = Parameter(2.0, name="kp")
+    b = jx.DiagramBuilder()
+    e = b.add(lib.Constant(1.5, name="e"))
+    pid = b.add(lib.PID(kp=kp, ki=0.0, kd=0.0, name="pid"))
+    g = b.add(lib.Gain(kp * 3, name="g"))  # an expression of the Parameter
+    b.connect(e.output_ports[0], pid.input_ports[0])
+    b.connect(e.output_ports[0], g.input_ports[0])
+    d = b.build()
+    old = d.create_context()
+    assert float(pid.output_ports[0].eval(old)) == 3.0 and float(g.output_ports[0].eval(old)) == 9.0
+    kp.set(5.0)
+    ctx = d.create_context()
+    assert float(pid.output_ports[0].eval(ctx)) == 7.5 and float(g.output_ports[0].eval(ctx)) == 22.5
+    assert float(g.output_ports[0].eval(old)) == 9.0  # an existing context keeps its values
+    # A value set on the block or the context wins over the Parameter.
+    assert float(g.output_ports[0].eval(ctx.with_parameter("g.gain", 2.0))) == 3.0
+    assert float(g.with_parameter("gain", 4.0).create_context().parameters["gain"]) == 4.0
+    kp.set(jnp.ones(2))
+    with pytest.raises(ValueError, match="Parameter kp now gives 'kp' shape \\(2,\\)"):
+        d.create_context()

@@ -126,8 +126,8 @@ def test_delay_output_differentiates_in_the_delay():
 def test_shift_register_and_masked_buffer():
     builder = jx.DiagramBuilder()
     ramp = builder.add(SourceBlock(lambda t: 10.0 * t, name="ramp"))
-    reg = builder.add(ShiftRegister(3, initial_value=-1.0, dt=0.1, name="reg"))
-    buf = builder.add(MaskedDelayBuffer(3, dt=0.1, name="buf"))
+    reg = builder.add(ShiftRegister(3, initial_value=-1.0, dt=0.1, output="buffer", name="reg"))
+    buf = builder.add(MaskedDelayBuffer(3, dt=0.1, output="buffer", name="buf"))
     builder.connect(ramp.output_ports[0], reg.input_ports[0])
     builder.connect(ramp.output_ports[0], buf.input_ports[0])
     diagram = builder.build()
