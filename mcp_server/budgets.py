@@ -1,7 +1,9 @@
 """Memory estimates of a run, made before it starts and refused above the session's budget.
 
 Blocks refuse their own parameter-sized arrays (`jaxonomy.framework.allocation`); what grows with
-the *request* is estimated here, from shapes only (`jax.eval_shape`, nothing is computed):
+the *request* is estimated here, from shapes only (`CompiledModel.sample_elements` and
+`state_elements` in jaxonomy/models/runtime.py: `jax.eval_shape`, nothing is computed, once per
+structure and set of recorded ports):
 
 - a simulation records every accepted step of each recorded port: elements per sample x samples,
   where samples is at least stop_time / max step (each step is at most that long) and at most the
@@ -19,43 +21,12 @@ these estimates (mcp_server/execution.py).
 from __future__ import annotations
 
 import math
-from typing import Any, Mapping
-
-import numpy as np
 
 from jaxonomy.framework.allocation import element_budget
 
 from .errors import ToolError
 
-__all__ = ["port_elements", "state_elements", "check_elements_needed", "simulation_samples"]
-
-
-def _size(tree: Any) -> int:
-    import jax
-
-    return sum(int(np.prod(np.shape(leaf))) for leaf in jax.tree_util.tree_leaves(tree))
-
-
-def port_elements(ports: Mapping[str, Any], context: Any) -> int:
-    """float64 elements one sample of `ports` ({name: OutputPort}) holds, from their shapes."""
-    import jax
-
-    total = 0
-    for port in ports.values():
-        try:
-            total += _size(jax.eval_shape(port.eval, context))
-        except Exception:  # noqa: BLE001 - a port that cannot be traced alone is sized by the run itself
-            continue
-    return total
-
-
-def state_elements(model: Any, context: Any) -> int:
-    """Continuous-state elements of a compiled model's context (every leaf block)."""
-    total = 0
-    for leaf in getattr(model, "_paths", {}).values():
-        x = context[leaf.system_id].continuous_state
-        total += _size(x) if x is not None else 0
-    return total
+__all__ = ["check_elements_needed", "simulation_samples"]
 
 
 def simulation_samples(stop_time: float, max_step: float | None, max_steps: int) -> int:

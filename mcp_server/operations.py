@@ -25,7 +25,7 @@ from jaxonomy.framework.errors import StepBudgetExceededError
 from jaxonomy.models.runtime import CompiledModel, ModelCache, default_max_step, signal_component, signal_values
 from jaxonomy.models.spec import ModelSpec
 
-from .budgets import check_elements_needed, port_elements, simulation_samples, state_elements
+from .budgets import check_elements_needed, simulation_samples
 from .errors import ToolError
 
 __all__ = ["MODELS", "simulate_op", "sweep_op", "fit_op", "linearize_op", "compilations", "model_for"]
@@ -118,7 +118,7 @@ def _check_run_memory(model: CompiledModel, context, ports: dict, stop_time: flo
                       members: int = 1, samples: int | None = None) -> None:
     """Refuse a run whose recording or solver state would exceed the call's element budget, before it is
     compiled (mcp_server/budgets.py)."""
-    per_sample = port_elements(ports, context)
+    per_sample = model.sample_elements(ports)  # sized once per structure and set of ports
     if samples is None:
         samples = simulation_samples(stop_time, options.max_minor_step_size, int(request.get("max_steps", 200_000)))
     who = f"{members} members x " if members > 1 else ""
@@ -126,7 +126,7 @@ def _check_run_memory(model: CompiledModel, context, ports: dict, stop_time: flo
                           float(members) * per_sample * samples,
                           "Record fewer or smaller signals (signals=[...]), shorten stop_time, use fewer sweep "
                           "values, or give the model a larger solver max_step")
-    n = state_elements(model, context)
+    n = model.state_elements(context)
     if str(options.ode_solver_method).lower() == "bdf":
         check_elements_needed(f"the implicit solver's Jacobian of {n:,} states", float(members) * n * n * 2,
                               "Use fewer states or an explicit solver (solver='dopri5')")
@@ -227,7 +227,7 @@ def linearize_op(spec: dict, request: dict) -> dict:
     Returns inputs, outputs, A, B, C, D (NumPy), eigenvalues (complex array), stable, dt, and the
     frequency response (omega, response) when bode."""
     model, context, parsed, _ = model_for(spec, request.get("max_compiled"))
-    n = state_elements(model, context)
+    n = model.state_elements(context)
     m, p = len(request["inputs"]), len(request["outputs"])
     check_elements_needed(f"the Jacobian of {n:,} states, {m} inputs and {p} outputs", 3.0 * (n + m) * (n + p),
                           "Linearize a smaller model (fewer states)")

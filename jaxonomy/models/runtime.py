@@ -165,6 +165,7 @@ class CompiledModel:
         self.key = structure_key(spec)
         self.functions: dict = {}  # jitted helpers of this structure (fit losses), by the caller's key
         self._paths = self.diagram.leaf_paths()
+        self._sample_sizes: dict[tuple, int] = {}
 
     # -- values -------------------------------------------------------------------
     def context_for(self, spec: ModelSpec) -> DiagramContext:
@@ -235,6 +236,31 @@ class CompiledModel:
                     raise InputNotConnectedError(
                         f"input '{port}' of {type(leaf).__name__} is not connected; connect an output to it, "
                         f"e.g. connect('<block>.out_0', '{port}'), first (validate_model lists every problem)")
+
+    def sample_elements(self, ports: dict[str, OutputPort]) -> int:
+        """Values one recorded sample of `ports` holds, from their shapes (`jax.eval_shape`, nothing is
+        computed); shapes are structure, so each set of ports is sized once. A port that cannot be traced
+        alone counts 0 (the run itself sizes it)."""
+        key = tuple(ports)
+        size = self._sample_sizes.get(key)
+        if size is None:
+            size = 0
+            for port in ports.values():
+                try:
+                    shape = jax.eval_shape(port.eval, self.base)
+                except Exception:  # noqa: BLE001 - see the docstring
+                    continue
+                size += sum(int(np.prod(np.shape(leaf))) for leaf in jax.tree_util.tree_leaves(shape))
+            self._sample_sizes[key] = size
+        return size
+
+    def state_elements(self, context: DiagramContext) -> int:
+        """Continuous-state values of `context`, over every block."""
+        total = 0
+        for leaf in self._paths.values():
+            x = context[leaf.system_id].continuous_state
+            total += int(np.size(x)) if x is not None else 0
+        return total
 
     # -- runs ---------------------------------------------------------------------
     def compile_count(self) -> int:
