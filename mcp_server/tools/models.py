@@ -158,8 +158,7 @@ def register(server: MCPServer) -> None:
 
     @server.tool(annotations=DESTRUCTIVE_IDEMPOTENT)
     async def delete_model(model_id: ModelId, ctx: Context) -> Annotated[CallToolResult, Deleted]:
-        """Delete a model and its stored runs (list_models shows what is left). It cannot be undone; export_model
-        first to keep a copy."""
+        """Delete a model and its runs; it cannot be undone (export_model first to keep a copy)."""
         entry = session_of(ctx).delete_model(model_id)
         return answer(Deleted(model_id=model_id, name=entry.spec.name))
 
@@ -297,8 +296,8 @@ def register(server: MCPServer) -> None:
 
     @server.tool(annotations=READ_ONLY)
     async def validate_model(model_id: ModelId, ctx: Context) -> Annotated[CallToolResult, Validation]:
-        """Problems that would stop the model from simulating (unconnected inputs, algebraic loops, shape
-        mismatches, bad parameters), each naming the block and port and a fix. Empty means it will simulate."""
+        """Problems that would stop the model simulating (open inputs, algebraic loops, shapes, parameters),
+        each with its block, port and fix; none means it will simulate."""
         entry = session_of(ctx).model(model_id)
         problems = await light(_problems, entry.spec)
         return answer(Validation(model_id=model_id, ok=not problems, problems=problems))

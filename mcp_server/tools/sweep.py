@@ -18,7 +18,9 @@ from .simulate import summaries_of
 
 __all__ = ["register", "sweep_table"]
 
-Statistic = Literal[tuple(SignalSummary.model_fields)]
+# The summary's numbers (not jump_times, a list; not crossing_time, which needs simulate's thresholds).
+Statistic = Literal[tuple(f for f in SignalSummary.model_fields if f not in ("jump_times", "crossing_time",
+                                                                            "nonfinite"))]
 DEFAULT_STATISTICS = ("final", "min", "max", "peak_time", "overshoot_percent", "settling_time", "rise_time")
 
 
@@ -48,8 +50,8 @@ def register(server: MCPServer) -> None:
         ctx: Context,
         stop_time: Annotated[float | None, Field(description="End time, s; default the model's.", gt=0)] = None,
         statistics: Annotated[list[Statistic] | None, Field(
-            description="Summary fields per value; default final, min, max, peak_time, overshoot_percent, "
-                        "settling_time, rise_time.")] = None,
+            description="Columns; default final, min, max, peak_time, overshoot_percent, settling_time, "
+                        "rise_time.")] = None,
     ) -> Annotated[CallToolResult, SweepAnswer]:
         """Simulate once per value of one parameter, all values in one batched (vmapped) run. Answers with
         values and a table {signal: {statistic: [one per value]}}, and one plot; the model is not changed."""
