@@ -5,8 +5,9 @@
     .venv/bin/python bench/bench_uq.py --no-sobol --sizes 4096,16384   # the cluster rows alone
 
 Rows (one run, same problem, same tolerances rtol=1e-8, atol=1e-10):
-1. ours: `sobol_indices(diagram, ...)`, one fused `simulate_batch` of N (d + 2) runs recorded on the
-   grid [0, T] (the quantity is x(T)), end to end (first call, compilation included; then warm);
+1. ours: `sobol_indices(diagram, ...)`, the N (d + 2) runs fused and run by `chunked_runner` (chunks of
+   1024, recorded on the grid [0, T]: the quantity is x(T)), end to end (first call, compilation
+   included; then warm);
 2. SALib sampling + a SciPy `solve_ivp` (RK45) loop, timed on a subset and extrapolated, + SALib analysis;
 3. SALib sampling + our `simulate_batch` + SALib analysis;
 4. the analysis step alone: SALib's `analyze.sobol` (100 bootstrap resamples) against our Jansen
@@ -19,7 +20,6 @@ Times are wall-clock seconds; this machine is shared (2 cores, other jobs runnin
 from __future__ import annotations
 
 import argparse
-import functools
 import os
 import sys
 import time
@@ -32,6 +32,7 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 import jaxonomy as jx  # noqa: E402
 from jaxonomy.uq import Uniform, sobol_indices  # noqa: E402
+from jaxonomy.uq.batching import chunked_runner  # noqa: E402
 from jaxonomy.uq.sobol import jansen_indices  # noqa: E402
 
 T = 10.0
@@ -89,8 +90,9 @@ def sobol_rows(n: int, subset: int) -> list[tuple[str, float, str]]:
 
     diagram, rec = build()
     rows = []
-    # The quantity is x(T) alone: record on the grid [0, T] instead of resampling every solver step.
-    final_only = functools.partial(jx.simulate_batch, time_grid=GRID)
+    # The quantity is x(T) alone: record on the grid [0, T] instead of resampling every solver step, in
+    # chunks of 1024 members (one 16k-member batch ran 4x slower per member: its working set leaves cache).
+    final_only = chunked_runner(1024, time_grid=GRID)
     t_first, ours = timed(lambda: sobol_indices(diagram, (0.0, T), DISTS, x_final, n_samples=n, options=OPTS,
                                                 recorded_signals=rec, key=0, batch_runner=final_only))
     cpu0 = time.process_time()
@@ -98,7 +100,7 @@ def sobol_rows(n: int, subset: int) -> list[tuple[str, float, str]]:
                                                recorded_signals=rec, key=0, batch_runner=final_only))
     cpu_warm = time.process_time() - cpu0
     runs = n * (len(DISTS) + 2)
-    rows.append(("ours: sobol_indices, one fused simulate_batch (first call)", t_first, f"{runs} runs"))
+    rows.append(("ours: sobol_indices, chunks of 1024 (first call)", t_first, f"{runs} runs"))
     rows.append(("ours: sobol_indices (warm)", t_warm, f"S1 k={ours['osc.k']['first_order']:.3f} "
                  f"c={ours['osc.c']['first_order']:.3f}"))
 
@@ -118,7 +120,7 @@ def sobol_rows(n: int, subset: int) -> list[tuple[str, float, str]]:
     err_ours = np.max(np.abs(y - closed_form(x[:, 0], x[:, 1])))
     t_an, si = timed(lambda: salib_sobol.analyze(PROBLEM, y, calc_second_order=False, num_resamples=100,
                                                  print_to_console=False, seed=1))
-    rows.append(("SALib sample + our simulate_batch (warm) + SALib analyze", t_batch + t_an,
+    rows.append(("SALib sample + our simulate_batch in chunks (warm) + SALib analyze", t_batch + t_an,
                  f"max |x(T) err| {err_ours:.1e}; ST k={si['ST'][0]:.3f}"))
     rows.append(("SciPy loop / ours (warm), end to end", t_scipy / t_warm, "ratio"))
     rows.append(("SciPy loop / ours (first call), end to end", t_scipy / t_first, "ratio"))

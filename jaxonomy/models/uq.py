@@ -21,12 +21,11 @@ from __future__ import annotations
 import dataclasses
 import math
 import re
-import types
 from typing import Any
 
 import numpy as np
 
-from ..framework.errors import JaxonomyError, SimulationError, StaticParameterError
+from ..framework.errors import JaxonomyError, StaticParameterError
 from ..uq import distributions as _d
 from .build import find_output_port
 from .runtime import CompiledModel
@@ -263,41 +262,6 @@ def uncertainty_study(spec: Any, parameters: dict, signals: list[str], n_samples
             "stop_time": t_end, "signals": out_signals, "png": png}
 
 
-def _chunked_runner(simulate_batch, grid: np.ndarray, chunk: int):
-    """A `simulate_batch` replacement that runs the members in chunks of one shape on `grid` and names
-    failed members by their index in the whole batch."""
-
-    def run(diagram, t_span, param_batches, options=None, recorded_signals=None, **_):
-        n = len(next(iter(param_batches.values())))
-        size = min(chunk, n)
-        outputs: dict[str, list] = {}
-        failed = []
-        for start in range(0, n, size):
-            stop = min(start + size, n)
-            part = {k: np.asarray(v)[start:stop] for k, v in param_batches.items()}
-            if stop - start < size:  # padded to one shape: no second compilation
-                part = {k: np.concatenate([v, np.repeat(v[:1], size - (stop - start), axis=0)])
-                        for k, v in part.items()}
-            try:
-                res = simulate_batch(diagram, t_span, param_batches=part, options=options,
-                                     recorded_signals=recorded_signals, time_grid=grid)
-            except SimulationError as exc:
-                found = re.findall(r"member (\d+): ([^,;)]+)", str(exc))
-                if not found:
-                    raise
-                failed += [(start + int(i), why) for i, why in found if start + int(i) < n]
-                continue
-            for k, v in res.outputs.items():
-                outputs.setdefault(k, []).append(np.asarray(v)[: stop - start])
-        if failed:
-            shown = ", ".join(f"sample {i}: {why}" for i, why in failed[:10])
-            raise SimulationError(f"{len(failed)} or more of {n} runs failed ({shown}); narrow the distributions "
-                                  "or shorten stop_time")
-        return types.SimpleNamespace(time=grid, outputs={k: np.concatenate(v) for k, v in outputs.items()})
-
-    return run
-
-
 def sensitivity_study(spec: Any, parameters: dict, signal: str, statistic: str = "final", method: str = "sobol",
                       n_samples: int = 256, n_trajectories: int = 20, levels: int = 4,
                       stop_time: float | None = None, seed: int = 0, budget: StudyBudget = StudyBudget(),
@@ -312,6 +276,7 @@ def sensitivity_study(spec: Any, parameters: dict, signal: str, statistic: str =
 
     Returns `{"method", "quantity", "n_runs", "indices", "ranking" (most influential first),
     "quantity_mean", "quantity_std", "png"}`."""
+    from ..uq.batching import chunked_runner
     from ..uq.morris import morris_screening
     from ..uq.plots import plot_indices
     from ..uq.sobol import sobol_indices
@@ -343,7 +308,7 @@ def sensitivity_study(spec: Any, parameters: dict, signal: str, statistic: str =
         return values
 
     common = dict(options=_options(spec, budget, t_end), recorded_signals=recorded, key=int(seed),
-                  batch_runner=_chunked_runner(runner, grid, budget.chunk_size))
+                  batch_runner=chunked_runner(budget.chunk_size, time_grid=grid, runner=runner))
     if method == "sobol":
         raw = sobol_indices(diagram, (0.0, t_end), dists, qoi, n_samples, n_bootstrap=200, sampling="sobol",
                             **common)

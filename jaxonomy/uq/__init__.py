@@ -7,6 +7,7 @@ from .aleatoric_epistemic import (conditional_monte_carlo, conditional_value_at_
                                   decompose_variance_sobol, importance_sample, mean_and_variance_by_kind,
                                   monte_carlo_with_kinds, quantile_summary, split_distributions_by_kind,
                                   value_at_risk, vmap_qoi)
+from .batching import chunked_runner
 from .distributions import (Bernoulli, Beta, Categorical, CorrelatedMarginals, Distribution, DistributionKind,
                             Exponential, Gamma, LogNormal, MultivariateNormal, Normal, Pareto, Poisson, Triangular,
                             Uniform, Weibull)
@@ -29,5 +30,5 @@ __all__ = [
     "decompose_variance_sobol", "conditional_monte_carlo", "importance_sample", "quantile_summary",
     "value_at_risk", "conditional_value_at_risk", "vmap_qoi",
     "propagate_uncertainty", "PropagationResult", "local_sensitivities", "LocalSensitivities",
-    "plot_percentile_bands", "plot_indices",
+    "plot_percentile_bands", "plot_indices", "chunked_runner",
 ]
