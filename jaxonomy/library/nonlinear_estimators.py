@@ -26,7 +26,24 @@ from .kalman import PORT_OUT, PORTS_IN, KalmanFilterBase, as_matrix, joseph_upda
 
 __all__ = ["ExtendedKalmanFilter", "UnscentedKalmanFilter", "AugmentedStateEKF"]
 
-_NONLINEAR_METHODS = ("euler", "rk4")
+_NONLINEAR_METHODS = ("euler", "rk4", "zoh")
+
+
+def _zoh_step(f, x, u, dt):
+    """The exact zero-order-hold step of the local linearisation (exponential Euler):
+    x + phi_1(A dt) dt f(x, u), with A = df/dx at (x, u) and phi_1(Z) = Z^-1 (e^Z - I), from the
+    top-right column of expm([[A, f], [0, 0]] dt); exact for affine f, no inverse of A needed."""
+    A = jax.jacfwd(lambda z: f(z, u))(x)
+    n = x.shape[0]
+    aug = jnp.zeros((n + 1, n + 1)).at[:n, :n].set(A).at[:n, n].set(f(x, u))
+    return x + jax.scipy.linalg.expm(aug * dt)[:n, n]
+
+
+def _van_loan(A, W, dt):
+    """Q_d = int_0^dt e^{A s} W e^{A' s} ds from expm([[-A, W], [0, A']] dt) = [[., M12], [0, M22]]: M22' M12."""
+    n = A.shape[0]
+    M = jax.scipy.linalg.expm(jnp.block([[-A, W], [jnp.zeros((n, n)), A.T]]) * dt)
+    return M[n:, n:].T @ M[:n, n:]
 
 
 def _arity(fn: Callable) -> int:
@@ -94,6 +111,9 @@ class _NonlinearModel:
         if method == "euler":
             def forward(x, u):
                 return x + dt * fns.f(x, u)
+        elif method == "zoh":
+            def forward(x, u):
+                return _zoh_step(fns.f, x, u, dt)
         else:
             def forward(x, u):
                 return rk4_step(fns.f, x, u, dt)
@@ -103,7 +123,10 @@ class _NonlinearModel:
 
             def Qd(t, x, u):
                 Gt = jnp.atleast_2d(G(t, x, u))
-                return Gt @ jnp.atleast_2d(Q(t, x, u)) @ Gt.T * dt
+                W = Gt @ jnp.atleast_2d(Q(t, x, u)) @ Gt.T
+                if method == "zoh":  # Van Loan with the local Jacobian
+                    return _van_loan(jax.jacfwd(lambda z: fns.f(z, u))(x), W, dt)
+                return W * dt
 
             return forward, observation, (lambda t, x, u: jnp.eye(x.size)), Qd
         return forward, observation, G_func, Q_func
@@ -117,7 +140,8 @@ class _NonlinearModel:
         "Kalman predict and correct steps (Joseph form). Timing as the other discrete filters: correct with y[n], "
         "output x_hat[n|n], predict x_hat[n+1|n] with u[n] (both sampled at the tick). "
         "ExtendedKalmanFilter.for_continuous_plant builds forward and observation from a continuous plant block "
-        "(Euler or RK4 over dt); from_operators takes constant noise matrices and optional Jacobians."
+        "(Euler, RK4 or the exact ZOH step of the linearisation over dt); from_operators takes constant noise "
+        "matrices and optional Jacobians."
     ),
     parameters=_NONLINEAR_DOCS,
     inputs=PORTS_IN,
@@ -150,9 +174,12 @@ class ExtendedKalmanFilter(KalmanFilterBase, _NonlinearModel):
                              discretization_method="euler", discretized_noise=False, **kwargs):
         """A filter whose model is `plant` (continuous, one input port u, output port 0 measured).
 
-        `discretization_method` is 'euler' (x + dt f) or 'rk4' (one RK4 step
-        over dt with u held). With `discretized_noise=True`, `Q_func` is the
-        continuous noise intensity and the filter uses G Q G' dt.
+        `discretization_method` is 'euler' (x + dt f), 'rk4' (one RK4 step
+        over dt with u held) or 'zoh' (the exact zero-order-hold step of the
+        linearisation at (x, u), x + phi_1(A dt) dt f: exact for a linear plant).
+        With `discretized_noise=True`, `Q_func` is the continuous noise
+        intensity and the filter uses G Q G' dt (Van Loan's integral with the
+        local Jacobian for 'zoh').
         """
         forward, observation, G, Q = cls._continuous_forward(plant, dt, G_func, Q_func, discretization_method,
                                                             discretized_noise, cls.__name__)

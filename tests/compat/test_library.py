@@ -215,3 +215,47 @@ def test_is_feedthrough_on_the_linear_filter_blocks():
     assert lib.PID(kp=1.0, ki=1.0, kd=0.0, name="pi").is_feedthrough is True
     assert lib.Derivative(name="d").is_feedthrough is True
     assert lib.LTISystem(-1.0, 1.0, 1.0, 0.0, name="s").is_feedthrough is False
+
+
+class _Pendulum(jx.LeafSystem):
+    def __init__(self, **kw):
+        super().__init__(**kw)
+        self.declare_input_port()
+        self.declare_continuous_state(default_value=jnp.zeros(2), ode=self._ode)
+        self.declare_output_port(lambda t, s, *u: s.continuous_state[:1], requires_inputs=False)
+
+    def _ode(self, t, s, u):
+        th, w = s.continuous_state
+        return jnp.array([w, -9.81 * jnp.sin(th) - 0.2 * w + jnp.reshape(u, (-1,))[0]])
+
+
+@pytest.mark.parametrize("cls", [lib.ExtendedKalmanFilter, lib.UnscentedKalmanFilter])
+def test_nonlinear_filters_zoh_is_the_exact_zero_order_hold_step(cls):
+    import scipy.integrate
+    import scipy.signal
+
+    noise = dict(G_func=lambda t: np.array([[0.0], [1.0]]), Q_func=lambda t: np.array([[0.3]]),
+                 R_func=lambda t: np.array([[0.01]]), x_hat_0=np.zeros(2), P_hat_0=np.eye(2))
+    Ac, Bc = np.array([[0.0, 1.0], [-2.0, -0.3]]), np.array([[0.0], [1.0]])
+    lin = lib.LTISystem(Ac, Bc, np.array([[1.0, 0.0]]), np.zeros((1, 1)), name="lin")
+    f = cls.for_continuous_plant(lin, 0.1, discretization_method="zoh", discretized_noise=True, name="f", **noise)
+    Ad, Bd, *_ = scipy.signal.cont2discrete((Ac, Bc, np.eye(2), np.zeros((2, 1))), 0.1, method="zoh")
+    x, u = jnp.array([0.7, -0.2]), jnp.array([0.4])
+    # Exact for a linear plant: Ad x + Bd u.
+    np.testing.assert_allclose(np.asarray(f._forward(x, u)), Ad @ np.asarray(x) + Bd @ np.asarray(u), rtol=1e-10)
+    # Continuous noise: Van Loan's integral of e^{As} G Q G' e^{A's}, against a fine quadrature.
+    taus = np.linspace(0.0, 0.1, 2001)
+    W = Bc @ [[0.3]] @ Bc.T
+    vals = np.array([scipy.linalg.expm(Ac * s) @ W @ scipy.linalg.expm(Ac * s).T for s in taus])
+    np.testing.assert_allclose(np.asarray(f._Q(0.0, x, u)), np.trapezoid(vals, taus, axis=0), rtol=1e-6,
+                               atol=1e-14)
+    # A nonlinear plant: second-order accurate, so far closer to the true flow than Euler.
+    pend = _Pendulum(name="p")
+    zoh = cls.for_continuous_plant(pend, 0.1, discretization_method="zoh", name="z", **noise)
+    eul = cls.for_continuous_plant(pend, 0.1, discretization_method="euler", name="e", **noise)
+    x0, u0 = np.array([1.0, 0.5]), 0.4
+    ref = scipy.integrate.solve_ivp(lambda t, z: [z[1], -9.81 * np.sin(z[0]) - 0.2 * z[1] + u0], (0.0, 0.1), x0,
+                                    rtol=1e-12, atol=1e-12).y[:, -1]
+    err_zoh = np.linalg.norm(np.asarray(zoh._forward(jnp.asarray(x0), jnp.array([u0]))) - ref)
+    err_eul = np.linalg.norm(np.asarray(eul._forward(jnp.asarray(x0), jnp.array([u0]))) - ref)
+    assert err_zoh < 0.05 * err_eul, (err_zoh, err_eul)
