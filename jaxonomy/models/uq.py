@@ -1,5 +1,8 @@
 """Uncertainty and sensitivity studies of a model spec, in plain data (what the MCP tools call).
 
+With `spec` the PID loop of transcripts/uq_pid_overshoot.jsonl (tests/mcp/test_uq_tools.py runs these
+calls through the tools):
+
 ```python
 from jaxonomy.models.uq import sensitivity_study, uncertainty_study
 out = uncertainty_study(spec, {"msd.k": ["uniform", 1.5, 2.5]}, ["msd.out_0[0]"], n_samples=128, stop_time=10.0)
