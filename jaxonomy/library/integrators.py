@@ -140,9 +140,9 @@ class _IntegratorBase(LeafSystem):
     description=(
 "Continuous integrator with optional reset, per-element limits and a hold input. The reset is a level "
         "reset, as Simulink's: at the rising edge of 'reset_trigger' the state is set to the reset value "
-        "('reset_value', or initial_state) and held there while the trigger stays true; when it falls the state "
-        "is set to the reset value read then (the same value unless 'reset_value' moved) and integrates from "
-        "there. A trigger already true at t0 holds initial_state. Reaching a limit and leaving it again are "
+        "('reset_value', or initial_state, read at the edge) and held there while the trigger stays true; when "
+        "it falls the state integrates again from the held value. The reset value is read once, at the edge, "
+        "so it may depend on the state itself (a bouncing ball's -e v). A trigger already true at t0 holds initial_state. Reaching a limit and leaving it again are "
         "located events, as are the trigger's edges and hold changes, so the solver never steps across them. "
         "Zeno protection: when two rising edges come closer than zeno_tolerance the integrator keeps its state "
         "(or, with reset_on_enter_zeno, resets once more) and stops integrating until the reset trigger falls."
@@ -278,11 +278,10 @@ class Integrator(_IntegratorBase):
             IntegratorState(flags, jnp.asarray(time, float), zeno | entering))
 
     def _release(self, time, state, *inputs, **params):
-        """The trigger fell: leave Zeno hold (state kept), or take the reset value read now and integrate on."""
+        """The trigger fell: integrate again from the held state and leave Zeno hold. The reset value is
+        not read again: fed back from the state (a bouncing ball's -e v) it would undo the reset."""
         flags, last, zeno = state.discrete_state
         x = state.continuous_state
-        if "value" in self._port:
-            x = jnp.where(zeno, x, self._clip(self._reset_target(inputs, params), params))
         if self._limits:
             flags = self._flags_at(x, self._u(inputs), params)
         return state.with_continuous_state(x).with_discrete_state(

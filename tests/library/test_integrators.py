@@ -9,7 +9,7 @@ import pytest
 
 import jaxonomy as jx
 from jaxonomy.framework.errors import ParameterError
-from jaxonomy.library import Comparator, Constant, Sine
+from jaxonomy.library import Comparator, Constant, Gain, Sine
 from jaxonomy.library.base import SourceBlock
 from jaxonomy.library.integrators import Integrator, IntegratorDiscrete
 
@@ -227,3 +227,34 @@ def test_validation_errors_name_block_parameter_and_value(build, words):
         build()
     for word in words:
         assert word in str(info.value)
+
+
+def test_a_reset_value_fed_back_from_the_state_is_read_once_at_the_edge():
+    """Bouncing ball: v' = -g reset to -e v when the height reaches 0. The reset value depends on v
+    itself, so re-reading it when the trigger falls would send the ball down again. Impacts at
+    t1 = sqrt(2 h / g), then flights of 2 e^k sqrt(2 h / g)."""
+    g, e, h = 9.81, 0.8, 1.0
+    builder = jx.DiagramBuilder()
+    gravity = builder.add(Constant(-g, name="gravity"))
+    v = builder.add(Integrator(0.0, enable_reset=True, enable_external_reset=True, name="v"))
+    x = builder.add(Integrator(h, name="x"))
+    floor = builder.add(Constant(0.0, name="floor"))
+    impact = builder.add(Comparator(operator="<=", name="impact"))
+    bounce = builder.add(Gain(-e, name="bounce"))
+    builder.connect(gravity.output_ports[0], v.input_ports[0])
+    builder.connect(v.output_ports[0], x.input_ports[0])
+    builder.connect(x.output_ports[0], impact.input_ports[0])
+    builder.connect(floor.output_ports[0], impact.input_ports[1])
+    builder.connect(impact.output_ports[0], v.input_ports[1])
+    builder.connect(v.output_ports[0], bounce.input_ports[0])
+    builder.connect(bounce.output_ports[0], v.input_ports[2])
+    diagram = builder.build()
+    res = jx.simulate(diagram, diagram.create_context(), (0.0, 3.0), options=TIGHT,
+                      recorded_signals={"x": x.output_ports[0], "v": v.output_ports[0]})
+    t1 = np.sqrt(2 * h / g)
+    impacts = t1 + np.concatenate([[0.0], np.cumsum(2 * e ** np.arange(1, 12) * t1)])
+    impacts = impacts[impacts < 3.0]
+    assert res.stats.event_counts["v.reset"] == len(impacts) == 6
+    jumps = res.time[np.nonzero(np.diff(res.outputs["v"]) > 0.1)[0]]
+    np.testing.assert_allclose(jumps, impacts, atol=1e-6)
+    assert np.min(res.outputs["x"]) > -1e-6
