@@ -37,20 +37,8 @@ class BatteryCellECM(ElecTwoPin):
         soc = self.declare_variable("soc", initial_soc, initial_soc_fixed)
         vrc = self.declare_variable("v_rc", initial_v_rc, initial_v_rc_fixed)
         ocv = piecewise_linear(soc, xs, ys)
-        self.add_eqs(
-            sp.Eq(self.der(soc), self.I / (3600 * cap)),
-            sp.Eq(c1 * self.der(vrc), self.I - vrc / r1),
-            sp.Eq(self.V, ocv + r0 * self.I + vrc),
-        )
-        if enable_heat_port:
-            heat = self.declare_port("heat", "thermal", "T", "Q")
-            self.add_eqs(sp.Eq(heat.flow, -(r0 * self.I ** 2 + vrc ** 2 / r1)))
-        if enable_soc_port:
-            self.declare_output("soc", soc)
-        if enable_v_rc_port:
-            self.declare_output("v_rc", vrc)
-        if enable_ocv_port:
-            self.declare_output("ocv", ocv)
+        _rc_cell_equations(self, soc, vrc, cap, ocv, r0, r1, c1, enable_heat_port, enable_soc_port,
+                           enable_v_rc_port, enable_ocv_port)
 
 
 class BatteryCellTabular(ElecTwoPin):
@@ -78,20 +66,8 @@ class BatteryCellTabular(ElecTwoPin):
         soc = self.declare_variable("soc", initial_soc, initial_soc_fixed)
         vrc = self.declare_variable("v_rc", initial_v_rc, initial_v_rc_fixed)
         ocv, r0, r1, c1 = (piecewise_linear(soc, xs, tables[k]) for k in ("ocv_pts", "R0_pts", "R1_pts", "C1_pts"))
-        self.add_eqs(
-            sp.Eq(self.der(soc), self.I / (3600 * cap)),
-            sp.Eq(c1 * self.der(vrc), self.I - vrc / r1),
-            sp.Eq(self.V, ocv + r0 * self.I + vrc),
-        )
-        if enable_heat_port:
-            heat = self.declare_port("heat", "thermal", "T", "Q")
-            self.add_eqs(sp.Eq(heat.flow, -(r0 * self.I ** 2 + vrc ** 2 / r1)))
-        if enable_soc_port:
-            self.declare_output("soc", soc)
-        if enable_v_rc_port:
-            self.declare_output("v_rc", vrc)
-        if enable_ocv_port:
-            self.declare_output("ocv", ocv)
+        _rc_cell_equations(self, soc, vrc, cap, ocv, r0, r1, c1, enable_heat_port, enable_soc_port,
+                           enable_v_rc_port, enable_ocv_port)
 
 
 @dataclasses.dataclass
@@ -158,3 +134,22 @@ def battery_pack(ev: EqnEnv, ad: AcausalDiagram, n_modules: int, n_cells_per_mod
     for a, b in zip(modules, modules[1:]):
         ad.connect(a.p_comp, "p", b.n_comp, "n")
     return BatteryPack(name, modules)
+
+
+def _rc_cell_equations(cell, soc, vrc, cap, ocv, r0, r1, c1, enable_heat_port: bool, enable_soc_port: bool,
+                       enable_v_rc_port: bool, enable_ocv_port: bool) -> None:
+    """The one-RC-pair cell's equations (constant or SOC-dependent ocv, R0, R1, C1), its heat port and outputs."""
+    cell.add_eqs(
+        sp.Eq(cell.der(soc), cell.I / (3600 * cap)),
+        sp.Eq(c1 * cell.der(vrc), cell.I - vrc / r1),
+        sp.Eq(cell.V, ocv + r0 * cell.I + vrc),
+    )
+    if enable_heat_port:
+        heat = cell.declare_port("heat", "thermal", "T", "Q")
+        cell.add_eqs(sp.Eq(heat.flow, -(r0 * cell.I ** 2 + vrc ** 2 / r1)))
+    if enable_soc_port:
+        cell.declare_output("soc", soc)
+    if enable_v_rc_port:
+        cell.declare_output("v_rc", vrc)
+    if enable_ocv_port:
+        cell.declare_output("ocv", ocv)

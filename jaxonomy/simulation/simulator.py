@@ -31,7 +31,6 @@ import numpy as np
 from ..framework.errors import (
     BufferFullError,
     BuildError,
-    JaxonomyError,
     OptionsError,
     SimulationError,
     StepBudgetExceededError,
@@ -42,7 +41,7 @@ from ..framework.plan import context_arrays, context_from_arrays, flat_mass_matr
 from ..framework.ports import OutputPort
 from ..precision import require_float64
 from .carry import CarryPack, IntegerPack, Status
-from .errors import as_simulation_error, verbose_traceback
+from .errors import remap_errors
 from .host_output import HostOutput
 from .hybrid_loop import HybridLoop
 from .options import SimulatorOptions, resolve_solver_name
@@ -379,6 +378,7 @@ def prepare_inputs(system, context, t_span):
     return plan, t0, tf, states, params, ext
 
 
+@remap_errors
 def simulate(
     system,
     context,
@@ -409,17 +409,10 @@ def simulate(
     if options is not None and options.save_time_series and not recorded_signals:
         raise OptionsError("SimulatorOptions(save_time_series=True) needs recorded_signals={name: port}: "
                            "simulate records the signals it is given")
-    try:
-        if results_options is not None or postprocess is not True or flatten is not False:
-            return _simulate_with_results_options(system, context, t_span, options, results_options,
-                                                  recorded_signals, postprocess, flatten)
-        return _simulate(system, context, t_span, options, recorded_signals, None)
-    except JaxonomyError:
-        raise
-    except Exception as exc:  # a foreign error (a block callback's IndexError...): name the block
-        if verbose_traceback():
-            raise
-        raise as_simulation_error(exc) from exc
+    if results_options is not None or postprocess is not True or flatten is not False:
+        return _simulate_with_results_options(system, context, t_span, options, results_options,
+                                              recorded_signals, postprocess, flatten)
+    return _simulate(system, context, t_span, options, recorded_signals, None)
 
 
 def _simulate_with_results_options(system, context, t_span, options, results_options, recorded_signals,
@@ -442,20 +435,14 @@ def _simulate_with_results_options(system, context, t_span, options, results_opt
     return results_options.resample(results, t0, tf)
 
 
+@remap_errors
 def simulate_segment(system, context, t_span, tick_origin, options: SimulatorOptions | None = None,
                      recorded_signals: dict | None = None) -> SimulationResults:
     """`simulate` over `t_span` as a segment of a run that started at `tick_origin`:
     periodic updates declared relative to the start tick at tick_origin + offset +
     k*period, and one-shot updates before `t_span[0]` do not fire again. Chaining
     segments gives the run that one `simulate` from `tick_origin` would."""
-    try:
-        return _simulate(system, context, t_span, options, recorded_signals, tick_origin)
-    except JaxonomyError:
-        raise
-    except Exception as exc:
-        if verbose_traceback():
-            raise
-        raise as_simulation_error(exc) from exc
+    return _simulate(system, context, t_span, options, recorded_signals, tick_origin)
 
 
 class _LastHostCall:
