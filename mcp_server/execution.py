@@ -247,7 +247,8 @@ class Workers:
         env = {ENV_DATA_DIRS: os.pathsep.join(self.files.data_dirs),
                "JAXONOMY_MCP_MAX_DATA_FILE_MB": str(self.files.max_bytes / 2**20),
                "JAXONOMY_MCP_DATA_READ_TIMEOUT_S": str(self.files.timeout_s),
-               "JAXONOMY_MCP_ELEMENT_BUDGET": str(limits.element_budget)}
+               "JAXONOMY_MCP_ELEMENT_BUDGET": str(limits.element_budget),
+               "JAXONOMY_MCP_MAX_COMPILE_MEMORY_MB": str(limits.max_compile_memory_mb)}
         self.processes = ProcessPool(limits.worker_processes, limits.max_worker_memory_mb,
                                      preload=limits.worker_preload, env=env)
 
@@ -330,15 +331,20 @@ def _guarded(fn: Callable[..., Any], args: tuple, kwargs: dict) -> Any:
 
 
 @contextlib.contextmanager
-def allocation_budget(elements: int) -> Iterator[None]:
+def allocation_budget(elements: int, compile_mb: float | None = None) -> Iterator[None]:
     """Within this block (and threads started from it), blocks allocate at most `elements` float64 values
-    for one parameter-sized array (jaxonomy.framework.allocation)."""
+    for one parameter-sized array (jaxonomy.framework.allocation), and a simulation program is compiled
+    only when its estimate is under `compile_mb` (mcp_server/budgets.py; None: not checked)."""
     from jaxonomy.framework.allocation import element_budget
 
+    from .budgets import compile_budget_mb
+
     token = element_budget.set(int(elements))
+    compile_token = compile_budget_mb.set(None if compile_mb is None else float(compile_mb))
     try:
         yield
     finally:
+        compile_budget_mb.reset(compile_token)
         element_budget.reset(token)
 
 

@@ -44,6 +44,8 @@ class Limits:
     # threads of this process (embedding, in-memory tests). The command line defaults to 1.
     worker_processes: int = 0
     max_worker_memory_mb: float = 3072.0  # resident memory of one worker process
+    # estimated memory XLA may use to compile one simulation program (mcp_server/budgets.py), refused above
+    max_compile_memory_mb: float = 2048.0
     worker_preload: bool = True  # a new worker imports JAX and the block library before its first call
 
     @property

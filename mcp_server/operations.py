@@ -25,7 +25,7 @@ from jaxonomy.framework.errors import StepBudgetExceededError
 from jaxonomy.models.runtime import CompiledModel, ModelCache, default_max_step, signal_component, signal_values
 from jaxonomy.models.spec import ModelSpec
 
-from .budgets import check_elements_needed, simulation_samples
+from .budgets import check_compile_memory, check_elements_needed, simulation_samples
 from .errors import ToolError
 
 __all__ = ["MODELS", "simulate_op", "sweep_op", "fit_op", "linearize_op", "compilations", "model_for"]
@@ -116,8 +116,8 @@ def _select(outputs: dict, names: list[str], axis: int = 0) -> dict:
 
 def _check_run_memory(model: CompiledModel, context, ports: dict, stop_time: float, options, request: dict,
                       members: int = 1, samples: int | None = None) -> None:
-    """Refuse a run whose recording or solver state would exceed the call's element budget, before it is
-    compiled (mcp_server/budgets.py)."""
+    """Refuse a run whose recording or solver state would exceed the call's element budget, or whose program
+    would need more than the compile budget to compile, before it is compiled (mcp_server/budgets.py)."""
     per_sample = model.sample_elements(ports)  # sized once per structure and set of ports
     if samples is None:
         samples = simulation_samples(stop_time, options.max_minor_step_size, int(request.get("max_steps", 200_000)))
@@ -132,6 +132,7 @@ def _check_run_memory(model: CompiledModel, context, ports: dict, stop_time: flo
                               "Use fewer states or an explicit solver (solver='dopri5')")
     check_elements_needed(f"the solver state of {who}{n:,} states", float(members) * n * 16,
                           "Use fewer states or fewer sweep values")
+    check_compile_memory(model, context, ports, options)  # traced once per structure, solver and ports
 
 
 def _budget_error(exc: Exception, request: dict) -> ToolError:

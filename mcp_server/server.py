@@ -83,7 +83,8 @@ class JaxonomyServer(MCPServer):
     async def call_tool(self, name, arguments, context=None):
         try:
             check_arguments(name, arguments)  # valid Unicode, 64-bit integers (mcp_server/values.py)
-            with watchdog(self.limits, name), installed(self.files), allocation_budget(self.limits.element_budget):
+            budgets = allocation_budget(self.limits.element_budget, self.limits.max_compile_memory_mb)
+            with watchdog(self.limits, name), installed(self.files), budgets:
                 return await super().call_tool(name, arguments, context)
         except TimeoutError:
             raise call_time_error(self.limits, name) from None

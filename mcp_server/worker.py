@@ -110,6 +110,11 @@ def _install_file_policy() -> None:
         from jaxonomy.framework.allocation import element_budget
 
         element_budget.set(int(budget))
+    compile_mb = os.environ.get("JAXONOMY_MCP_MAX_COMPILE_MEMORY_MB")
+    if compile_mb:  # the estimated compile memory one program may need (mcp_server/budgets.py)
+        from mcp_server.budgets import compile_budget_mb
+
+        compile_budget_mb.set(float(compile_mb))
 
 
 def _preload() -> None:
