@@ -82,7 +82,8 @@ def _equations(jaxpr) -> int:
 def program_size(model, context, ports: dict, options) -> int:
     """Equations (`jax.make_jaxpr`, sub-programs included) of the whole simulation program `jaxonomy.simulate`
     compiles for `model` recording `ports` under `options`: traced from shapes, nothing is compiled or
-    computed. Once per structure, solver and set of ports (warm runs reuse the count)."""
+    computed. Once per structure, solver and set of ports (warm runs reuse the count). A model that cannot
+    be traced this way (a block that needs concrete values) counts 0."""
     key = (str(options.ode_solver_method), tuple(ports))
     sizes = _SIZES.setdefault(model, {})
     size = sizes.get(key)
@@ -94,7 +95,10 @@ def program_size(model, context, ports: dict, options) -> int:
         def run(ctx):
             return jx.simulate(model.diagram, ctx, (0.0, 1.0), options, recorded_signals=ports).outputs
 
-        size = _equations(jax.make_jaxpr(run)(context).jaxpr)
+        try:
+            size = _equations(jax.make_jaxpr(run)(context).jaxpr)
+        except Exception:  # noqa: BLE001 - a program that cannot be traced alone counts 0: the run itself
+            size = 0  # reports its error, and the worker's memory cap still holds
         sizes[key] = size
     return size
 
