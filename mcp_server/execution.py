@@ -92,6 +92,7 @@ class _Child:
         child_sock.close()
         self.pid = self.proc.pid
         self.ready = False
+        self.ready_mb = 0.0
 
     def wait_ready(self, timeout: float) -> None:
         if not self.conn.poll(timeout):
@@ -102,6 +103,7 @@ class _Child:
         except (EOFError, OSError) as exc:
             raise WorkerCrashed(f"the worker process failed to start ({self.describe_exit()})") from exc
         self.ready = tag == "ready"
+        self.ready_mb = resident_mb(self.pid)  # what the worker holds before any call
 
     def alive(self) -> bool:
         return self.proc.poll() is None
@@ -151,8 +153,13 @@ class ProcessPool:
 
     Calls of the same `affinity` (for example a model's structure) go to the same worker while it
     lives, so a per-process cache of compiled programs is hit. A worker that died or was killed
-    is replaced by a fresh one on the next call.
+    is replaced by a fresh one on the next call. A worker that has grown, between calls, by more
+    than `RECYCLE_FRACTION` of the room its cap left it when it started (its caches of compiled
+    models grew over a long session) is replaced before the next call, so that call starts with
+    room instead of failing at the cap.
     """
+
+    RECYCLE_FRACTION = 0.5
 
     def __init__(self, size: int, memory_limit_mb: float, start_timeout_s: float = 120.0, preload: bool = True,
                  env: dict[str, str] | None = None):
@@ -165,6 +172,7 @@ class ProcessPool:
         self._locks: list[anyio.Lock] | None = None
         self._start_lock = threading.Lock()
         self.restarts = 0
+        self.recycled = 0
 
     @property
     def pids(self) -> list[int]:
@@ -178,6 +186,14 @@ class ProcessPool:
     def _child(self, i: int) -> _Child:
         with self._start_lock:
             child = self._children[i]
+            if (child is not None and child.ready and child.alive() and self.memory_limit_mb > 0
+                    and resident_mb(child.pid) > child.ready_mb + self.RECYCLE_FRACTION
+                    * max(self.memory_limit_mb - child.ready_mb, 0.0)):
+                log.info("recycling worker process %d: %.0f MB held between calls (cap %g MB)", child.pid,
+                         resident_mb(child.pid), self.memory_limit_mb)
+                child.kill()
+                self.recycled += 1
+                child = self._children[i] = None
             if child is None or not child.alive():
                 if child is not None:
                     child.kill()

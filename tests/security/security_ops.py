@@ -52,3 +52,16 @@ def jax_sum(n: int) -> float:
     import jax.numpy as jnp
 
     return float(jnp.sum(jnp.arange(n, dtype=jnp.float64)))
+
+
+_HELD: list[bytearray] = []
+
+
+@worker_operation
+def hold(mb: int) -> int:
+    """Keep `mb` MB resident in the worker after the call (as a cache of compiled models would)."""
+    block = bytearray(mb * 2**20)
+    for i in range(0, len(block), 4096):  # touch every page so it is resident
+        block[i] = 1
+    _HELD.append(block)
+    return os.getpid()

@@ -95,3 +95,25 @@ def test_light_work_that_hangs_is_abandoned_with_a_message():
         anyio.run(main)
     finally:
         release.set()
+
+
+def test_a_worker_that_holds_most_of_its_cap_between_calls_is_replaced_before_the_next():
+    """Caches that grew over a long session must not make the next call fail at the cap."""
+    workers = _workers(max_wall_time_s=120.0, max_worker_memory_mb=800.0)
+
+    async def main():
+        small = await workers.run(ops.hold, 10)
+        assert (await workers.run(ops.add, 1.0, 1.0))["pid"] == small  # grew little: kept
+        child = workers.processes._children[0]
+        big = await workers.run(ops.hold, 20 + int(0.5 * (800 - child.ready_mb)))
+        assert big == small
+        after = await workers.run(ops.add, 1.0, 2.0)
+        assert after["sum"] == 3.0 and after["pid"] != big
+        assert workers.processes.recycled == 1 and workers.processes.restarts == 0
+
+    try:
+        anyio.run(main)
+    finally:
+        pids = workers.processes.pids
+        workers.close()
+        assert all(resident_mb(p) == 0.0 for p in pids)
