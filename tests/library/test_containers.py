@@ -372,6 +372,7 @@ def test_container_errors_name_the_block_and_the_fix():
         ForEach(3.0, n=2)
 
 
+@pytest.mark.slow
 def test_enabled_subsystem_gradient_matches_finite_differences():
     import jax
 

@@ -190,6 +190,7 @@ def test_latches_follow_inputs_that_jump_at_ticks_and_at_other_events():
     np.testing.assert_array_equal(values, r_values > 0.5)
 
 
+@pytest.mark.slow
 def test_switching_times_are_differentiable_through_simulate():
     """d/d(threshold) of the integral of a Relay and of a Comparator output, through event times,
     against the analytic derivative: a switch at t* with sin(W t*) = c moves by 1 / (W cos(W t*))."""

@@ -49,9 +49,9 @@ def closed_loop(controller, x0=(0.0, 0.0), t_end=7.0):
 
 @pytest.mark.parametrize("make", [
     lambda: DirectShootingNMPC(Pendulum(name="model"), nh=2, name="mpc", **COMMON),
-    lambda: DirectTranscriptionNMPC(Pendulum(name="model"), nh=2, lb_x=[-10.0, -6.0], ub_x=[10.0, 6.0],
-                                    name="mpc", **COMMON),
-    lambda: HermiteSimpsonNMPC(Pendulum(name="model"), name="mpc", **COMMON),
+    pytest.param(lambda: DirectTranscriptionNMPC(Pendulum(name="model"), nh=2, lb_x=[-10.0, -6.0],
+                                                 ub_x=[10.0, 6.0], name="mpc", **COMMON), marks=pytest.mark.slow),
+    pytest.param(lambda: HermiteSimpsonNMPC(Pendulum(name="model"), name="mpc", **COMMON), marks=pytest.mark.slow),
 ], ids=["shooting", "transcription", "hermite_simpson"])
 def test_nmpc_swings_the_pendulum_up_within_five_seconds(make):
     res = closed_loop(make())

@@ -180,6 +180,7 @@ def test_reproducible_and_a_new_seed_reuses_the_program(run):
     np.testing.assert_array_equal(other.outputs["normal"], res.outputs["normal"])
 
 
+@pytest.mark.slow
 def test_vmapped_seeds_give_independent_streams():
     blk = R.UniformRandomNumber(DT, seed=0, shape=(100,), name="u")
     noise = R.BandLimitedNoise(DT, tau=0.2, seed=0, shape=(100,), name="bl")

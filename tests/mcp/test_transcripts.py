@@ -38,7 +38,11 @@ def test_there_are_at_least_ten_transcripts():
         assert required in names
 
 
-@pytest.mark.parametrize("path", TRANSCRIPTS, ids=[p.stem for p in TRANSCRIPTS])
+SLOW_TRANSCRIPTS = {"uq_pid_overshoot"}  # 20+ s: three studies of a closed loop (tests/mcp/test_uq_tools.py: the tools)
+
+
+@pytest.mark.parametrize("path", [pytest.param(p, marks=pytest.mark.slow) if p.stem in SLOW_TRANSCRIPTS else p
+                                  for p in TRANSCRIPTS], ids=[p.stem for p in TRANSCRIPTS])
 def test_transcript_in_memory(path):
     transcript = load_transcript(path)
 
@@ -51,6 +55,25 @@ def test_transcript_in_memory(path):
     assert _failures(outcomes) == []
 
 
+STDIO_SAMPLE = ["pid_mass_spring_damper", "bouncing_ball", "recover_from_errors"]
+
+
+def test_some_transcripts_over_stdio(stdio_params):
+    """A real `jaxonomy-mcp` subprocess serves a sample of the transcripts in one session (all of them:
+    the slow test below)."""
+
+    async def run():
+        failures = []
+        async with Client(stdio_params, read_timeout_seconds=300) as client:
+            for path in [p for p in TRANSCRIPTS if p.stem in STDIO_SAMPLE]:
+                outcomes = await replay(client.call_tool, load_transcript(path))
+                failures += [f"{path.stem}: {f}" for f in _failures(outcomes)]
+        return failures
+
+    assert anyio.run(run) == []
+
+
+@pytest.mark.slow
 def test_every_transcript_over_stdio(stdio_params):
     """One `jaxonomy-mcp` subprocess serves every transcript in turn (one session, so ids keep counting)."""
 
