@@ -16,7 +16,6 @@
 
 from __future__ import annotations
 
-import json
 import os
 import pathlib
 import platform
@@ -108,7 +107,8 @@ async def bench_simulate_targets() -> None:
     command line does."""
     async with Client(build_server(start_workers=True)) as client:
         tools = await client.list_tools()
-        size = len(json.dumps([t.model_dump(mode="json", by_alias=True, exclude_none=True) for t in tools.tools]))
+        # The bytes of the result as it travels (the SDK writes compact JSON), as tests/mcp/test_resources.py counts
+        size = len(tools.model_dump_json(by_alias=True, exclude_none=True))
         row("tools/list size", size / 1024, "kB", "<= 16 kB", size <= 16 * 1024, "32 kB")
         blocks = await client.call_tool("list_blocks", {})
         size = len(blocks.content[0].text)
