@@ -14,6 +14,7 @@ matter. `get("water")` returns a named medium; `MEDIA` lists them.
 
 from __future__ import annotations
 
+import abc
 import dataclasses
 from typing import Any
 
@@ -24,15 +25,17 @@ from .errors import AcausalModelError
 __all__ = ["Medium", "Liquid", "IdealGas", "water", "hydraulic_oil", "air", "MEDIA", "get"]
 
 
-class Medium:
+class Medium(abc.ABC):
     """Base of the media: `density(P, T)`, `u(P, T)`, `h(P, T)` (sympy); subclasses have
     `name` and the viscosity `mu` (Pa s)."""
 
+    @abc.abstractmethod
     def density(self, P: Any, T: Any) -> sp.Expr:
-        raise NotImplementedError
+        """Density (kg/m^3) at pressure P (Pa) and temperature T (K)."""
 
+    @abc.abstractmethod
     def u(self, P: Any, T: Any) -> sp.Expr:
-        raise NotImplementedError
+        """Specific internal energy (J/kg) at P and T."""
 
     def h(self, P: Any, T: Any) -> sp.Expr:
         return self.u(P, T) + P / self.density(P, T)
