@@ -191,7 +191,9 @@ def test_block_is_documented_and_builds(name):
         assert _doc_for(info, port.name, "out") is not None, f"{name}: output '{port.name}' matches no PortDoc"
 
 
-@pytest.mark.parametrize("category", categories())
+# "control" (the MPC and NMPC blocks, about 30 s) runs with the slow checks.
+@pytest.mark.parametrize("category", [pytest.param(c, marks=pytest.mark.slow) if c == "control" else c
+                                      for c in categories()])
 def test_blocks_of_each_category_simulate(category):
     names = sorted(catalog(category))
     try:

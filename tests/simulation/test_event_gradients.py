@@ -381,6 +381,7 @@ class SlidingBall(jx.LeafSystem):
         return state.with_continuous_state(jnp.array([0.0, -params["e"] * vy, x, params["e"] * vx]))
 
 
+@pytest.mark.slow
 def test_simulate_with_event_time_grad_through_earlier_bounces():
     length = 2.8
     blk = SlidingBall(length)

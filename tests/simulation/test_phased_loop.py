@@ -109,6 +109,7 @@ def test_each_bounce_of_random_balls_is_located_to_a_few_ulps(budget):
     assert np.max(np.abs(errors)) <= 16, np.max(np.abs(errors))
 
 
+@pytest.mark.slow
 def test_phased_forward_and_flat_reverse_runs_agree():
     ball = Ball()
     ctx = ball.create_context()

@@ -212,7 +212,7 @@ def test_dense_output_inside_every_step_including_order_and_size_changes(method)
         assert len(orders) >= 3  # the run went through order changes
 
 
-@pytest.mark.parametrize("method", ["dopri5", "tsit5", "bdf", "rk4"])
+@pytest.mark.parametrize("method", ["dopri5", "tsit5", pytest.param("bdf", marks=pytest.mark.slow), "rk4"])
 def test_gradients_through_each_solver_match_the_closed_form(method):
     """d x(1) / dk of x' = -k x, x(0) = 1: -exp(-k). BDF once gave 1.7e10 here: its
     history rescaling carried the derivative of its step-size control."""
