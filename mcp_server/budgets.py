@@ -33,7 +33,7 @@ import contextvars
 import math
 import weakref
 
-from jaxonomy.framework.allocation import element_budget
+from jaxonomy.models.engine import element_budget
 
 from .errors import ToolError
 

@@ -14,7 +14,7 @@ from typing import Iterator
 from mcp.server.mcpserver.exceptions import ToolError
 from pydantic import ValidationError
 
-from jaxonomy.framework.errors import JaxonomyError
+from jaxonomy.models.engine import JaxonomyError
 
 __all__ = ["ToolError", "translate_errors", "first_validation_error", "describe_unexpected"]
 

@@ -333,7 +333,7 @@ async def run_light(limit: float, fn: Callable[..., Any], *args: Any, what: str 
 
 def _guarded(fn: Callable[..., Any], args: tuple, kwargs: dict) -> Any:
     """Run `fn` and turn unexpected failures into a ToolError the model can read."""
-    from jaxonomy.framework.errors import JaxonomyError
+    from jaxonomy.models.engine import JaxonomyError
 
     try:
         return fn(*args, **kwargs)
@@ -351,7 +351,7 @@ def allocation_budget(elements: int, compile_mb: float | None = None) -> Iterato
     """Within this block (and threads started from it), blocks allocate at most `elements` float64 values
     for one parameter-sized array (jaxonomy.framework.allocation), and a simulation program is compiled
     only when its estimate is under `compile_mb` (mcp_server/budgets.py; None: not checked)."""
-    from jaxonomy.framework.allocation import element_budget
+    from jaxonomy.models.engine import element_budget
 
     from .budgets import compile_budget_mb
 

@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from jaxonomy.framework.errors import StepBudgetExceededError
+from jaxonomy.models.engine import StepBudgetExceededError
 from jaxonomy.models.runtime import CompiledModel, ModelCache, default_max_step, signal_component, signal_values
 from jaxonomy.models.spec import ModelSpec
 
@@ -172,7 +172,7 @@ def simulate_op(spec: dict, request: dict) -> dict:
 def sweep_op(spec: dict, request: dict) -> dict:
     """request: parameter, values (list), signals, stop_time, solver, max_steps, wall_time_s, max_signals.
     Returns time, outputs {name: (N, T, ...)}, wall_time_s."""
-    from jaxonomy.framework.errors import SimulationError
+    from jaxonomy.models.engine import SimulationError
 
     start = time.perf_counter()
     model, context, parsed, _ = model_for(spec, request.get("max_compiled"))

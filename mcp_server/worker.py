@@ -107,7 +107,7 @@ def _install_file_policy() -> None:
     file_reader.set(policy.read)
     budget = os.environ.get("JAXONOMY_MCP_ELEMENT_BUDGET")
     if budget:  # the session's memory budget for one block's arrays, as in the server
-        from jaxonomy.framework.allocation import element_budget
+        from jaxonomy.models.engine import element_budget
 
         element_budget.set(int(budget))
     compile_mb = os.environ.get("JAXONOMY_MCP_MAX_COMPILE_MEMORY_MB")

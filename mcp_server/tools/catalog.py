@@ -10,7 +10,7 @@ from mcp.server.mcpserver import MCPServer
 from mcp.types import CallToolResult
 from pydantic import Field
 
-from jaxonomy.framework.metadata import BlockInfo
+from jaxonomy.models.engine import BlockInfo
 from jaxonomy.library.catalog import catalog
 from jaxonomy.models.build import block_type as models_block_type
 

@@ -1,0 +1,13 @@
+"""The few framework pieces the MCP server and other clients of `jaxonomy.models` use
+directly, named here so that they reach the engine through this package only:
+`element_budget` (the allocation budget blocks check their arrays against) and
+`BlockInfo` (a block's declared metadata, as the catalog hands it out) and the error
+classes a client catches."""
+
+from __future__ import annotations
+
+from ..framework.allocation import element_budget
+from ..framework.errors import JaxonomyError, SimulationError, StepBudgetExceededError
+from ..framework.metadata import BlockInfo
+
+__all__ = ["element_budget", "BlockInfo", "JaxonomyError", "SimulationError", "StepBudgetExceededError"]
