@@ -13,8 +13,11 @@ import contextlib
 import functools
 import logging
 import os
+import threading
 import time
 from typing import AsyncIterator
+
+import anyio
 
 from .limits import Limits, apply_xla_flags, compile_cache_dir, prune_compile_cache
 
@@ -51,15 +54,24 @@ Resources: jaxonomy://skill (how to use the tools), jaxonomy://blocks/{block_typ
 """
 
 
+# Tools that only read the block catalog (pure Python, loaded before the first request): they may answer
+# while the warm-up runs. Every other tool call waits for it (`JaxonomyServer.call_tool`).
+CATALOG_TOOLS = frozenset({"list_blocks", "describe_block"})
+WARM_UP_WAIT_S = 120.0
+
+
 @functools.cache
 def warm_up() -> float:
-    """Load what the first simulation needs (XLA backend, plotting, SciPy) once per process, in the
-    lifespan, before the server accepts its first request; returns the seconds it took.
+    """Load what the first simulation needs (XLA backend, plotting, SciPy) once per process; returns
+    the seconds it took.
 
-    It used to run in a background thread while tools were already being called: a C extension
-    loading in that thread while a worker initialised XLA deadlocked the server on its first
-    calls. Measured on this machine (bench/soak_first_calls.py): it takes 1.0-1.5 s, all of it
-    taken off the first simulate, so it is kept, but serialised before any request.
+    It runs in a thread started in the lifespan, and no tool call that may touch JAX or load a C
+    extension runs beside it: such calls wait for it to finish (`JaxonomyServer.call_tool`; only
+    `CATALOG_TOOLS` do not). An earlier version let tool calls run beside it, and a C extension
+    loading in this thread while a tool call initialised XLA deadlocked the server on its first
+    calls. Measured on this machine (bench/soak_first_calls.py): it takes 0.9-1.5 s, all of it
+    taken off the first simulate; running it beside the protocol handshake keeps it off the
+    time to the first answer too.
     """
     start = time.perf_counter()
     try:
@@ -75,6 +87,13 @@ def warm_up() -> float:
     return time.perf_counter() - start
 
 
+def _warm_then_set(done: threading.Event) -> None:
+    try:
+        warm_up()
+    finally:
+        done.set()
+
+
 class JaxonomyServer(MCPServer):
     """`MCPServer` whose every tool call runs under the watchdog (`limits.max_call_time_s`): a call
     that waits on a lock or a thread that never returns answers with an error, and the event loop
@@ -84,6 +103,22 @@ class JaxonomyServer(MCPServer):
         super().__init__(*args, **kwargs)
         self.limits = limits
         self.workers: Workers | None = None  # while the server runs (its lifespan)
+        self.warmed = threading.Event()  # set when `warm_up` has finished (started in the lifespan)
+        self.warmed.set()  # until a lifespan starts one
+
+    async def _wait_for_warm_up(self) -> None:
+        """Until the lifespan's warm-up thread is done. Not counted in the call's time limit (a short
+        limit would fail calls on a loaded machine), but bounded: a warm-up stuck past
+        `WARM_UP_WAIT_S` is logged and no longer waited for (a stuck thread loads nothing more)."""
+        if self.warmed.is_set():
+            return
+        with anyio.move_on_after(WARM_UP_WAIT_S):
+            while not self.warmed.is_set():
+                await anyio.sleep(0.005)
+        if not self.warmed.is_set():
+            log.warning("the warm-up thread has not finished after %g s; tool calls no longer wait for it",
+                        WARM_UP_WAIT_S)
+            self.warmed.set()
 
     files: FilePolicy = FilePolicy()  # what blocks may read (mcp_server/files.py)
 
@@ -91,6 +126,8 @@ class JaxonomyServer(MCPServer):
         try:
             check_arguments(name, arguments)  # valid Unicode, 64-bit integers (mcp_server/values.py)
             budgets = allocation_budget(self.limits.element_budget, self.limits.max_compile_memory_mb)
+            if name not in CATALOG_TOOLS:
+                await self._wait_for_warm_up()  # never beside the warm-up: see `warm_up`
             with watchdog(self.limits, name), installed(self.files), budgets:
                 return await super().call_tool(name, arguments, context)
         except TimeoutError:
@@ -174,7 +211,9 @@ def build_server(limits: Limits | None = None, start_workers: bool = False,
             if start_workers:  # the worker processes start up beside this one; the first heavy call waits
                 workers.processes.spawn()
             load_catalog()  # import every block once, before the first request
-            warm_up()  # before the first request, never beside one
+            server.warmed.clear()
+            threading.Thread(target=_warm_then_set, args=(server.warmed,), name="jaxonomy-warm-up",
+                             daemon=True).start()
             yield AppState(SessionRegistry(limits, stateless=stateless), workers, limits)
         finally:
             workers.close()  # worker processes end with the server, stopped by PID

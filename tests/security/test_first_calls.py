@@ -1,7 +1,8 @@
 """The first calls of a fresh server never hang, and no tool call can wait forever.
 
 A background warm-up thread importing matplotlib while a worker initialised XLA deadlocked
-the server on its first calls; warm-up now runs in the lifespan, before any request. These
+the server on its first calls; warm-up now runs beside the protocol handshake and the catalog
+tools only, and every other tool call waits for it (mcp_server/server.py, `warm_up`). These
 tests start fresh `jaxonomy-mcp` processes (bounded in number, a deadline on every answer,
 stopped by PID) and fire create_model + add_block(PID) + simulate at once.
 """
@@ -76,3 +77,29 @@ def test_the_watchdog_answers_a_call_that_never_returns_and_the_loop_keeps_servi
     assert answer.is_error
     assert "hang did not finish within the server's 1 s limit for one call" in answer.content[0].text
     assert results["listed"]
+
+
+def test_only_the_catalog_tools_answer_while_the_warm_up_runs():
+    """The gate that keeps tool calls off the warm-up thread: list_blocks answers at once, a tool that may
+    touch JAX waits until the warm-up is done, then answers."""
+    server = build_server(Limits())
+
+    async def main():
+        with anyio.fail_after(60):
+            async with Client(server) as client:
+                server.warmed.clear()  # as if the lifespan's warm-up were still running
+                listed = await client.call_tool("list_blocks", {"category": "sources"})
+                assert not listed.is_error
+                done = []
+
+                async def create():
+                    done.append(await client.call_tool("create_model", {"name": "gate"}))
+
+                async with anyio.create_task_group() as tg:
+                    tg.start_soon(create)
+                    await anyio.sleep(0.5)
+                    assert not done, "create_model ran beside the warm-up"
+                    server.warmed.set()
+                assert not done[0].is_error
+
+    anyio.run(main)
