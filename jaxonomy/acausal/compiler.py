@@ -130,8 +130,20 @@ class AcausalCompiler(DiagramProcessing, AliasElimination, IndexReduction):
 
     # ---------------------------------------------------------- stage 3
     def generate_acausal_system(self, name: str = "acausal_system"):
-        from .codegen import build_model
         from .system import AcausalSystem
+
+        model, z0 = self.generate_model()
+        start = _time.perf_counter()
+        system = AcausalSystem(model, z0, name=name)
+        self._timed("leaf_system", start)
+        return system
+
+    def generate_model(self):
+        """Stage 3 up to the block: `(model, z0)`, the generated model (wrapped for scaling with
+        `scale=True`) and the consistent initial state it integrates from, which
+        `AcausalSystem(model, z0, name=...)` turns into a block."""
+        from .codegen import build_model
+        from .initial_state import InitialStateSolver
 
         self.index_reduction()
         start = _time.perf_counter()
@@ -140,13 +152,12 @@ class AcausalCompiler(DiagramProcessing, AliasElimination, IndexReduction):
         self._timed("codegen", start)
         start = _time.perf_counter()
         z0 = model.consistent_initial_state()
+        # The same solve in JAX, for other parameter values (initial_state.py); a scaled model keeps it.
+        model.initial_solver = InitialStateSolver(model, z0)
         self._timed("initialization", start)
         if self.scale and len(z0):
             model, z0 = self._scaled(model, z0)
-        start = _time.perf_counter()
-        system = AcausalSystem(model, z0, name=name)
-        self._timed("leaf_system", start)
-        return system
+        return model, z0
 
     def _scaled(self, model, z0):
         """`scale=True`: wrap `model` so that it integrates `z / d` (see `scaling.py`); returns

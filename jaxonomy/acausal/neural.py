@@ -50,6 +50,11 @@ class _CorrectedModel:
 
         self.fn = fn
 
+    def consistent_initial_state(self, params: dict | None = None, warn: bool = True) -> np.ndarray:
+        """The physical model's (the correction changes derivatives only, not the initial equations)."""
+        physical = {k: v for k, v in (params or {}).items() if k not in self.nn_names}
+        return self.base.consistent_initial_state(physical, warn=warn)
+
 
 class NeuralDAEBlock(AcausalSystem):
     """`NeuralDAEBlock(system, correction, nn_params, rows, scale=1.0, name=None)`: the acausal

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 from typing import Any
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -28,6 +29,13 @@ class AcausalSystem(LeafSystem):
         self.z0 = np.asarray(z0, dtype=float)  # the consistent initial state at the default parameters
         # AcausalCompiler(scale=True): the state rows are z / state_scale (scaling.py); None otherwise.
         self.state_scale = getattr(model, "state_scale", None)
+        if getattr(model, "initial_solver", None) is None:  # a model built without the compiler's stage 3
+            if self.state_scale is not None:
+                raise AcausalModelError(f"AcausalSystem '{name}': a scaled model needs its initial_solver "
+                                        "(build it with AcausalCompiler.generate_model)")
+            from .initial_state import InitialStateSolver
+
+            model.initial_solver = InitialStateSolver(model, self.z0)
         for pname, value in model.params:
             self.declare_dynamic_parameter(pname, value)
         for u in model.inputs:
@@ -75,16 +83,74 @@ class AcausalSystem(LeafSystem):
         return names
 
     def consistent_initial_state(self, parameters: dict | None = None) -> np.ndarray:
-        """The consistent initial state for other parameter values (the block's default state
-        was solved at the defaults): `parameters` maps names (`"r1_R"`, or `"<block>.r1_R"` as a
-        diagram context names them) to values; the others keep their defaults. Use it as
-        `ctx.with_continuous_state(block.consistent_initial_state({...}))` for a lone block.
-        With `scale=True` it is the scaled state the block integrates (physical / `state_scale`)."""
+        """The consistent initial state for other parameter values, solved on the host in NumPy
+        (the block's default state was solved at the defaults): `parameters` maps names
+        (`"r1_R"`, or `"<block>.r1_R"` as a diagram context names them) to values; the others
+        keep their defaults. Raises `AcausalModelError` naming the fixed initial values when no
+        consistent state exists. With `scale=True` it is the scaled state the block integrates
+        (physical / `state_scale`). Inside `jax.jit`, `jax.grad` or `jax.vmap` use
+        `solve_initial_state` or `with_consistent_initial_state` instead."""
+        own = {name: np.asarray(value, dtype=float) for name, value in self._own_parameters(parameters).items()}
+        return self._model.consistent_initial_state(own, warn=False)
+
+    def solve_initial_state(self, parameters: dict | None = None):
+        """The consistent initial state for `parameters` (names as `consistent_initial_state`
+        takes them) as a JAX array: the host solve's iterations written in JAX
+        (`initial_state.py`), compiled once for all values, so it is traceable, vmappable and
+        differentiable (`jax.grad` sees the initial state's dependence on the parameters).
+        Causal inputs are taken at their default values. NaN where the iterations do not converge."""
+        z = self._model.initial_solver(self._own_parameters(parameters))
+        return z if self.state_scale is None else z / jnp.asarray(self.state_scale)
+
+    def with_consistent_initial_state(self, context):
+        """`context` (this block's own, or a diagram's that holds it) with this block's continuous
+        state replaced by the consistent initial state at the parameter values the context holds:
+        `jx.simulate(diagram, block.with_consistent_initial_state(ctx.with_parameter("rc.r1_R", 2.0)), ...)`.
+        JAX throughout (see `solve_initial_state`): a new value recompiles nothing, and under
+        `jax.grad` the initial state follows the parameters."""
+        leaf = context[self.system_id]
+        new = leaf.with_continuous_state(self.solve_initial_state(dict(leaf.parameters)))
+        return new if leaf is context else context.with_subcontext(self.system_id, new)
+
+    def initial_states_for(self, param_batches: dict):
+        """The consistent initial states (shape (N, n_states)) for `simulate_batch`'s
+        `param_batches` (`{"rc.r1_R": values, ...}`; other blocks' entries are ignored, an entry
+        with no batch axis applies to every member): pass them as
+        `initial_states={"rc": block.initial_states_for(param_batches)}`."""
+        own = self._own_parameters(param_batches, others="skip")
+        defaults = self._model.initial_solver.defaults
+        values, axes = {}, {}
+        for name, value in own.items():
+            arr = jnp.asarray(value, dtype=jnp.float64)
+            values[name] = arr
+            axes[name] = 0 if arr.ndim == np.ndim(defaults.get(name, 0.0)) + 1 else None
+        sizes = {int(values[k].shape[0]) for k, a in axes.items() if a == 0}
+        if len(sizes) != 1:
+            raise AcausalModelError(
+                f"AcausalSystem '{self.name}': initial_states_for needs parameters of this block with one batch "
+                f"size along axis 0, got sizes {sorted(sizes) or 'none'} for {sorted(param_batches)}")
+        if not any(a == 0 for n, a in axes.items() if n in defaults):  # only parameters the state ignores
+            return jnp.broadcast_to(self.solve_initial_state(), (sizes.pop(), len(self.z0)))
+        return jax.vmap(self.solve_initial_state, in_axes=(axes,))(values)
+
+    def _own_parameters(self, parameters: dict | None, others: str = "raise") -> dict:
+        """`parameters` by this block's own names: `"r1_R"` or a path ending in `"<block>.r1_R"`.
+        A path to another block raises (or, with `others="skip"`, is left out)."""
         own = {}
         for key, value in (parameters or {}).items():
-            name = key[len(self.name) + 1:] if key.startswith(f"{self.name}.") else key
-            own[name] = np.asarray(value, dtype=float)
-        return self._model.consistent_initial_state(own, warn=False)
+            prefix, _, name = str(key).rpartition(".")
+            if prefix and prefix.rpartition(".")[2] != self.name:
+                if others == "skip":
+                    continue
+                raise AcausalModelError(
+                    f"AcausalSystem '{self.name}': '{key}' is not a parameter of this block; name its parameters "
+                    f"as 'r1_R' or '{self.name}.r1_R'")
+            if name not in self._dynamic_parameters:
+                raise AcausalModelError(
+                    f"AcausalSystem '{self.name}': no parameter '{name}'; the parameters are "
+                    f"{sorted(self._dynamic_parameters)}")
+            own[name] = value
+        return own
 
     def state_index(self, symbol_name: str) -> int:
         """Row of the state named `symbol_name` (e.g. "c1_V")."""
