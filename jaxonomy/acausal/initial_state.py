@@ -61,6 +61,7 @@ class InitialStateSolver:
         self.inputs = tuple(u.default for u in model.inputs)
         self.fn = model.fn
         self._jitted = jax.jit(self._solve)
+        self._constant_state = None
 
     @property
     def depends_on_parameters(self) -> bool:
@@ -68,16 +69,20 @@ class InitialStateSolver:
         return not self.constant
 
     def parameters(self, values: dict | None) -> dict:
-        """The full parameter dict: `values` (this model's names only) over the defaults, as float64."""
-        p = {name: jnp.asarray(v, dtype=jnp.float64) for name, v in self.defaults.items()}
+        """The full parameter dict: `values` (this model's names only) over the defaults, as float64
+        (host values stay NumPy: the jitted call takes them without a transfer each)."""
+        p = dict(self.defaults)
         for name, value in (values or {}).items():
             if name in p:
-                p[name] = jnp.asarray(value, dtype=jnp.float64)
+                p[name] = (jnp.asarray(value, dtype=jnp.float64) if isinstance(value, jax.Array)
+                           else np.asarray(value, dtype=np.float64))
         return p
 
     def __call__(self, values: dict | None = None) -> jax.Array:
         if self.constant:
-            return jnp.asarray(self.guess if self.n else np.zeros(0), dtype=jnp.float64)
+            if self._constant_state is None:
+                self._constant_state = jnp.asarray(self.guess, dtype=jnp.float64)
+            return self._constant_state
         return self._jitted(self.parameters(values))
 
     def compiled_count(self) -> int:
