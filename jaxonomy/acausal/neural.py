@@ -41,11 +41,19 @@ class _CorrectedModel:
         rows_arr = jnp.asarray(rows, dtype=jnp.int32)
         n_ode = model.n_ode
         base_fn = model.fn
+        # A scaled model (scale=True) integrates z / d: the correction sees the physical differential
+        # states d * z and its physical derivative is divided by d on its rows (powers of two: exact).
+        d = getattr(model, "state_scale", None)
+        d_in = jnp.asarray(d[:n_ode]) if d is not None else None
+        d_out = jnp.asarray(d[np.asarray(rows, dtype=int)]) if d is not None else None
 
         def fn(t, z, p, u):
             rhs, outs, ics = base_fn(t, z, p, u)
             theta = {k: p[k] for k in self.nn_names}
-            corr = jnp.reshape(jnp.asarray(correction(z[:n_ode], theta), dtype=jnp.float64), (len(rows),))
+            x_d = z[:n_ode] if d_in is None else z[:n_ode] * d_in
+            corr = jnp.reshape(jnp.asarray(correction(x_d, theta), dtype=jnp.float64), (len(rows),))
+            if d_out is not None:
+                corr = corr / d_out
             return rhs.at[rows_arr].add(scale * corr), outs, ics
 
         self.fn = fn
@@ -60,16 +68,14 @@ class NeuralDAEBlock(AcausalSystem):
     """`NeuralDAEBlock(system, correction, nn_params, rows, scale=1.0, name=None)`: the acausal
     `system` with `scale * correction(x_d, theta)` added to the derivative of each state named in
     `rows` (differential states only). `correction` maps the differential states and the dict
-    `theta` of `nn_params` (their names become dynamic parameters) to a vector of `len(rows)`."""
+    `theta` of `nn_params` (their names become dynamic parameters) to a vector of `len(rows)`.
+    Both are physical also for a block compiled with `scale=True` (the hybrid then integrates
+    the scaled state as that block does: `state_scale` is the same)."""
 
     def __init__(self, system: AcausalSystem, correction: Callable, nn_params: dict, rows: Sequence[str],
                  scale: float = 1.0, name: str | None = None) -> None:
         if not isinstance(system, AcausalSystem):
             raise AcausalModelError(f"NeuralDAEBlock: system must be an AcausalSystem, got {type(system).__name__}")
-        if system.state_scale is not None:
-            raise AcausalModelError(
-                f"NeuralDAEBlock: '{system.name}' was compiled with scale=True; the correction works on physical "
-                "states, so compile it with AcausalCompiler(..., scale=False)")
         model = system._model
         layout = system.continuous_state_layout()
         differential = [n for n, kind in layout if kind == "differential"]

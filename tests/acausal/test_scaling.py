@@ -5,10 +5,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from scipy.linalg import expm
 
 from jaxonomy.acausal import AcausalCompiler, AcausalDiagram, EqnEnv, NeuralDAEBlock
 from jaxonomy.acausal import electrical as elec
-from jaxonomy.acausal.errors import AcausalModelError
 
 from .helpers import run
 
@@ -89,8 +89,27 @@ def test_state_output_and_initial_state_of_a_scaled_block():
     ctx = ctx.with_continuous_state(z)
     np.testing.assert_allclose(np.asarray(block.get_output_port("x").eval(ctx)), [0.3, 0.7], rtol=0, atol=0)
     np.testing.assert_allclose(block.consistent_initial_state({"l_L": 2e-3}), [0.0, 0.0])
-    with pytest.raises(AcausalModelError, match="compiled with scale=True"):
-        NeuralDAEBlock(block, lambda x, th: x[:1] * 0.0, {}, rows=["l_I"])
+
+
+def test_neural_correction_of_a_scaled_block_is_physical():
+    """C dVc/dt = I + C beta Vc added as a correction on the scaled RLC: against the matrix exponential
+    of the corrected linear system (physical units, the solver's scaled state)."""
+    _compiler, block = _rlc(scale=True)
+    i_row, v_row = block.state_index("l_I"), block.state_index("c_V")
+    beta = -300.0
+    w = np.zeros((1, 2))
+    w[0, v_row] = beta
+    hybrid = NeuralDAEBlock(block, lambda x, th: th["w"] @ x, {"w": w}, rows=["c_V"])
+    assert np.array_equal(hybrid.state_scale, block.state_scale)
+    t, y = run(hybrid, T_END, ["cs_i", "vm_v"], rtol=1e-10, atol=1e-12, method="bdf")
+    a = np.zeros((3, 3))  # [I, Vc, 1]
+    a[0, :] = [-R / L, -1.0 / L, V / L]
+    a[1, :2] = [1.0 / C, beta]
+    ref = np.array([expm(a * tk)[:2, 2] for tk in t])  # from [0, 0, 1]
+    assert np.max(np.abs(y["cs_i"] - ref[:, 0])) < 1e-8 * I_PEAK
+    assert np.max(np.abs(y["vm_v"] - ref[:, 1])) < 1e-8 * V
+    assert abs(y["vm_v"][-1] - _closed_form(t[-1:])[1][0]) > 0.05  # the correction changed the response
+    assert i_row != v_row
 
 
 def test_algebraic_rows_are_equilibrated_and_stay_consistent():
