@@ -204,10 +204,17 @@ def cluster_ensemble(model_factory: Callable, t_span, param_batches: dict, *, cl
 @contextlib.contextmanager
 def local_cluster(n_workers: int = 2, *, timeout: float = 120.0, **kwargs: Any):
     """A `distributed.Client` on a local cluster of `n_workers` single-threaded processes, closed on exit
-    (for tests, benchmarks and trying things; a real cluster is `distributed.Client(address)`)."""
+    (for tests, benchmarks and trying things; a real cluster is `distributed.Client(address)`).
+
+    The workers run without Dask's statistical profiler (`distributed.worker.profile.enabled`), which
+    samples every thread's stack every 10 ms: on the batch tasks here it cost the workers 23-25% more CPU
+    per member (bench/README.md). Set the same for the workers of a real cluster (docs/uq.md)."""
+    import dask
+
     distributed = require_distributed()
-    cluster = distributed.LocalCluster(n_workers=n_workers, threads_per_worker=1, processes=True,
-                                       dashboard_address=None, death_timeout=timeout, **kwargs)
+    with dask.config.set({"distributed.worker.profile.enabled": False}):  # the workers take the config
+        cluster = distributed.LocalCluster(n_workers=n_workers, threads_per_worker=1, processes=True,
+                                           dashboard_address=None, death_timeout=timeout, **kwargs)
     client = distributed.Client(cluster, timeout=timeout)
     try:
         yield client

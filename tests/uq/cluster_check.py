@@ -34,6 +34,8 @@ def main():
     kw = dict(chunk_size=8, options=opts, time_grid=np.linspace(0.0, 5.0, 11))
     ref = local_ensemble(build, (0.0, 5.0), params, **kw)
     with local_cluster(2) as client:
+        callbacks = client.run(lambda dask_worker: sorted(dask_worker.periodic_callbacks))
+        assert all("profile" not in names for names in callbacks.values()), callbacks  # the profiler is off
         res = cluster_ensemble(build, (0.0, 5.0), params, client=client, max_retries=1, timeout=300, **kw)
     assert res.n_tasks == 5 and len(set(res.workers)) == 2, res.workers
     assert list(res.failures) == [7] and list(ref.failures) == [7], (res.failures, ref.failures)
