@@ -155,6 +155,10 @@ _EXAMPLE = {
                                "'parameters': {...}}.", type="list"),
         "connections": ParamDoc("List of ['component.port', 'component.port'] pairs joining physical ports "
                                 "(e.g. ['r1.n', 'c1.p']).", type="list"),
+        "scale": ParamDoc("Integrate each state divided by a nominal magnitude and equilibrate the algebraic "
+                          "equations (AcausalCompiler(scale=True)), for networks whose states differ by orders "
+                          "of magnitude (volts and micro-amps); outputs stay physical, the state is scaled.",
+                          type="bool"),
     },
     inputs=[PortDoc("{name}", "A causal input of a component ('<component>_<symbol>').", "()")],
     outputs=[PortDoc("{name}", "A sensor output ('<component>_<quantity>'), or 'x', the state, with no sensor.")],
@@ -162,15 +166,13 @@ _EXAMPLE = {
     example=f"AcausalModel(components={_EXAMPLE['components']!r}, connections={_EXAMPLE['connections']!r})",
 )
 class AcausalModel(AcausalSystem):
-    """An `AcausalSystem` built from JSON-style component and connection lists."""
+    """An `AcausalSystem` built from JSON-style component and connection lists; `scale=True` compiles
+    it with `AcausalCompiler(scale=True)` (see docs/acausal.md, Scaling)."""
 
-    def __init__(self, components: list, connections: list, name: str | None = None, **kwargs: Any) -> None:
+    def __init__(self, components: list, connections: list, name: str | None = None, scale: bool = False,
+                 **kwargs: Any) -> None:
         from .compiler import AcausalCompiler
-        from .codegen import build_model
 
         ev, ad = build_network(components, connections)
-        compiler = AcausalCompiler(ev, ad)
-        compiler.index_reduction()
-        model = build_model(compiler)
-        compiler.sed = model.sed
-        super().__init__(model, model.consistent_initial_state(), name=name, **kwargs)
+        model, z0 = AcausalCompiler(ev, ad, scale=bool(scale)).generate_model()
+        super().__init__(model, z0, name=name, **kwargs)

@@ -10,7 +10,7 @@ from scipy.integrate import solve_ivp
 import jaxonomy as jx
 from jaxonomy.acausal import AcausalModelError, component_types, describe_component
 from jaxonomy.library import catalog
-from jaxonomy.models.build import ModelSpecError, build_diagram, find_output_port
+from jaxonomy.models.build import ModelSpecError, build_diagram, find_output_port, find_system
 from jaxonomy.models.spec import ModelSpec
 
 MOTOR = {
@@ -50,7 +50,7 @@ def _spec(acausal=MOTOR):
 
 def test_acausal_block_is_in_the_catalog_with_its_components():
     info = catalog("acausal")["AcausalModel"]
-    assert {p.name for p in info.parameters} == {"components", "connections"}
+    assert {p.name for p in info.parameters} == {"components", "connections", "scale"}
     types = component_types()
     assert {"electrical.Resistor", "rotational.Inertia", "thermal.HeatCapacitor", "battery.BatteryCellECM",
             "hydraulic.Pipe"} <= set(types)
@@ -92,3 +92,38 @@ def test_model_spec_errors_name_component_and_port(edit, match):
     edit(acausal)
     with pytest.raises((ModelSpecError, AcausalModelError), match=match):
         build_diagram(_spec(acausal))
+
+
+def test_scale_true_over_the_model_spec():
+    """`"scale": true` in an AcausalModel's parameters compiles it scaled (AcausalCompiler(scale=True)):
+    the R = 1 MOhm, C = 1 nF, L = 1 mH circuit keeps its micro-amp current at atol = 1e-6."""
+    from .test_scaling import I_PEAK, T_END, _closed_form
+
+    rlc = {
+        "components": [
+            {"type": "electrical.VoltageSource", "name": "vs", "parameters": {"v": 1.0}},
+            {"type": "electrical.Resistor", "name": "r", "parameters": {"R": 1e6}},
+            {"type": "electrical.Inductor", "name": "l",
+             "parameters": {"L": 1e-3, "initial_current": 0.0, "initial_current_fixed": True}},
+            {"type": "electrical.Capacitor", "name": "c",
+             "parameters": {"C": 1e-9, "initial_voltage": 0.0, "initial_voltage_fixed": True}},
+            {"type": "electrical.Ground", "name": "g"},
+            {"type": "electrical.CurrentSensor", "name": "cs"},
+        ],
+        "connections": [["vs.n", "g.p"], ["vs.p", "r.p"], ["c.n", "g.p"], ["l.n", "c.p"], ["r.n", "cs.p"],
+                        ["cs.n", "l.p"]],
+    }
+    for scale in (True, False):
+        spec = ModelSpec.model_validate({"name": "rlc", "blocks": [
+            {"type": "AcausalModel", "name": "plant", "parameters": {**rlc, "scale": scale}}], "connections": []})
+        diagram = build_diagram(spec)
+        plant = find_system(diagram, "plant")
+        assert (plant.state_scale is not None) == scale
+        res = jx.simulate(diagram, diagram.create_context(), (0.0, T_END),
+                          recorded_signals={"i": find_output_port(diagram, "plant.cs_i")},
+                          options=jx.SimulatorOptions(rtol=1e-6, atol=1e-6, ode_solver_method="bdf"))
+        err = np.max(np.abs(np.asarray(res.outputs["i"]) - _closed_form(np.asarray(res.time))[0]))
+        if scale:
+            assert err < 1e-4 * I_PEAK
+        else:
+            assert err > 1e-2 * I_PEAK  # unscaled, the error test ignores the micro-amp current
