@@ -11,17 +11,17 @@ the new continuous states.
 Step events: an FMU that needs `completedIntegratorStep` (FMI 2: unless
 `completedIntegratorStepNotNeeded`; FMI 3: `needsCompletedIntegratorStep`)
 gets one more guard, the FMU's answer to `completedIntegratorStep` at
-(t, x) as a level (1 for event mode, plus 2 to terminate). The engine
-evaluates guards at the end of every step attempt (and at probes inside it,
-and during its event search) and has no call made once per accepted step,
-so the question is asked at each of those points with the FMU restored to
-the right event count; when the level changes over an accepted step the edge
-is located like any other event and the event iteration runs there (a
-terminate request ends the run at that event).
-An FMU that decides from its (t, x) and discrete state gets its event at
-the first point it asks (at the latest the accepted step's end); one that
-counts calls would see more of them than a classic integrator makes. With
-event indicators, the answer comes back in their host call.
+(t, x) as a level (1 for event mode, plus 2 to terminate), declared as a
+step-end guard (`declare_zero_crossing(..., at_step_end=True)`,
+`jaxonomy/simulation/step_end.py`): as FMI prescribes, it is asked once
+after each accepted step, at the step's end, never at the points inside a
+step or during an event search, and when the FMU asks for event mode the
+event iteration runs at that step's end, with no location (a terminate
+request ends the run there). The loop also asks at event points (which end
+a step cut short) and after events; each call is made with the FMU restored
+to the right event count. With event indicators, the answer comes back in
+the indicators' host call at a step's end (one call for both); inside a step
+and during the search the indicators are read alone.
 
 The FMU's discrete state (its modes, counters) lives in the FMU. So that
 every evaluation sees the right one, the block counts events in its
@@ -97,7 +97,7 @@ class ModelicaFMUME(FmuBlockMixin, LeafSystem):
         needs_step = bool(getattr(md.modelExchange, "needsCompletedIntegratorStep", True))
         self._step_events = needs_step if step_events is None else bool(step_events)
         self._nz = int(md.numberOfEventIndicators or len(getattr(md, "eventIndicators", []) or []))
-        self._fold = 1 if (self._step_events and self._nz) else 0  # the step level rides on the indicators' call
+        self._fold = bool(self._step_events and self._nz)  # at step ends the level rides on the indicators' call
         self._guard_memo = None
         self.declare_static_parameters(file_name=str(file_name), start_time=float(start_time),
                                        step_events=self._step_events)
@@ -147,7 +147,8 @@ class ModelicaFMUME(FmuBlockMixin, LeafSystem):
         self.declare_zero_crossing(self._time_guard, self._event, direction="negative_then_non_negative",
                                    name="time_event")
         if self._step_events:
-            self.declare_zero_crossing(self._step_guard, self._event, direction="edge_detection", name="step_event")
+            self.declare_zero_crossing(self._step_guard, self._event, direction="edge_detection", name="step_event",
+                                       at_step_end=True)
         # An event at which the FMU asks to terminate sets `stop`, which ends the run there.
         self.declare_zero_crossing(lambda time, state, *u, **p: state.discrete_state["stop"], None,
                                    direction="edge_detection", terminal=True, name="terminate")
@@ -161,6 +162,7 @@ class ModelicaFMUME(FmuBlockMixin, LeafSystem):
                 host.call("freeFMUstate" if self.version == "2.0" else "freeFMUState", snapshot)
         self._snapshots.clear()
         self._stopped.clear()
+        self._p_seen = self._event_memo = None
         self._current = -1
         self._terminate = False
         host.instantiate()
@@ -177,9 +179,14 @@ class ModelicaFMUME(FmuBlockMixin, LeafSystem):
         """The context's FMU parameters p, when they differ from the ones the FMU runs with, re-initialise it
         (so they change between runs, as for `ModelicaFMU`). The context's initial continuous states and
         first time event come from construction: parameters that move either are refused."""
+        # Every host call checks; the bytes of the values last found equal make that cheap.
+        seen = tuple(np.asarray(a).tobytes() for a in p)
+        if seen == self._p_seen and self._host.live:
+            return
         if all(np.array_equal(a, b) for a, b in zip(p, self._p_now)):
             if not self._host.live:  # a failed FMI call freed the instance: start again from initialisation
                 self._initialize()
+            self._p_seen = seen
             return
         changed = [k for k, a, b in zip(self.fmu_parameter_vars, p, self._p_now) if not np.array_equal(a, b)]
         before = self._p_now
@@ -268,12 +275,17 @@ class ModelicaFMUME(FmuBlockMixin, LeafSystem):
         return dx
 
     def _host_indicators(self, t, x, u, n, p):
-        """The event indicators at (t, x), then (with step events on) the step-event level."""
+        """The event indicators at (t, x)."""
         self._at(t, x, u, n, p)
-        z = np.zeros(self._nz + self._fold)
+        z = np.zeros(self._nz)
         self._host.call("getEventIndicators", z.ctypes.data_as(ctypes.POINTER(ctypes.c_double)), self._nz)
-        if self._fold:
-            z[-1] = self._step_level()
+        return z
+
+    def _host_indicators_and_step(self, t, x, u, n, p):
+        """The event indicators at (t, x), then the step-event level (at a step's end)."""
+        z = np.zeros(self._nz + 1)
+        z[:-1] = self._host_indicators(t, x, u, n, p)
+        z[-1] = self._step_level()
         return z
 
     def _host_step_request(self, t, x, u, n, p):
@@ -298,6 +310,16 @@ class ModelicaFMUME(FmuBlockMixin, LeafSystem):
         return call
 
     def _host_event(self, t, x, u, n, p):
+        # Several events of the block share this reset map, and the engine evaluates each (then selects):
+        # the same event point gets one event iteration.
+        key = (float(t), np.asarray(x).tobytes(), int(n), tuple(np.asarray(a).tobytes() for a in (*u, *p)))
+        if self._event_memo is not None and self._event_memo[0] == key:
+            return self._event_memo[1]
+        out = self._host_event_at(t, x, u, n, p)
+        self._event_memo = (key, out)
+        return out
+
+    def _host_event_at(self, t, x, u, n, p):
         n = int(n)
         if self._stopped.get(n):  # another event of the same instant, after the FMU asked to stop
             return np.asarray(x, np.float64), np.int64(n), np.float64(_NO_EVENT), np.float64(1.0)
@@ -329,19 +351,22 @@ class ModelicaFMUME(FmuBlockMixin, LeafSystem):
         return host_call(weak_method(self._host_derivatives), shape, self._owner,
                          *self._args(time, state, inputs, params), pure=True)
 
-    def _indicators(self, time, state, inputs, params):
-        """All of the FMU's guard values at one point, from one host call. The engine evaluates each guard
-        on its own, with the same traced arguments: the call made for the first is kept (by the identity
-        of those tracers, which belong to one trace) and read by the others at that point."""
+    def _indicators(self, time, state, inputs, params, with_step: bool = False):
+        """The FMU's event indicators at one point, from one host call; `with_step` adds the step-event
+        level after them. The engine evaluates each guard on its own, with the same traced arguments: the
+        call made for the first is kept (by the identity of those tracers, which belong to one trace) and
+        read by the others at that point. Where every guard is read (a step's end) the engine traces the
+        step-end guard first (`step_end.GuardSets.every`), so its call, with the level, serves the
+        indicators too; inside a step only the indicators are asked for."""
         key = (time, state, *inputs, *(params[k] for k in self.fmu_parameter_vars))
         memo = self._guard_memo
         if (memo is not None and isinstance(time, jax.core.Tracer) and len(memo[0]) == len(key)
-                and all(a is b for a, b in zip(memo[0], key))):
+                and all(a is b for a, b in zip(memo[0], key)) and (memo[2] or not with_step)):
             return memo[1]
-        shape = jax.ShapeDtypeStruct((self._nz + self._fold,), jnp.float64)
-        values = host_call(weak_method(self._host_indicators), shape, self._owner,
-                           *self._args(time, state, inputs, params), pure=True)
-        self._guard_memo = (key, values) if isinstance(time, jax.core.Tracer) else None
+        fn = self._host_indicators_and_step if with_step else self._host_indicators
+        shape = jax.ShapeDtypeStruct((self._nz + int(with_step),), jnp.float64)
+        values = host_call(weak_method(fn), shape, self._owner, *self._args(time, state, inputs, params), pure=True)
+        self._guard_memo = (key, values, with_step) if isinstance(time, jax.core.Tracer) else None
         return values
 
     def _output_value(self, i, time, state, inputs, params):
@@ -362,7 +387,7 @@ class ModelicaFMUME(FmuBlockMixin, LeafSystem):
 
     def _step_guard(self, time, state, *inputs, **params):
         if self._fold:  # after the indicators, in their call
-            return self._indicators(time, state, inputs, params)[self._nz]
+            return self._indicators(time, state, inputs, params, with_step=True)[self._nz]
         shape = jax.ShapeDtypeStruct((), jnp.float64)
         return host_call(weak_method(self._host_step_request), shape, self._owner,
                          *self._args(time, state, inputs, params), pure=True)

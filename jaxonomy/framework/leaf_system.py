@@ -19,6 +19,7 @@ import numpy as np
 
 from .context import LeafContext, same_tree_value, time_array
 from .errors import BuildError, JaxonomyError, ParameterError, StaticParameterError
+from .parameter_dtypes import promoted_value
 from .parameters import Parameter, parameter_values, resolve
 from .ports import DependencyTicket, InputPort, OutputPort
 from .state import LeafState
@@ -63,6 +64,8 @@ class ZeroCrossingEvent:
     # Only located where this block's output reaches an ODE through direct feedthrough (decided when the
     # root's plan is built): a kink such as |u| matters to the solver there, and nowhere else.
     only_if_feeds_ode: bool = False
+    # Evaluated once per accepted step, at its end, never inside it (`declare_zero_crossing`).
+    at_step_end: bool = False
 
 
 @dataclasses.dataclass
@@ -71,15 +74,11 @@ class CacheSpec:
     callback: Callable | None
 
 
-def _strong_array(value: Any) -> Any:
-    """`value` as a strongly typed array. A Python number would give a weakly typed
-    one, which `simulate` would have to convert (a copy off the device) on every call."""
-    if not isinstance(value, jax.Array) or not value.weak_type:
-        return value
-    return jnp.asarray(value, dtype=value.dtype)
-
-
-def _array_default(name: str, block: "LeafSystem", value: Any, shape=None, dtype=None, as_array=True) -> Any:
+def _array_default(name: str, block: "LeafSystem", value: Any, shape=None, dtype=None, as_array=True,
+                   keep_integers: bool = False) -> Any:
+    """A declared default as arrays. States and caches hold floats unless `dtype` says otherwise;
+    a parameter (`keep_integers`) keeps an integer value integer and a Python number weakly
+    typed (`parameter_dtypes`)."""
     value = resolve(value)
     if value is None:
         if shape is None:
@@ -95,7 +94,7 @@ def _array_default(name: str, block: "LeafSystem", value: Any, shape=None, dtype
         arr = jnp.asarray(value, dtype=dtype)
     except (TypeError, ValueError) as exc:
         raise ParameterError(f"{type(block).__name__} '{block.name}': {name}={value!r} is not numeric: {exc}") from None
-    if arr.dtype == jnp.int64 and dtype is None and name != "mode":
+    if arr.dtype == jnp.int64 and dtype is None and name != "mode" and not keep_integers:
         arr = arr.astype(jnp.float64) if not isinstance(value, (bool, np.bool_)) else arr
     return arr
 
@@ -138,7 +137,7 @@ class LeafSystem(SystemBase):
             raise StaticParameterError(
                 f"{type(self).__name__} '{self.name}': parameter '{name}' is already static; it cannot also be dynamic"
             )
-        value = jax.tree_util.tree_map(_strong_array, _array_default(name, self, default_value, shape, dtype, as_array))
+        value = _array_default(name, self, default_value, shape, dtype, as_array, keep_integers=True)
         if value is None:
             raise ParameterError(f"{type(self).__name__} '{self.name}': dynamic parameter '{name}' needs a value")
         self._dynamic_parameters[name] = value
@@ -224,7 +223,7 @@ class LeafSystem(SystemBase):
         old = self._dynamic_parameters[name]
         if not hasattr(old, "dtype"):
             return same_tree_value(f"{type(self).__name__} '{self.name}'", name, old, value)
-        new = jnp.asarray(resolve(value), dtype=jnp.result_type(old))
+        new = promoted_value(old, resolve(value))
         if jnp.shape(new) != jnp.shape(old):
             raise ParameterError(
                 f"{type(self).__name__} '{self.name}': parameter '{name}' ({self.name}.{name}) has shape "
@@ -490,12 +489,20 @@ class LeafSystem(SystemBase):
         name: str | None = None,
         enable_tracing=None,
         only_if_feeds_ode: bool = False,
+        at_step_end: bool = False,
     ) -> int:
         """Declare a guard `g(t, state, *inputs, **params)` whose sign change (by `direction`) is an event.
 
         With `only_if_feeds_ode=True` the event exists only in a diagram where one of this block's
         outputs reaches a time derivative through direct feedthrough (the kink of Abs or MinMax):
-        elsewhere nothing integrates across it, so locating it would only cost steps."""
+        elsewhere nothing integrates across it, so locating it would only cost steps.
+
+        With `at_step_end=True` the guard is a *step-end guard* (an FMU's step event): the loop
+        evaluates it once per accepted step, at the step's end (and again after events and periodic
+        updates), never at the points inside a step or during an event search. It fires when its value
+        there has changed (by `direction`) since the previous step end, and its event is applied at that
+        step's end time, with no location. A step cut short by another event ends at that event, where
+        the guard is evaluated and may fire with it. See `jaxonomy/simulation/step_end.py`."""
         if direction not in DIRECTIONS:
             raise BuildError(
                 f"{type(self).__name__} '{self.name}': zero-crossing direction {direction!r} is not one of {DIRECTIONS}"
@@ -506,7 +513,8 @@ class LeafSystem(SystemBase):
             )
         self._zero_crossings.append(
             ZeroCrossingEvent(guard, reset_map, direction, start_mode, end_mode, bool(terminal),
-                              name or f"zc_{len(self._zero_crossings)}", bool(only_if_feeds_ode))
+                              name or f"zc_{len(self._zero_crossings)}", bool(only_if_feeds_ode),
+                              bool(at_step_end))
         )
         self._structure_changed()
         return len(self._zero_crossings) - 1
@@ -587,13 +595,13 @@ class LeafSystem(SystemBase):
     def default_parameters(self) -> dict:
         params = dict(self._dynamic_parameters)
         for name, (source, dtype, as_array, first) in self._parameter_sources.items():
-            value = jax.tree_util.tree_map(_strong_array, _array_default(name, self, source, None, dtype, as_array))
+            value = _array_default(name, self, source, None, dtype, as_array, keep_integers=True)
             if jax.tree_util.tree_map(np.shape, value) != jax.tree_util.tree_map(np.shape, first):
                 raise ParameterError(
                     f"{type(self).__name__} '{self.name}': Parameter {source.name or '<expr>'} now gives "
                     f"'{name}' shape {np.shape(value)}, but the block was built for {np.shape(first)}; set a "
                     "value of the same shape, or build the block again")
-            params[name] = jnp.asarray(value, dtype=jnp.result_type(first)) if as_array else value
+            params[name] = promoted_value(first, value) if as_array and hasattr(first, "dtype") else value
         return params
 
     def create_context(self, time: float = 0.0, check_types: bool = True) -> LeafContext:

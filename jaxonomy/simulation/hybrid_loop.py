@@ -28,6 +28,7 @@ from .carry import Carry, CarryPack, Status, packed_while
 from .crossings import DIRECTION_CODES, TINY, search, triggered
 from .schedule import NEVER, Schedule
 from .solvers.base import Tolerances
+from .step_end import GuardSets
 from .time_scales import guard_signal_sources, guard_step_cap
 
 __all__ = ["HybridLoop"]
@@ -75,6 +76,8 @@ class HybridLoop:
         self.entry_group = np.asarray(self.schedule.entry_group, dtype=np.int64)
         self.codes = np.asarray([DIRECTION_CODES[z.event.direction] for z in plan.zero_crossings], dtype=np.int64)
         self.terminal = np.asarray([z.event.terminal for z in plan.zero_crossings], dtype=bool)
+        # Guards read once per accepted step, at its end (step_end.py); None when there are none.
+        self.step_end = GuardSets.of(plan)
         self.tol = Tolerances(
             rtol=options.rtol, atol=options.atol,
             h_min=options.min_minor_step_size or 0.0,
@@ -115,7 +118,17 @@ class HybridLoop:
         return f
 
     def guards(self, t, xc, rest, params, ext):
-        return self.plan.guards(t, self.join(xc, rest), params, ext)
+        """Every guard at (t, xc): step ends, event points, after resets and updates."""
+        if self.step_end is None:
+            return self.plan.guards(t, self.join(xc, rest), params, ext)
+        return self.step_end.every(t, self.join(xc, rest), params, ext)
+
+    def located_guards(self, t, xc, rest, params, ext, reference):
+        """The guards read inside a step and by the event search: every guard but the
+        step-end ones, whose slots hold `reference` (step_end.py)."""
+        if self.step_end is None:
+            return self.plan.guards(t, self.join(xc, rest), params, ext)
+        return self.step_end.located(t, self.join(xc, rest), params, ext, reference)
 
     def record_values(self, t, xc, rest, params, ext) -> tuple:
         if not self.record_ports:
@@ -432,7 +445,11 @@ class HybridLoop:
                 aux1 = self.solver.init(f, t1, x1)  # the solver restarts from the projected state
             x1_states = self.join(x1, c.rest)
             active = self.plan.guards_active(x1_states)
-            w1 = self.guards(t1, x1, c.rest, params, ext)
+            if self.step_end is None:
+                w1 = self.guards(t1, x1, c.rest, params, ext)
+            else:  # step-end guards are read at accepted steps only (a rejected one is discarded)
+                w1 = jax.lax.cond(ok, lambda: self.guards(t1, x1, c.rest, params, ext),
+                                  lambda: self.located_guards(t1, x1, c.rest, params, ext, c.w0))
             c = c._replace(h=h_next, n_accepted=c.n_accepted + 1)
             if not self.codes.size:
                 trig_any = jnp.asarray(False)
@@ -440,11 +457,17 @@ class HybridLoop:
                 # Probe the dense output inside the step too, so a guard that changes
                 # sign twice within one long step is not missed.
                 thetas = jnp.asarray(_PROBES)
-                w_in = jax.vmap(lambda th: self.guards(c.t + th * h, self.solver.interpolate(res.dense, th),
-                                                       c.rest, params, ext))(thetas)
-                ws = jnp.concatenate([c.w0[None], w_in, w1[None]])
+                w_in = jax.vmap(lambda th: self.located_guards(
+                    c.t + th * h, self.solver.interpolate(res.dense, th), c.rest, params, ext, c.w0))(thetas)
+                w1_located = w1 if self.step_end is None else jnp.where(self.step_end.at_end, c.w0, w1)
+                ws = jnp.concatenate([c.w0[None], w_in, w1_located[None]])
                 # A rejected attempt's crossings are not located: the step is retried.
                 trig_any = jnp.any(self._crossed(ws, active)) & ok
+                if self.step_end is not None:
+                    # Step-end guards that changed over the step; their event is at its end
+                    # unless a located one comes first (and then they are read there).
+                    end_trig = triggered(self.codes, c.w0, w1) & active & jnp.asarray(self.step_end.at_end)
+                    end_any = jnp.any(end_trig) & ok & ~trig_any
 
             def plain(c):
                 row = self.record_values(t1, x1, c.rest, params, ext)
@@ -455,8 +478,21 @@ class HybridLoop:
                 # The bracket is computed here: a step without events should not pay for it.
                 return self._locate_and_apply(c, h, res.dense, params, ext, *self._bracket(ws, active))
 
+            def at_end(c):
+                # Step-end guards fired: their event is at the step's end, with no search.
+                return self._apply_events(c, t1, x1, end_trig, params, ext, c.xc, h)
+
             if not self.codes.size:
                 return plain(c)
+            stepped_fn = plain  # a step the outer loop need not see
+            if self.step_end is not None:
+                located_or_plain = plain if self.phased else lambda c: jax.lax.cond(trig_any, event, plain, c)
+
+                def stepped_fn(c):
+                    return jax.lax.cond(end_any, at_end, located_or_plain, c)
+
+                if not self.phased:
+                    return stepped_fn(c)
             if self.phased:
                 # Leave the carry at the step's start and the attempt for the outer loop
                 # (`_event_phase`); the step loop stops. The stage is plain's: a waiting
@@ -466,7 +502,7 @@ class HybridLoop:
                 # event phase, from the guard values at the probes.
                 c = c._replace(ev_h=h, ev_dense=res.dense, ev_w=ws)
                 waiting = c._replace(ev_pending=jnp.ones_like(c.ev_pending))
-                stepped = plain(c)
+                stepped = stepped_fn(c)
                 return _select_but(trig_any, waiting, stepped, pend_t=stepped.pend_t, pend_y=stepped.pend_y)
             return jax.lax.cond(trig_any, event, plain, c)
 
@@ -503,16 +539,16 @@ class HybridLoop:
         # sees the jump. Sign crossings are smooth and need no margin.
         if np.any(self.codes == 3):
             at_hi = triggered(self.codes, w0, jax.lax.stop_gradient(
-                self.guards(t_a + hi * h, interp(dense, hi), rest, params, ext))) & active
+                self.located_guards(t_a + hi * h, interp(dense, hi), rest, params, ext, w0))) & active
             edge = jnp.any(at_hi & jnp.asarray(self.codes == 3))
             margin = 4 * np.finfo(np.float64).eps * jnp.abs(t_a + hi * h) / jnp.maximum(jnp.abs(h), TINY)
             hi = jax.lax.stop_gradient(jnp.where(edge, jnp.minimum(hi + margin, 1.0), hi))
         theta = hi
         x_b = interp(jax.lax.stop_gradient(dense), theta)
-        w_b = self.guards(t_a + theta * h, x_b, rest, params, ext)
+        w_b = self.located_guards(t_a + theta * h, x_b, rest, params, ext, w0)
         trig = triggered(self.codes, w0, jax.lax.stop_gradient(w_b)) & active
         if self.differentiable_events:
-            theta = self._implicit_theta(theta, h, dense, t_a, rest, params, ext, trig)
+            theta = self._implicit_theta(theta, h, dense, t_a, rest, params, ext, trig, w0)
         t_event = t_a + theta * h
         # The state at the event: a fresh step from t_a of length theta*h rather than the
         # interpolant, whose later stages may have seen the dynamics after the event (a
@@ -522,7 +558,7 @@ class HybridLoop:
         # Keep it only where it confirms the crossing: a guard on the state itself may sit
         # a hair before zero on the re-stepped solution and would fire twice. Only its
         # state is read (not its error estimate, which XLA then leaves out).
-        w_restep = self.guards(t_event, restep.x1, rest, params, ext)
+        w_restep = self.located_guards(t_event, restep.x1, rest, params, ext, w0)
         confirms = jnp.all(triggered(self.codes, w0, jax.lax.stop_gradient(w_restep)) == trig)
         good = jnp.all(jnp.isfinite(restep.x1)) & confirms
         x_event = jnp.where(good, restep.x1, x_interp)
@@ -533,12 +569,12 @@ class HybridLoop:
         interp = self.solver.interpolate
 
         def guard_values(cl, th):
-            dense, t_a, h, rest, params, ext, _, _ = cl
-            return self.guards(t_a + th * h, interp(dense, th), rest, params, ext)
+            dense, t_a, h, rest, params, ext, w0, _ = cl
+            return self.located_guards(t_a + th * h, interp(dense, th), rest, params, ext, w0)
 
         return search(lo, hi, closure, guard_values, self.codes, self.options.zc_bisection_loop_count)
 
-    def _implicit_theta(self, theta, h, dense, t_a, rest, params, ext, trig):
+    def _implicit_theta(self, theta, h, dense, t_a, rest, params, ext, trig, w0):
         """Value `theta`; derivative -dg/(dg/dtheta) (implicit function theorem).
 
         The bisection result has no useful derivative; one Newton step on the
@@ -546,7 +582,8 @@ class HybridLoop:
         first = jnp.argmax(trig)
 
         def g(th):
-            return self.guards(t_a + th * h, self.solver.interpolate(dense, th), rest, params, ext)[first]
+            return self.located_guards(t_a + th * h, self.solver.interpolate(dense, th), rest, params, ext,
+                                       w0)[first]
 
         g_val, g_dot = jax.jvp(g, (theta,), (jnp.ones_like(theta),))
         g_dot = jax.lax.stop_gradient(g_dot)
@@ -573,20 +610,33 @@ class HybridLoop:
         states = self.join(x_event, c.rest)
         row_before = self.record_values(t_event, x_event, c.rest, params, ext)
         w_prev = self.guards(t_event, x_event, c.rest, params, ext)
+        if self.step_end is not None:
+            # The event point ends the step: step-end guards that changed since its start fire too.
+            trig = trig | triggered(self.codes, c.w0, w_prev) & self.plan.guards_active(states) & \
+                jnp.asarray(self.step_end.at_end)
         states = self.plan.apply_resets(t_event, states, params, ext, trig)
         # Cascades: a reset can make another block's guard jump across zero (a relay
         # switching a comparator downstream). Each event fires at most once per instant.
         rounds = min(len(self.codes) - 1, 3)
         if rounds > 0:
-            def cascade(_, carry):
-                states, trig, w_prev = carry
+            def cascade(carry):
+                k, states, trig, w_prev, _ = carry
                 xc, rest = self.split(states)
                 w_now = self.guards(t_event, xc, rest, params, ext)
                 more = triggered(self.codes, w_prev, w_now) & self.plan.guards_active(states) & ~trig
-                return self.plan.apply_resets(t_event, states, params, ext, more), trig | more, w_now
+                # Reset maps run only when one more event fired (an FMU's is a host call).
+                states = jax.lax.cond(jnp.any(more), lambda s: self.plan.apply_resets(t_event, s, params, ext, more),
+                                      lambda s: s, states)
+                return k + 1, states, trig | more, w_now, jnp.any(more)
 
-            # A loop, not an unrolled sequence: the reset code is traced once (compile time).
-            states, trig, _ = jax.lax.fori_loop(0, rounds, cascade, (states, trig, w_prev))
+            # A loop, not an unrolled sequence: the reset code is traced once (compile time). It
+            # stops at the first round in which nothing more fires, except in reverse mode
+            # (unstaged), which differentiates loops of a fixed length only.
+            start = (jnp.asarray(0), states, trig, w_prev, jnp.asarray(True))
+            if self.staged:
+                _, states, trig, _, _ = jax.lax.while_loop(lambda s: (s[0] < rounds) & s[4], cascade, start)
+            else:
+                _, states, trig, _, _ = jax.lax.fori_loop(0, rounds, lambda _, s: cascade(s), start)
         xc, rest = self.split(states)
         w_after = self._guards_leaving(t_event, xc, rest, params, ext)
         row_after = self.record_values(t_event, xc, rest, params, ext)

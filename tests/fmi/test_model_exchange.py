@@ -172,12 +172,14 @@ class _StepEventsAsked:
         self.vr = blk.model_description.derivatives[0].variable.derivative.valueReference
         self.event_below, self.stop_below = event_below, stop_below
         self.asked = 0
+        self.asked_at: list[float] = []  # the time set when each completedIntegratorStep came
         self.events: list[float] = []
         real = {name: getattr(self.fmu, name) for name in ("completedIntegratorStep", "enterEventMode", "setTime")}
         self.t = 0.0
 
         def completed(noSetFMUStatePriorToCurrentPoint=True):
             self.asked += 1
+            self.asked_at.append(self.t)
             x = self.fmu.getReal([self.vr])[0]
             real["completedIntegratorStep"](noSetFMUStatePriorToCurrentPoint)
             return x <= self.event_below, x <= self.stop_below
@@ -193,38 +195,59 @@ class _StepEventsAsked:
         self.fmu.completedIntegratorStep, self.fmu.enterEventMode, self.fmu.setTime = completed, enter, set_time
 
 
+def _step_before(res, t_event):
+    """The start of the accepted step that ended at `t_event` (every accepted step is recorded)."""
+    times = np.unique(np.asarray(res.time))
+    assert t_event in times  # the event is at a step's end, exactly
+    return times[times < t_event][-1]
+
+
 def test_step_events_are_honoured_when_the_fmu_asks(fmu):
     """An FMU whose completedIntegratorStep asks for event mode once x falls to 0.5 (a fake, see
-    `_StepEventsAsked`): one event, at x = 0.5 (t = ln 2 / k, located by our event search), where the event
-    iteration runs; the trajectory stays the closed form. A terminate request ends the run there."""
+    `_StepEventsAsked`): as FMI prescribes, it is asked once per accepted step, and the event is at the end of
+    the first accepted step that ends with x <= 0.5 (no location), where the event iteration runs once; the
+    trajectory stays the closed form. A terminate request ends the run at such a step's end."""
     k = 0.7
     blk = ModelicaFMUME(fmu("fmi2", "Dahlquist"), name="dq", parameters={"k": k})
     assert blk.static_parameters["step_events"]  # FMI 2 Dahlquist does not declare completedIntegratorStepNotNeeded
     fake = _StepEventsAsked(blk, event_below=0.5)
     res = _run(blk, 2.0, ["x"])
     np.testing.assert_allclose(res.outputs["x"], np.exp(-k * res.time), rtol=0, atol=1e-6)
-    # Event mode at one instant only, where x reaches 0.5 (the reset map may be evaluated more than once
-    # there: each evaluation restores the FMU to the state before the event, so the result is the same).
-    assert len(set(fake.events)) == 1 and fake.asked > 10
-    np.testing.assert_allclose(fake.events[0], np.log(2.0) / k, rtol=0, atol=1e-7)
-    assert int(res.context.discrete_state["n"]) == 1
-    at = np.nonzero(np.abs(res.time - np.log(2.0) / k) < 1e-7)[0]
-    assert len(at) >= 2  # recorded before and after the event, as other events are
+    # Event mode at one instant only (the reset map may be evaluated more than once there: each evaluation
+    # restores the FMU to the state before the event, so the result is the same).
+    assert len(set(fake.events)) == 1 and int(res.context.discrete_state["n"]) == 1
+    t_event = fake.events[0]
+    assert np.exp(-k * _step_before(res, t_event)) > 0.5 >= np.exp(-k * t_event)
+    assert t_event > np.log(2.0) / k + 1e-6  # at the step's end, not where x = 0.5
+    assert len(np.nonzero(res.time == t_event)[0]) == 2  # recorded before and after the event
+    # Asked once at the end of every accepted step, and nowhere inside one: the other calls are at the start
+    # and at the event (the guards there and after its resets, within a host call's difference quotient).
+    ends = np.unique(np.asarray(res.time))[1:]
+    assert len(ends) == res.stats.accepted_steps
+    asked = np.asarray(fake.asked_at)
+    for t in ends[ends != t_event]:
+        assert np.sum(asked == t) == 1
+    elsewhere = asked[~np.isin(asked, ends)]
+    assert np.all((np.abs(elsewhere) < 1e-6) | (np.abs(elsewhere - t_event) < 1e-6))
 
     stop = ModelicaFMUME(fmu("fmi2", "Dahlquist"), name="dq2", parameters={"k": k})
     fake = _StepEventsAsked(stop, event_below=0.5, stop_below=0.25)
     res = _run(stop, 5.0, ["x"])
-    np.testing.assert_allclose(float(res.time[-1]), np.log(4.0) / k, rtol=0, atol=1e-7)
+    t_stop = float(res.time[-1])
+    assert np.exp(-k * _step_before(res, t_stop)) > 0.25 >= np.exp(-k * t_stop)
     assert len(set(fake.events)) == 2 and int(res.context.discrete_state["n"]) == 2
 
 
 def test_step_events_beside_state_events(fmu):
-    """BouncingBall (one event indicator: the step-event answer comes in the indicators' host call) with the
-    fake asking for event mode once h falls to 0.5 (t = sqrt(2 (1 - 0.5) / g) on the first fall; the ball never
-    climbs back above 0.5): that event and every bounce, at their closed-form times."""
+    """BouncingBall (one event indicator: at a step's end the step-event answer comes in the indicators' host
+    call) with the fake asking for event mode once h falls to 0.5 (the ball never climbs back above 0.5): every
+    bounce at its closed-form time, located by our search, and the step event at the end of the first accepted
+    step that ends with h <= 0.5."""
     blk = ModelicaFMUME(fmu("fmi2", "BouncingBall"), name="bb")
     fake = _StepEventsAsked(blk, event_below=0.5)
-    res = _run(blk, 2.0, ["h", "v"])
+    # Steps of at most 0.05 s: free fall is a quadratic, which Dopri5 would cross in one step from h = 1 to
+    # the ground, and the step event would come with the first bounce.
+    res = _run(blk, 2.0, ["h", "v"], options=TIGHT.replace(max_minor_step_size=0.05))
     g, e = 9.81, 0.7
     t1 = np.sqrt(2 / g)
     bounces = t1 + np.concatenate([[0.0], np.cumsum(2 * e ** np.arange(1, 8) * t1)])
@@ -232,10 +255,13 @@ def test_step_events_beside_state_events(fmu):
     v = np.asarray(res.outputs["v"])
     np.testing.assert_allclose(res.time[np.nonzero(np.diff(v) > 0.1)[0]], bounces, rtol=0, atol=1e-9)
     events = np.array(sorted(set(fake.events)))
-    expected = np.sort(np.concatenate([[np.sqrt(2 * 0.5 / g)], bounces]))
-    assert len(events) == len(expected)
-    np.testing.assert_allclose(events, expected, rtol=0, atol=1e-7)
-    assert int(res.context.discrete_state["n"]) == len(expected)
+    assert len(events) == len(bounces) + 1
+    np.testing.assert_allclose(events[1:], bounces, rtol=0, atol=1e-9)
+    t_step = events[0]
+    height = lambda t: 1.0 - g * t**2 / 2  # noqa: E731 (the first fall)
+    assert height(_step_before(res, t_step)) > 0.5 >= height(t_step) and t_step < bounces[0]
+    assert res.stats.event_counts["bb.step_event"] == 1
+    assert int(res.context.discrete_state["n"]) == len(events)
 
 
 def test_step_events_follow_the_model_description(fmu):
