@@ -102,6 +102,27 @@ def test_jax_solve_matches_the_host_solve_and_compiles_once():
         rc.solve_initial_state({"other.r1_R": 1.0})
 
 
+def test_conflicting_weak_initial_values_meet_halfway_as_on_the_host():
+    ev, ad = EqnEnv(), AcausalDiagram()
+    vs, r = elec.VoltageSource(ev, name="vs", v=1.0), elec.Resistor(ev, name="r1", R=1.0)
+    c1 = elec.Capacitor(ev, name="c1", C=1.0, initial_voltage=0.2)
+    c2 = elec.Capacitor(ev, name="c2", C=1.0, initial_voltage=0.6)  # in parallel with c1: one state
+    g = elec.Ground(ev, name="g")
+    ad.connect(vs, "p", r, "p")
+    ad.connect(r, "n", c1, "p")
+    ad.connect(c2, "p", r, "n")
+    ad.connect(c1, "n", g, "p")
+    ad.connect(c2, "n", g, "p")
+    ad.connect(vs, "n", g, "p")
+    with pytest.warns(Warning, match="was changed"):
+        block = AcausalCompiler(ev, ad)(name="pc")
+    assert block._model.initial_solver.depends_on_parameters
+    for R in (1.0, 2.0):
+        z = np.asarray(block.solve_initial_state({"r1_R": R}))
+        np.testing.assert_allclose(z, [0.4], atol=1e-15)  # the least-squares compromise of 0.2 and 0.6
+        np.testing.assert_allclose(z, block.consistent_initial_state({"r1_R": R}), atol=1e-15)
+
+
 def test_state_independent_of_parameters_is_constant():
     ev, ad = EqnEnv(), AcausalDiagram()
     vs, r = elec.VoltageSource(ev, name="vs", v=1.0), elec.Resistor(ev, name="r1", R=1.0)
