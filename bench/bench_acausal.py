@@ -11,6 +11,11 @@ jobs running). Run: `.venv/bin/python bench/bench_acausal.py [N ...]`.
 capacitors get `initial_voltage_fixed=True` (with weak initial values its initialisation
 did not finish N = 5 in 9.5 minutes); the ladder's voltage at t = 5 is printed for
 comparison with ours.
+
+`--initial-state` times a warm re-simulate with a new R with and without
+`block.with_consistent_initial_state` (the initial state re-solved in JAX), on the RC
+ladder N = 1 (a constant initial state) and on a diode circuit whose algebraic rows
+depend on R.
 """
 
 from __future__ import annotations
@@ -26,6 +31,7 @@ import jaxonomy as jx
 from jaxonomy.acausal import AcausalCompiler, AcausalDiagram, EqnEnv
 from jaxonomy.acausal import electrical as elec
 from jaxonomy.acausal import rotational as rot
+from jaxonomy.framework.errors import SimulationError
 
 # The existing package on this kind of machine (issue text): compile, first simulate, every further simulate.
 ANCHOR = {1: (4.1, 10.4, 5.1), 5: (12.4, 17.3, 9.8), 20: (31.7, 15.3, 24.9)}
@@ -150,7 +156,62 @@ def ladder_end_voltage(n: int) -> float:
     return float(np.asarray(res.outputs["v"])[-1])
 
 
+def diode_circuit(R: float = 10.0):
+    """2 V through R and a Shockley diode into C || RL: five algebraic rows whose initial values depend on R."""
+    ev, ad = EqnEnv(), AcausalDiagram()
+    vs, rs = elec.VoltageSource(ev, name="vs", v=2.0), elec.Resistor(ev, name="rs", R=R)
+    d = elec.Diode(ev, name="d", Ids=1e-6, Rp=1e8, Vt=0.04)
+    c = elec.Capacitor(ev, name="c", C=1e-5, initial_voltage=0.0, initial_voltage_fixed=True)
+    rl, g, cs = elec.Resistor(ev, name="rl", R=1000.0), elec.Ground(ev, name="g"), elec.CurrentSensor(ev, name="cs")
+    for a, b in [((vs, "p"), (rs, "p")), ((rs, "n"), (cs, "p")), ((cs, "n"), (d, "p")), ((d, "n"), (c, "p")),
+                 ((c, "p"), (rl, "p")), ((c, "n"), (rl, "n")), ((rl, "n"), (vs, "n")), ((vs, "n"), (g, "p"))]:
+        ad.connect(a[0], a[1], b[0], b[1])
+    return ev, ad
+
+
+def measure_initial_state(build, param: str, base: float, t_end: float, method: str, runs: int = 7) -> tuple:
+    """Median warm simulate with a new `param` (ms): from the context's state as it is, then with
+    `block.with_consistent_initial_state` (the JAX re-solve) included; None where the former fails."""
+    ev, ad = build()
+    block = AcausalCompiler(ev, ad)(name="plant")
+    builder = jx.DiagramBuilder()
+    builder.add(block)
+    diagram = builder.build()
+    ctx = diagram.create_context()
+    opts = jx.SimulatorOptions(ode_solver_method=method)
+    jx.simulate(diagram, ctx, (0.0, t_end), options=opts)
+    block.with_consistent_initial_state(ctx)  # the solver's one compile
+    plain, resolved = [], []
+    for k in range(runs):
+        c2 = ctx.with_parameter(f"plant.{param}", base * (1.0 + 0.01 * (k + 1)))
+        for out, c in ((plain, None), (resolved, c2)):
+            t0 = time.perf_counter()
+            try:
+                res = jx.simulate(diagram, c2 if c is None else block.with_consistent_initial_state(c),
+                                  (0.0, t_end), options=opts)
+                np.asarray(res.context[block.system_id].continuous_state)
+                out.append(time.perf_counter() - t0)
+            except SimulationError:
+                out.append(float("nan"))
+    med = [statistics.median(v) * 1e3 if not any(np.isnan(v)) else None for v in (plain, resolved)]
+    return med[0], med[1], block._model.initial_solver.depends_on_parameters
+
+
+def main_initial_state() -> None:
+    print("| model | initial state depends on R | warm re-simulate, state as it is | with the JAX re-solve |")
+    print("|---|---|---|---|")
+    for label, build, param, base, t_end, method in [
+            ("RC ladder N=1", lambda: rc_ladder(1), "r1_R", 1.0, 5.0, "auto"),
+            ("diode circuit (BDF)", diode_circuit, "rs_R", 10.0, 2e-3, "bdf")]:
+        plain, resolved, depends = measure_initial_state(build, param, base, t_end, method)
+        plain_s = f"{plain:.2f} ms" if plain is not None else "fails at t0"
+        print(f"| {label} | {'yes' if depends else 'no'} | {plain_s} | {resolved:.2f} ms |", flush=True)
+
+
 def main(argv: list[str]) -> None:
+    if argv and argv[0] == "--initial-state":
+        main_initial_state()
+        return
     if argv and argv[0] == "--peer":
         if len(argv) < 2:
             raise SystemExit("bench_acausal.py --peer PYTHON [N ...]: give the existing package's interpreter")
