@@ -9,7 +9,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..framework.compiling import engine_jit
-from ..framework.errors import BufferFullError, OptionsError, ParameterError, SimulationError
+from ..framework.errors import OptionsError, ParameterError, SimulationError
 from .carry import Status
 from .errors import remap_errors
 from .host_inputs import _resolve_recorded, prepare_inputs
@@ -31,9 +31,11 @@ _STATUS_NAMES = {
 class BatchSimulationResults(NamedTuple):
     """Outputs of a batch: `outputs[name]` has shape (N, T, ...) on the common grid `time` (T,).
 
-    Each run is recorded at its own solver steps and resampled linearly onto
-    `time` (the first run's grid unless `time_grid` was given).
-    `final_states` holds each leaf's final state, batched along axis 0.
+    Each run's signals are interpolated linearly between its own solver steps
+    onto `time` (the recorded times of a host `simulate` of member 0 unless
+    `time_grid` was given). `num_samples` counts each run's recorded rows (its
+    steps, with two rows at an event); `final_states` holds each leaf's final
+    state, batched along axis 0.
     """
 
     time: np.ndarray
@@ -62,49 +64,6 @@ def _batch_size(param_batches: dict, initial_states: dict) -> int:
     return next(iter(sizes.values()))
 
 
-def _resample(times: np.ndarray, counts: np.ndarray, grid: np.ndarray, signals: tuple) -> list:
-    """Every member's signals (rows of `times`, valid up to its count), linearly
-    resampled onto `grid`.
-
-    The bracketing rows come from one search of every sample into the (short,
-    common) grid, then a histogram per member and a cumulative sum: `pos[m, j]`
-    is the number of member m's samples at or before `grid[j]`. Rows are gathered
-    by flat index from the contiguous buffers."""
-    n, width = times.shape
-    used, g = max(int(counts.max()), 1), grid.size
-    # In-place where possible: each temporary is about N*G*8 bytes of fresh pages.
-    bins = np.searchsorted(grid, times[:, :used].ravel(), side="left").reshape(n, used)
-    bins[np.arange(used)[None, :] >= counts[:, None]] = g  # samples past a member's end count nowhere
-    bins += (np.arange(n) * (g + 1))[:, None]
-    hist = np.bincount(bins.ravel(), minlength=n * (g + 1)).reshape(n, g + 1)
-    # A contiguous index array: np.take with a strided one (a [:, :g] view) is ~10x slower.
-    pos = np.cumsum(hist[:, :g], axis=1)
-    np.clip(pos, 1, np.maximum(counts - 1, 1)[:, None], out=pos)
-    pos += (np.arange(n) * width)[:, None]  # flat index of the row after each grid point
-    i_hi = pos
-    i_lo = pos - 1
-    flat_t = times.reshape(-1)
-    t_lo = np.take(flat_t, i_lo)
-    span = np.take(flat_t, i_hi)
-    span -= t_lo
-    w = np.subtract(grid[None, :], t_lo, out=t_lo)
-    positive = span > 0
-    np.divide(w, span, out=w, where=positive)
-    w[~positive] = 0.0
-    np.clip(w, 0.0, 1.0, out=w)
-    out = []
-    for y in signals:
-        rows_y = y.reshape((n * width,) + y.shape[2:])
-        wk = w.reshape(w.shape + (1,) * (y.ndim - 2))
-        y_lo = np.take(rows_y, i_lo, axis=0)
-        y_hi = np.take(rows_y, i_hi, axis=0)
-        y_hi -= y_lo
-        y_hi *= wk
-        y_hi += y_lo
-        out.append(y_hi)
-    return out
-
-
 @remap_errors
 def simulate_batch(
     diagram,
@@ -122,7 +81,11 @@ def simulate_batch(
       in `Diagram.list_parameters`).
     - `initial_states`: `{"block": array (N, ...)}` replaces that block's
       continuous initial state per member.
-    - `time_grid`: optional common output grid; default: the first run's.
+    - `time_grid`: optional common output grid (non-decreasing); default: the
+      recorded times of member 0 (a host `simulate` of it, run first). Each member's
+      signals are interpolated linearly between its own steps onto the grid while
+      the batch runs; grid points outside [t0, tf] take the end values.
+      `SimulatorOptions.buffer_length` does not apply: the batch keeps no rows.
     - `results_options`: a `ResultsOptions` (`max_results_interval` caps the step
       sizes; `fixed_results_interval` gives the output grid, like `time_grid`).
 
@@ -173,19 +136,17 @@ def simulate_batch(
         state_slots.append(i)
         batched_states.append(arr)
 
-    rows = options.buffer_length or _pilot_rows(diagram, plan, t0, tf, states, params, ext, options, ports,
-                                                 tuple(param_slots), tuple(state_slots), batched_params,
-                                                 batched_states)
-    for _ in range(8):
-        program = get_program(diagram, plan, states, params, options.replace(buffer_length=rows), ports, "batch")
-        runner = _runner(program, tuple(param_slots), tuple(state_slots))
-        out = runner(t0, tf, states, params, ext, tuple(batched_params), tuple(batched_states))
-        status = np.asarray(out["status"])
-        if not np.any(status == Status.BUFFER_FULL):
-            break
-        rows *= 4
-    else:  # pragma: no cover - needs an absurd number of samples
-        raise BufferFullError("simulate_batch: runs need more than %d recorded rows; split the batch" % rows)
+    if time_grid is None:
+        grid = _member0_times(diagram, plan, t0, tf, states, params, ext, options, ports, tuple(param_slots),
+                              tuple(state_slots), batched_params, batched_states)
+    else:
+        grid = _checked_grid(time_grid)
+    # The batch program records onto the grid as it steps (`_runner`): it keeps no rows of
+    # its own, so `buffer_length` does not apply, and one program serves every run length.
+    program = get_program(diagram, plan, states, params, options.replace(buffer_length=_NO_ROWS), ports, "batch")
+    runner = _runner(program, tuple(param_slots), tuple(state_slots), n >= _MANY_MEMBERS)
+    out = runner(t0, tf, states, params, ext, tuple(batched_params), tuple(batched_states), _padded(grid))
+    status = np.asarray(out["status"])
     failed = np.nonzero((status != Status.DONE) & (status != Status.TERMINAL))[0]
     if failed.size:
         detail = ", ".join(f"member {k}: {_STATUS_NAMES.get(int(status[k]), int(status[k]))}" for k in failed[:10])
@@ -193,14 +154,10 @@ def simulate_batch(
             f"simulate_batch: {failed.size} of {n} runs did not reach t_end ({detail}); "
             "adjust their parameters or raise SimulatorOptions(max_steps=...)"
         )
-    counts = np.asarray(out["idx"])
-    # On CPU `np.asarray` shares the device buffers: no copy of the unused rows.
-    buf_t = np.asarray(out["time"])
-    grid = np.asarray(time_grid, dtype=float) if time_grid is not None else buf_t[0, : counts[0]].copy()
-    resampled = _resample(buf_t, counts, grid, tuple(np.asarray(sig) for sig in out["signals"]))
-    outputs = dict(zip(names, resampled))
+    # Writable arrays, as NumPy users expect (`np.asarray` alone is a read-only view).
+    outputs = {name: np.asarray(sig)[:, :grid.size].copy() for name, sig in zip(names, out["signals"])}
     return BatchSimulationResults(time=grid, outputs=outputs, final_time=np.asarray(out["t"]),
-                                  final_states=out["states"], num_samples=counts)
+                                  final_states=out["states"], num_samples=np.asarray(out["rows"]))
 
 
 def _apply_results_options(results_options, options, time_grid, t_span):
@@ -240,49 +197,171 @@ def _member_inputs(param_slots, state_slots, states, params, pvals, svals):
     return tuple(states), tuple(params)
 
 
-def _pilot_rows(diagram, plan, t0, tf, states, params, ext, options, ports, param_slots, state_slots,
-                batched_params, batched_states) -> int:
-    """Buffer rows for the batch, from a host run of member 0 (cheap once compiled:
-    bench/README.md, "Host path"). Every member's buffer is allocated and filled on each call, so
-    sizing them to the run saves more than the pilot costs; a member that needs
-    more rows makes the batch run again with 4x the rows."""
+def _member0_times(diagram, plan, t0, tf, states, params, ext, options, ports, param_slots, state_slots,
+                   batched_params, batched_states) -> np.ndarray:
+    """The default grid: the recorded times of a host run of member 0 (the program
+    `simulate` runs; some 0.1-0.4 ms once compiled, bench/README.md). Member 0's
+    own steps in the batch are the same up to rounding. A run that fails here fails
+    in the batch too, which then names the member."""
     states0, params0 = _member_inputs(param_slots, state_slots, states, params,
                                       tuple(np.asarray(v)[0] for v in batched_params),
                                       tuple(np.asarray(v)[0] for v in batched_states))
     program = get_program(diagram, plan, states0, params0, options, ports, "host")
     leaves, tree = jax.tree_util.tree_flatten((states0, params0, ext))
     run, blank = program.host_entry(tree, t0, tf, None, leaves)
-    host = np.asarray(run(t0, tf, None, blank, *leaves))
-    if program.out.status(host) == Status.RUNNING:  # more rows than one host chunk
-        return 4 * program.loop.B
-    needed = int(1.5 * program.out.rows(host)) + 16
-    return max(64, 1 << (needed - 1).bit_length())  # a power of two: few distinct programs
+    out = run(t0, tf, None, blank, *leaves)
+    host = np.asarray(out)
+    layout = program.out
+    times = [layout.buffers(host, layout.rows(host))[0].copy()]
+    for _ in range(10_000):  # a long run comes back in chunks (`host_run.py`)
+        if layout.status(host) != Status.RUNNING:
+            break
+        out = run(t0, tf, None, out, *leaves)
+        host = np.asarray(out)
+        times.append(layout.buffers(host, layout.rows(host))[0].copy())
+    return times[0] if len(times) == 1 else np.concatenate(times)
 
 
-def _runner(program, param_slots: tuple, state_slots: tuple):
+def _checked_grid(time_grid) -> np.ndarray:
+    grid = np.array(time_grid, dtype=float).reshape(-1)
+    if grid.size == 0 or not np.all(np.isfinite(grid)) or np.any(np.diff(grid) < 0):
+        raise ParameterError("simulate_batch: time_grid must be a non-empty, non-decreasing sequence of finite "
+                             "times; sort it (np.sort) or give ResultsOptions(fixed_results_interval=...)")
+    return grid
+
+
+# The batch program's `buffer_length`: the loop's own buffers hold only the first row.
+_NO_ROWS = 2
+
+
+def _window(size: int) -> int:
+    """Grid points written per member and iteration (`_GridRecord.write`) for a padded grid
+    of `size` points: 2 up to 256 (a member's steps rarely span more), then more for
+    grids much denser than the steps. A step that spans more waits (`_GridRecord.pending`)."""
+    return int(min(_MAX_WINDOW, max(2, 1 << ((size - 1) // 128).bit_length())))
+
+
+_MAX_WINDOW = 32
+
+
+def _padded(grid: np.ndarray) -> jax.Array:
+    """The grid padded with +inf to a power of two (at least 16), plus `_MAX_WINDOW` points so
+    a window written at any grid index stays inside: programs are compiled per padded
+    length, so nearby lengths share one. Padding points are past every run's end and
+    take its last value (cut off on the host)."""
+    size = max(16, 1 << (grid.size - 1).bit_length())
+    return jnp.asarray(np.concatenate([grid, np.full(size - grid.size + _MAX_WINDOW, np.inf)]))
+
+
+class _GridRecord(NamedTuple):
+    """Each member's recording on the grid, between its rows `left` and `right` (t, y):
+    the grid points in [t_left, t_right) take the linear interpolation between the two,
+    as a resampling of the recorded steps would (the rows that bracket them). `at` is
+    the first grid index not yet written; columns at or past it hold scratch values,
+    overwritten later. `after` is the row that becomes the next left one: `right`
+    itself, or the row after the reset when `right` is the one before an event (both
+    at the event time). `rows` counts the recorded rows."""
+
+    at: jax.Array
+    left: tuple
+    right: tuple
+    after: tuple
+    out: tuple
+    rows: jax.Array
+
+    def write(self, grid, width: int) -> _GridRecord:
+        """Write `width` grid points from `at` whole (no read of the output), and move `at`
+        past those that were due."""
+        t_left, y_left = self.left
+        t_right, y_right = self.right
+        span = t_right - t_left
+        idx = self.at[:, None] + jnp.arange(width)
+        g = grid[idx]
+        w = jnp.clip((g - t_left[:, None]) / jnp.where(span > 0, span, 1.0)[:, None], 0.0, 1.0)
+        out = []
+        for o, y0, y1 in zip(self.out, y_left, y_right):
+            wk = w.reshape(w.shape + (1,) * (y0.ndim - 1)).astype(o.dtype)
+            vals = y0[:, None] + wk * (y1 - y0)[:, None]
+            out.append(jax.vmap(lambda oi, vi, ai: jax.lax.dynamic_update_slice(oi, vi, (ai,) + (0,) * (oi.ndim - 1)))(
+                o, vals, self.at))
+        due = jnp.sum(g < t_right[:, None], axis=1)
+        return self._replace(at=self.at + due, out=tuple(out))
+
+    def pending(self, grid) -> jax.Array:
+        """Per member: grid points of the current segment still to write."""
+        return grid[self.at] < self.right[0]
+
+    def take(self, c, valid, two_rows: bool) -> _GridRecord:
+        """Where `valid`, the rows the loop staged in `c` start the next segment."""
+        def pick(new, old):
+            return jnp.where(valid.reshape(valid.shape + (1,) * (old.ndim - 1)), new.astype(old.dtype), old)
+
+        def row(k):
+            return c.pend_t[:, k], tuple(p[:, k] for p in c.pend_y)
+
+        first = row(0)
+        after = first
+        if two_rows:  # the row after an event's reset, where there is one
+            reset = c.pend_n >= 2
+            after = jax.tree_util.tree_map(
+                lambda b, a: jnp.where(reset.reshape(reset.shape + (1,) * (a.ndim - 1)), b, a), row(1), first)
+        return self._replace(left=jax.tree_util.tree_map(pick, self.after, self.left),
+                             right=jax.tree_util.tree_map(pick, first, self.right),
+                             after=jax.tree_util.tree_map(pick, after, self.after),
+                             rows=self.rows + c.pend_n)
+
+    def finish(self, grid, width: int) -> tuple:
+        """The outputs once the runs ended: the last segments written, and grid points at
+        or past a run's last row given its last value."""
+        rec = jax.lax.while_loop(lambda r: jnp.any(r.pending(grid)), lambda r: r.write(grid, width), self)
+        past = jnp.arange(grid.shape[0])[None, :] >= rec.at[:, None]
+        return tuple(jnp.where(past.reshape(past.shape + (1,) * (o.ndim - 2)), y[:, None], o)
+                     for o, y in zip(rec.out, rec.after[1]))
+
+
+# From this many members on, the batch program is compiled with XLA's default CPU options
+# (`_runner`); smaller batches (an MCP sweep's 8) compile faster with the engine's.
+_MANY_MEMBERS = 64
+
+
+def _runner(program, param_slots: tuple, state_slots: tuple, many: bool):
     """The compiled batch program for one set of batched parameter/state slots.
 
     Not `vmap` of the whole loop: a batched while loop selects between old and new
-    carry for every member on every iteration, which copies the recording buffers
-    each time. Here an inner loop applies the vmapped body to the small state
-    (members that cannot go on keep theirs by a select) until some member's stage
-    is full; the outer loop then copies every member's stage to its buffer rows
-    (a finished member's stray rows land past its own end and are never read).
+    carry for every member on every iteration. Here one loop applies the vmapped
+    body to the carry (members that cannot go on keep theirs by a select) and
+    writes each member's latest segment onto the common grid (`_GridRecord`): no
+    per-step buffers, no resampling afterwards, and the output is (N, grid, ...)
+    per signal. A member whose last step spans more grid points than one
+    iteration writes waits for the next before it steps again.
+
+    `many`: compiled with XLA's default CPU options rather than `engine_jit`'s, whose
+    fusion emitters off made the 1000-member batch 1.4x slower to run (and 8 members
+    0.4 s faster to compile; bench/README.md).
     """
-    key = ("batch_runner", param_slots, state_slots)
+    key = ("batch_runner", param_slots, state_slots, many)
     fn = program.__dict__.get(key)
     if fn is not None:
         return fn
     loop = program.loop
+    two_rows = bool(loop.codes.size)  # only an event stages two rows in one iteration
 
-    def batched(t0, tf, states, params, ext, pvals, svals):
+    def batched(t0, tf, states, params, ext, pvals, svals, grid):
         program.trace_count += 1
+        width = _window(grid.shape[0] - _MAX_WINDOW)
         per_member = jax.vmap(lambda s, p, pv, sv: _member_inputs(param_slots, state_slots, s, p, pv, sv),
                               in_axes=(None, None, 0, 0))
         b_states, b_params = per_member(states, params, pvals, svals)
         carry = jax.vmap(lambda s, p: loop.init(t0, tf, s, p, ext))(b_states, b_params)
-        outer_of = jax.vmap(lambda c: loop.cond(c, tf))
-        inner_of = jax.vmap(lambda c: loop.cond_inner(c, tf))
+        # The first row is in the loop's (two-row) buffers: it starts the grid record, and
+        # the loop then never advances `idx`, so its buffers are never needed again.
+        dtypes = tuple(_out_dtype(b.dtype) for b in carry.buf_y)
+        first = (carry.buf_t[:, 0], tuple(b[:, 0].astype(d) for b, d in zip(carry.buf_y, dtypes)))
+        out = tuple(jnp.zeros((y.shape[0], grid.shape[0]) + y.shape[1:], y.dtype) for y in first[1])
+        rec = _GridRecord(at=jnp.zeros_like(carry.idx), left=first, right=first, after=first, out=out,
+                          rows=carry.idx)
+        carry = carry._replace(buf_t=None, buf_y=None, idx=jnp.zeros_like(carry.idx))
+        go_of = jax.vmap(lambda c: loop.cond(c, tf))
         step = jax.vmap(lambda ci, p: loop.body(ci, t0, tf, p, ext))
 
         def keep_where(active, new, old):
@@ -291,28 +370,30 @@ def _runner(program, param_slots: tuple, state_slots: tuple):
 
             return jax.tree_util.tree_map(keep, new, old)
 
-        def inner_body(c):
-            return keep_where(inner_of(c), step(c, b_params), c)
+        def body(state):
+            c, rec = state
+            rec = rec.write(grid, width)
+            stepping = go_of(c) & ~rec.pending(grid)
+            # The step runs as a loop of one iteration: XLA's CPU runtime then executes the body as
+            # a short chain of calls rather than one graph of many independent kernels, which it
+            # spreads over its thread pool at a hand-off each (1.6x the CPU time, bench/README.md).
+            # A member that does not step keeps its carry and stages no rows.
+            c, _ = jax.lax.while_loop(lambda s: s[1] == 0,
+                                      lambda s: (keep_where(stepping, step(s[0], b_params), s[0]), 1), (c, 0))
+            rec = rec.take(c, c.pend_n >= 1, two_rows)
+            return c._replace(pend_n=jnp.zeros_like(c.pend_n)), rec
 
-        def inner_cond(c):
-            # Iterate while some member can go on and no running member has a full stage.
-            go, outer = inner_of(c), outer_of(c)
-            return jnp.any(go) & jnp.all(go | ~outer)
-
-        def outer_body(c):
-            # The stage loop sees no buffers: a select over them would copy every buffer.
-            small = jax.lax.while_loop(inner_cond, inner_body, c._replace(buf_t=None, buf_y=None))
-            return jax.vmap(loop.flush)(small._replace(buf_t=c.buf_t, buf_y=c.buf_y))
-
-        carry = jax.lax.while_loop(lambda c: jnp.any(outer_of(c)), outer_body, carry)
-        full = loop.recording & (carry.idx + 2 > loop.B)
-        status = jnp.where(carry.status == Status.RUNNING, jnp.where(full, Status.BUFFER_FULL, Status.MAX_STEPS),
-                           carry.status)
-        # The whole buffers (no slicing copy here); the host reads the filled rows.
-        return {"time": carry.buf_t, "signals": carry.buf_y,
-                "idx": carry.idx, "status": status, "t": carry.t,
+        carry, rec = jax.lax.while_loop(lambda st: jnp.any(go_of(st[0])), body, (carry, rec))
+        status = jnp.where(carry.status == Status.RUNNING, Status.MAX_STEPS, carry.status)
+        return {"signals": rec.finish(grid, width), "rows": rec.rows, "status": status, "t": carry.t,
                 "states": jax.vmap(loop.join)(carry.xc, carry.rest)}
 
-    fn = engine_jit(batched)
+    fn = jax.jit(batched) if many else engine_jit(batched)
     program.__dict__[key] = fn
     return fn
+
+
+def _out_dtype(dtype):
+    """Signals are interpolated in their own floating dtype; other signals (integers,
+    booleans) in float64."""
+    return dtype if jnp.issubdtype(dtype, jnp.inexact) else jnp.float64
