@@ -105,6 +105,12 @@ class ModelicaFMUME(FmuBlockMixin, LeafSystem):
         self._nx = sum(self._variables[d.variable.name].size if d.variable.name in self._variables else 1
                        for d in md.derivatives)
         self._t_start = float(start_time)
+        self._fmi_names = tuple(f"fmi{self.version[0]}{name}" for name in (
+            "SetTime", "SetContinuousStates",
+            "GetDerivatives" if self.version == "2.0" else "GetContinuousStateDerivatives", "GetEventIndicators"))
+        self._x_buffer, self._dx_buffer, self._z_buffer = np.zeros(self._nx), np.zeros(self._nx), np.zeros(self._nz)
+        self._x_pointer, self._dx_pointer, self._z_pointer = (
+            b.ctypes.data_as(ctypes.POINTER(ctypes.c_double)) for b in (self._x_buffer, self._dx_buffer, self._z_buffer))
         self._snapshots: dict[int, Any] = {}
         self._terminate = False
         self._stopped: dict[int, bool] = {}
@@ -250,10 +256,17 @@ class ModelicaFMUME(FmuBlockMixin, LeafSystem):
         self._ensure_parameters(p)
         self._restore(int(n))
         host = self._host
-        host.call("setTime", float(t))
+        # The FMI functions themselves, not fmpy's wrappers (a few us each, and the loop sets t and x
+        # for every derivative evaluation), into buffers made once.
+        fns, component = host.fmu._functions, host.fmu.component
+        status = fns[self._fmi_names[0]](component, float(t))
+        if status > 1:
+            host._failed(self._fmi_names[0], status)
         if self._nx:
-            xs = np.ascontiguousarray(x, dtype=np.float64)
-            host.call("setContinuousStates", xs.ctypes.data_as(ctypes.POINTER(ctypes.c_double)), self._nx)
+            self._x_buffer[:] = x
+            status = fns[self._fmi_names[1]](component, self._x_pointer, self._nx)
+            if status > 1:
+                host._failed(self._fmi_names[1], status)
         group = self._in_group if group is None else group
         if not event:
             cached = self._continuous_groups.get(id(group))
@@ -269,17 +282,20 @@ class ModelicaFMUME(FmuBlockMixin, LeafSystem):
 
     def _host_derivatives(self, t, x, u, n, p):
         self._at(t, x, u, n, p)
-        dx = np.zeros(self._nx)
-        method = "getDerivatives" if self.version == "2.0" else "getContinuousStateDerivatives"
-        self._host.call(method, dx.ctypes.data_as(ctypes.POINTER(ctypes.c_double)), self._nx)
-        return dx
+        host = self._host
+        status = host.fmu._functions[self._fmi_names[2]](host.fmu.component, self._dx_pointer, self._nx)
+        if status > 1:
+            host._failed(self._fmi_names[2], status)
+        return self._dx_buffer.copy()
 
     def _host_indicators(self, t, x, u, n, p):
         """The event indicators at (t, x)."""
         self._at(t, x, u, n, p)
-        z = np.zeros(self._nz)
-        self._host.call("getEventIndicators", z.ctypes.data_as(ctypes.POINTER(ctypes.c_double)), self._nz)
-        return z
+        host = self._host
+        status = host.fmu._functions[self._fmi_names[3]](host.fmu.component, self._z_pointer, self._nz)
+        if status > 1:
+            host._failed(self._fmi_names[3], status)
+        return self._z_buffer.copy()
 
     def _host_indicators_and_step(self, t, x, u, n, p):
         """The event indicators at (t, x), then the step-event level (at a step's end)."""

@@ -165,7 +165,8 @@ class _StepEventsAsked:
     """A fake at the fmpy-call level: no Reference FMU asks for step events (their completedIntegratorStep
     always answers False, and pythonfmu3's export wrapper does too), so this wraps a Dahlquist instance's
     `completedIntegratorStep` to answer enterEventMode=True while x <= `event_below` (and terminate while
-    x <= `stop_below`), and records the FMI calls that follow."""
+    x <= `stop_below`), and records the FMI calls that follow, with the time the block last set (the block
+    sets it through the FMI function itself, so that is read from the block's `_at`)."""
 
     def __init__(self, blk, event_below, stop_below=-1.0):
         self.fmu = blk._host.fmu
@@ -174,7 +175,7 @@ class _StepEventsAsked:
         self.asked = 0
         self.asked_at: list[float] = []  # the time set when each completedIntegratorStep came
         self.events: list[float] = []
-        real = {name: getattr(self.fmu, name) for name in ("completedIntegratorStep", "enterEventMode", "setTime")}
+        real = {name: getattr(self.fmu, name) for name in ("completedIntegratorStep", "enterEventMode")}
         self.t = 0.0
 
         def completed(noSetFMUStatePriorToCurrentPoint=True):
@@ -184,15 +185,18 @@ class _StepEventsAsked:
             real["completedIntegratorStep"](noSetFMUStatePriorToCurrentPoint)
             return x <= self.event_below, x <= self.stop_below
 
-        def set_time(t):
+        block_at = blk._at
+
+        def at(t, *args, **kwargs):
             self.t = float(t)
-            return real["setTime"](t)
+            return block_at(t, *args, **kwargs)
 
         def enter():
             self.events.append(self.t)
             return real["enterEventMode"]()
 
-        self.fmu.completedIntegratorStep, self.fmu.enterEventMode, self.fmu.setTime = completed, enter, set_time
+        self.fmu.completedIntegratorStep, self.fmu.enterEventMode = completed, enter
+        blk._at = at
 
 
 def _step_before(res, t_event):
@@ -347,22 +351,22 @@ def test_a_parameter_that_moves_the_initial_state_is_refused(fmu):
 
 def test_a_run_after_a_failed_fmi_call_starts_afresh(fmu):
     """A failed FMI call frees the instance (its message carries the call); the next run initialises the FMU
-    again and matches the closed form. A fake at the fmpy-call level makes one getDerivatives call fail."""
+    again and matches the closed form. A fake FMI function makes one fmi2GetDerivatives call answer fmi2Error."""
     from jaxonomy.framework.errors import SimulationError
 
     blk = ModelicaFMUME(fmu("fmi2", "Dahlquist"), name="dq")
-    model = blk._host.fmu
-    real = model.getDerivatives
+    functions = blk._host.fmu._functions
+    real = functions["fmi2GetDerivatives"]
     failures = [1]
 
     def flaky(*args):
         if failures:
             failures.pop()
-            raise RuntimeError("fake failure")
+            return 3  # fmi2Error
         return real(*args)
 
-    model.getDerivatives = flaky
-    with pytest.raises(SimulationError, match="'dq': FMI call getDerivatives failed \\(fake failure\\)"):
+    functions["fmi2GetDerivatives"] = flaky
+    with pytest.raises(SimulationError, match="'dq': FMI call fmi2GetDerivatives failed with status ERROR"):
         jx.simulate(blk, blk.create_context(), (0.0, 1.0))
     assert not blk._host.live
     res = jx.simulate(blk, blk.create_context(), (0.0, 1.0), options=TIGHT, recorded_signals={"x": blk.output_ports[0]})
