@@ -35,6 +35,10 @@ class Diagram(SystemBase):
         self.exported_inputs: list[tuple[str, list[InputPort]]] = exported_inputs
         self.exported_outputs: list[tuple[str, OutputPort]] = exported_outputs
         self._parameter_overrides: dict[str, Any] = {}
+        # Diagram-level parameters, `{name: Parameter}` (`DiagramBuilder.build(parameters=...)`; see
+        # framework/diagram_parameters.py): a context changes them by name, and so every block
+        # parameter built from them.
+        self.parameters: dict[str, Any] = {}
         for node in self.nodes:
             node.parent = self
         for index, (port_name, _) in enumerate(exported_inputs):
@@ -124,11 +128,26 @@ class Diagram(SystemBase):
         It shares blocks (and compiled programs) with this diagram: no copy is made,
         so ports of the original blocks stay valid.
         """
+        values = self.expand_diagram_parameters(values)
         for path in values:
             self.resolve_parameter_path(path)
         other = copy.copy(self)
         other._parameter_overrides = {**self._parameter_overrides, **values}
         return other
+
+    def expand_diagram_parameters(self, values: dict[str, Any]) -> dict[str, Any]:
+        """`values` with each diagram-level parameter ("k", "sub.k") replaced by the block
+        parameters built from it, `{"block.param": new value}` (block paths pass through)."""
+        from .diagram_parameters import find_diagram_parameter, leaf_updates
+
+        levels = {p: v for p, v in values.items() if find_diagram_parameter(self, p) is not None}
+        if not levels:
+            return values
+        out = {p: v for p, v in values.items() if p not in levels}
+        paths = {id(leaf): path for path, leaf in self.leaf_paths().items()}
+        for leaf, name, value in leaf_updates(self, levels):
+            out.setdefault(f"{paths[id(leaf)]}.{name}", value)  # an explicit block path wins
+        return out
 
     def with_parameter(self, path: str, value: Any) -> "Diagram":
         return self.with_parameters({path: value})
@@ -406,5 +425,10 @@ class DiagramBuilder:
         for port_name, targets in self._exported_inputs:
             if not targets:
                 raise DisconnectedInputError(f"exported input '{port_name}' is not connected to any block input")
+        from .diagram_parameters import checked_parameters
+
+        levels = checked_parameters(parameters, name)
         self._built = True
-        return Diagram(self._nodes, self._connections, self._exported_inputs, self._exported_outputs, name, ui_id)
+        diagram = Diagram(self._nodes, self._connections, self._exported_inputs, self._exported_outputs, name, ui_id)
+        diagram.parameters = levels
+        return diagram

@@ -8,13 +8,13 @@ from __future__ import annotations
 from . import (  # each family module; their names are gathered in this order (a later one wins)
     base, sources, random, math_ops, logic, routing, integrators, discrete, delay, nonlinear, tables,
     containers, data_source, rotations, physics, custom, custom_python, state_machine, expression, linear_system, pid, lqr,
-    state_estimators, mpc, nmpc, plants, math_extra, cost, neural, acausal_model, fmu_import,
+    state_estimators, mpc, nmpc, plants, math_extra, cost, neural, acausal_model, fmu_import, reference_subdiagram,
 )
 
 _MODULES = (
     base, sources, random, math_ops, logic, routing, integrators, discrete, delay, nonlinear, tables,
     containers, data_source, rotations, physics, custom, custom_python, state_machine, expression, linear_system, pid, lqr,
-    state_estimators, mpc, nmpc, plants, math_extra, cost, neural, acausal_model, fmu_import,
+    state_estimators, mpc, nmpc, plants, math_extra, cost, neural, acausal_model, fmu_import, reference_subdiagram,
 )
 
 __all__: list[str] = []
