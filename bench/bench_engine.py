@@ -343,8 +343,8 @@ def bench_host(repeats: int) -> None:
     seen = {}
     runner_of = batch_module._runner
 
-    def spy(program, param_slots, state_slots):
-        run = runner_of(program, param_slots, state_slots)
+    def spy(program, param_slots, state_slots, *rest):
+        run = runner_of(program, param_slots, state_slots, *rest)
 
         def call(*args):
             seen["run"], seen["args"] = run, args

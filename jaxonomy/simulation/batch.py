@@ -180,10 +180,11 @@ def _apply_results_options(results_options, options, time_grid, t_span):
 def _batch_array(values, dtype):
     """A `jax.Array` keeps its placement (e.g. a batch sharded over local devices by
     `jaxonomy.uq.sharding`, which the compiled program then runs in place); anything
-    else goes to the default device."""
+    else is a NumPy array, which the compiled call puts on the default device (some
+    0.25 ms less than `jnp.asarray` first)."""
     if isinstance(values, jax.Array):
         return values.astype(dtype)
-    return jnp.asarray(np.asarray(values, dtype=dtype))
+    return np.asarray(values, dtype=dtype)
 
 
 def _member_inputs(param_slots, state_slots, states, params, pvals, svals):
@@ -244,13 +245,13 @@ def _window(size: int) -> int:
 _MAX_WINDOW = 32
 
 
-def _padded(grid: np.ndarray) -> jax.Array:
+def _padded(grid: np.ndarray) -> np.ndarray:
     """The grid padded with +inf to a power of two (at least 16), plus `_MAX_WINDOW` points so
     a window written at any grid index stays inside: programs are compiled per padded
     length, so nearby lengths share one. Padding points are past every run's end and
     take its last value (cut off on the host)."""
     size = max(16, 1 << (grid.size - 1).bit_length())
-    return jnp.asarray(np.concatenate([grid, np.full(size - grid.size + _MAX_WINDOW, np.inf)]))
+    return np.concatenate([grid, np.full(size - grid.size + _MAX_WINDOW, np.inf)])
 
 
 class _GridRecord(NamedTuple):
