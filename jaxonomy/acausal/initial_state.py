@@ -61,6 +61,7 @@ class InitialStateSolver:
         self.inputs = tuple(u.default for u in model.inputs)
         self.fn = model.fn
         self._jitted = jax.jit(self._solve)
+        self._jitted_algebraic = jax.jit(self._solve_algebraic)
         self._constant_state = None
 
     @property
@@ -84,6 +85,30 @@ class InitialStateSolver:
                 self._constant_state = jnp.asarray(self.guess, dtype=jnp.float64)
             return self._constant_state
         return self._jitted(self.parameters(values))
+
+    def algebraic(self, z, values: dict | None = None) -> jax.Array:
+        """The physical state `z` with its algebraic rows solved for its differential rows as
+        they are (Newton from `z`'s algebraic values; initial values ignored): for a state set by
+        hand. NaN where the iterations do not converge."""
+        z = jnp.asarray(z, dtype=jnp.float64)
+        if self.n == self.n_ode:
+            return z
+        return self._jitted_algebraic(z, self.parameters(values))
+
+    def _solve_algebraic(self, z, p: dict) -> jax.Array:
+        fn, n_ode = self.fn, self.n_ode
+        u = tuple(jnp.asarray(v, dtype=jnp.float64) for v in self.inputs)
+        x = z[:n_ode]
+
+        def g(y):
+            return fn(0.0, jnp.concatenate([x, y]), p, u)[0][n_ode:]
+
+        def step(y, _):
+            return y - jnp.linalg.pinv(jax.jacfwd(g)(y)) @ g(y), None
+
+        y, _ = jax.lax.scan(step, z[n_ode:], None, length=GAUSS_NEWTON_ITERATIONS)
+        y = jnp.where(jnp.max(jnp.abs(g(y))) <= 1e-8, y, jnp.nan)
+        return jnp.concatenate([x, y])
 
     def compiled_count(self) -> int:
         """How many times the solver has been compiled (one per parameter shape and dtype)."""

@@ -102,14 +102,25 @@ class AcausalSystem(LeafSystem):
         z = self._model.initial_solver(self._own_parameters(parameters))
         return z if self.state_scale is None else z / jnp.asarray(self.state_scale)
 
-    def with_consistent_initial_state(self, context):
+    def with_consistent_initial_state(self, context, keep_differential: bool = False):
         """`context` (this block's own, or a diagram's that holds it) with this block's continuous
         state replaced by the consistent initial state at the parameter values the context holds:
         `jx.simulate(diagram, block.with_consistent_initial_state(ctx.with_parameter("rc.r1_R", 2.0)), ...)`.
         JAX throughout (see `solve_initial_state`): a new value recompiles nothing, and under
-        `jax.grad` the initial state follows the parameters."""
+        `jax.grad` the initial state follows the parameters. With `keep_differential=True` the
+        differential rows stay as the context holds them (a state set by hand) and only the
+        algebraic rows are solved for them (Newton; the declared initial values are not used)."""
         leaf = context[self.system_id]
-        new = leaf.with_continuous_state(self.solve_initial_state(dict(leaf.parameters)))
+        params = dict(leaf.parameters)
+        if keep_differential:
+            z = jnp.asarray(leaf.continuous_state, dtype=jnp.float64)
+            d = None if self.state_scale is None else jnp.asarray(self.state_scale)
+            solver = self._model.initial_solver
+            z = solver.algebraic(z, self._own_parameters(params)) if d is None else (
+                solver.algebraic(z * d, self._own_parameters(params)) / d)
+        else:
+            z = self.solve_initial_state(params)
+        new = leaf.with_continuous_state(z)
         return new if leaf is context else context.with_subcontext(self.system_id, new)
 
     def initial_states_for(self, param_batches: dict):

@@ -258,3 +258,27 @@ def test_scaled_block_solves_the_scaled_state():
     z = np.asarray(rc.solve_initial_state({"r1_R": 3.0}))
     np.testing.assert_allclose(z * rc.state_scale, [V_SRC - 3.0 * I0], atol=1e-13)
     np.testing.assert_allclose(z, rc.consistent_initial_state({"r1_R": 3.0}), atol=1e-13)
+
+
+def test_algebraic_rows_solved_for_a_state_set_by_hand():
+    """keep_differential=True: the capacitor voltage set by hand stays, the diode loop is solved
+    for it (against brentq on Rs i(vd) + vd = vs - vc); the run then starts without trouble."""
+    from scipy.optimize import brentq
+
+    dio = _diode_circuit()
+    k_v, k_i = dio.state_index("c_V"), dio.state_index("cs_I")
+    for R, vc in ((10.0, 0.8), (25.0, 1.2)):
+        ctx = dio.create_context().with_parameter("rs_R", R)
+        z = np.array(ctx.continuous_state)
+        z[k_v] = vc
+        new = dio.with_consistent_initial_state(ctx.with_continuous_state(z), keep_differential=True)
+        got = np.asarray(new.continuous_state)
+
+        def i_d(vd):
+            return 1e-6 * np.expm1(vd / 0.04) + vd / 1e8
+
+        vd = brentq(lambda v: R * i_d(v) + v - (2.0 - vc), -1.0, 2.0, xtol=1e-15, rtol=1e-15)
+        assert got[k_v] == vc
+        assert got[k_i] == pytest.approx(i_d(vd), rel=1e-10)
+    t, i, _z = _simulate_diode(dio, new)
+    assert i[0] == pytest.approx(got[k_i], rel=1e-12) and t[-1] == pytest.approx(2e-3)
