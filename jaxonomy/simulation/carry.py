@@ -62,6 +62,10 @@ class Carry(NamedTuple):
     ev_h: Any = None  # the attempted step size
     ev_dense: Any = None  # the attempt's dense output
     ev_w: Any = None  # guard values at the step start, its probes and its end
+    # The event log (`event_log.py`), with `record_event_times=True` only: each fired event's time
+    # and index, in firing order. None otherwise.
+    log_t: Any = None
+    log_z: Any = None
 
 
 class CarryPack:

@@ -22,6 +22,7 @@ import numpy as np
 from ..framework.errors import SimulationError
 from ..framework.plan import context_arrays, context_from_arrays, get_plan
 from .carry import Status
+from .event_log import host_event_times
 from .failures import _raise_for_status
 from .host_inputs import _belongs_to, _time_value
 from .host_output import HostOutput
@@ -190,9 +191,13 @@ def _host_results(call: HostCall, host, status, time, outputs):
         # terminal event stops it earlier, and then the pack has the time.
         t_end = tf if status == Status.DONE else program.pack.field(layout.packs(host), "t")
         final_context = context_from_arrays(plan, call.context, t_end, layout.final_states(host), params)
+    event_times = None
+    if program.loop.log_capacity:  # record_event_times (event_log.py)
+        packs = layout.packs(host)
+        event_times = host_event_times(*(program.pack.field(packs, f) for f in ("log_t", "log_z", "event_counts")))
     # Positional: a NamedTuple built from keywords costs more, on every call.
     return SimulationResults(final_context, time, outputs, None, _LazyStats(plan, layout, host),
-                             None if time is None else len(time))
+                             None if time is None else len(time), event_times)
 
 
 class _LazyStats:

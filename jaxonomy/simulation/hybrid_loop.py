@@ -26,6 +26,7 @@ from jax.flatten_util import ravel_pytree
 from ..framework.plan import EvaluationPlan
 from .carry import Carry, CarryPack, Status, packed_while
 from .crossings import DIRECTION_CODES, TINY, search, triggered
+from .event_log import empty_log, log_events
 from .schedule import NEVER, Schedule
 from .solvers.base import Tolerances
 from .step_end import GuardSets
@@ -78,6 +79,8 @@ class HybridLoop:
         self.terminal = np.asarray([z.event.terminal for z in plan.zero_crossings], dtype=bool)
         # Guards read once per accepted step, at its end (step_end.py); None when there are none.
         self.step_end = GuardSets.of(plan)
+        # Entries of the event log (`record_event_times`, event_log.py); 0: no log in the carry.
+        self.log_capacity = int(options.max_event_times) if options.record_event_times and self.codes.size else 0
         self.tol = Tolerances(
             rtol=options.rtol, atol=options.atol,
             h_min=options.min_minor_step_size or 0.0,
@@ -253,6 +256,9 @@ class HybridLoop:
             pend_y=tuple(jnp.zeros((K,) + s.shape, s.dtype) for s in shapes), pend_n=jnp.asarray(0),
             iter_stop=jnp.asarray(np.iinfo(np.int64).max),
         )
+        if self.log_capacity:
+            log_t, log_z = empty_log(self.log_capacity)
+            carry = carry._replace(log_t=log_t, log_z=log_z)
         if self.phased:
             dense = jax.eval_shape(lambda: self.solver.attempt(f, carry.t, xc, h, aux, self.tol).dense)
             carry = carry._replace(
@@ -657,6 +663,8 @@ class HybridLoop:
         if self.solver.adaptive:
             cap = self._initial_h(f, t_event, xc, aux) if h_found is None else h_found
             h = jax.lax.stop_gradient(jnp.minimum(h, cap))
+        if self.log_capacity:
+            c = c._replace(**dict(zip(("log_t", "log_z"), log_events(c.log_t, c.log_z, c.event_counts, t_event, trig))))
         c = c._replace(t=t_event, xc=xc, rest=rest, aux=aux, w0=w_after, h=h, n_major=c.n_major + 1,
                        event_counts=c.event_counts + trig.astype(jnp.int64), zeno_count=zeno_count,
                        t_last_event=t_event, status=status)

@@ -78,8 +78,16 @@ class SimulatorOptions:
       Jaxonomy 3.1 code and validated; it changes nothing, because periodic
       events sit on an exact rational time base (`schedule.py`) at any horizon,
       finer than any integer scale (docs/compat.md).
-    - `record_event_times`: only False; True raises `OptionsError` (zero-crossing
-      times are not logged; `results.stats.event_counts` counts them).
+    - `record_event_times`: True logs when each zero-crossing event fires:
+      `results.event_times` is `{k: times}` with one key per event of
+      `diagram.zero_crossing_events.events` (its index k). The log holds
+      `max_event_times` entries for all events together (default 1000); events
+      past that are counted (`results.event_times.dropped`, host runs) and
+      warned about, not logged. Under `jax.jit`/`vmap` each value has shape
+      (max_event_times,), NaN after the event's times. None when off (the
+      default: the loop then carries no log) or without zero-crossing events.
+      The log slows the loop (several times for 1000 entries on a small
+      model; fewer entries cost less): `jaxonomy/simulation/event_log.py`.
     """
 
     math_backend: str = "jax"
@@ -103,6 +111,7 @@ class SimulatorOptions:
     save_time_series: bool = False
     int_time_scale: Any = "auto"
     record_event_times: bool = False
+    max_event_times: int = 1000
 
     def __init__(self, **kwargs: Any):
         names = [f.name for f in dataclasses.fields(self)]
@@ -133,12 +142,7 @@ class SimulatorOptions:
         if self.int_time_scale not in ("auto", None) and not (
                 isinstance(self.int_time_scale, (int, float)) and 0 < self.int_time_scale < float("inf")):
             raise OptionsError(f"int_time_scale={self.int_time_scale!r} must be 'auto' or a positive number of seconds")
-        if self.record_event_times:
-            raise OptionsError(
-                "record_event_times=True is not available: zero-crossing times are not logged during a run; "
-                "record the signal whose crossing you need and locate it in results, or read "
-                "results.stats.event_counts for how many events fired")
-        for name in ("save_time_series", "enable_tracing"):
+        for name in ("save_time_series", "enable_tracing", "record_event_times"):
             if not isinstance(getattr(self, name), (bool, np.bool_)):
                 raise OptionsError(f"{name} must be True or False, got {getattr(self, name)!r}")
         modes = {None, "auto", "reverse", "forward", "none"}
@@ -153,7 +157,7 @@ class SimulatorOptions:
         for name in ("rtol", "atol"):
             if not getattr(self, name) > 0:
                 raise OptionsError(f"{name} must be positive, got {getattr(self, name)}")
-        for name in ("max_major_steps", "max_steps", "buffer_length", "max_checkpoints"):
+        for name in ("max_major_steps", "max_steps", "buffer_length", "max_checkpoints", "max_event_times"):
             value = getattr(self, name)
             if value is not None and (int(value) != value or value < 1):
                 raise OptionsError(f"{name} must be a positive integer, got {value}")

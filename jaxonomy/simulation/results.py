@@ -105,7 +105,8 @@ class SimulationResults(NamedTuple):
     parameters: Any = None
     stats: SimulationStats | None = None
     num_samples: Any = None
-    event_times: Any = None  # Jaxonomy 3.1's field; None: zero-crossing times are not logged
+    # With `record_event_times=True`: {zero-crossing event index: its times} (`event_log.py`); else None.
+    event_times: Any = None
 
     def time_for(self, signal: str):
         self._check_signal(signal)

@@ -25,6 +25,7 @@ from ..framework.allocation import program_equations
 from ..framework.errors import OptionsError
 from ..framework.plan import context_from_arrays
 from .errors import remap_errors
+from .event_log import traced_event_times
 from .failures import _error_if_failed
 from .host_inputs import (  # noqa: F401  (HostCache: re-exported, named by framework/plan.py)
     _CONCRETE,
@@ -211,5 +212,6 @@ def _finish_traced(program: Program, plan, context, names, t0, tf, states, param
         time = pad(carry.buf_t)
         outputs = {name: pad(b) for name, b in zip(names, carry.buf_y)}
     final = context_from_arrays(plan, context, carry.t, final_states, params)
+    event_times = traced_event_times(carry.log_t, carry.log_z, carry.event_counts) if loop.log_capacity else None
     return SimulationResults(context=final, time=time, outputs=outputs, parameters=None, stats=None,
-                             num_samples=carry.idx if loop.recording else None)
+                             num_samples=carry.idx if loop.recording else None, event_times=event_times)
