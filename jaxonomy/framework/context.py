@@ -15,6 +15,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .errors import ParameterError
+from .parameter_dtypes import declared_value, promoted_value
 from .state import LeafState
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -58,21 +59,18 @@ def same_tree_value(owner: str, name: str, old: Any, value: Any) -> Any:
 
 
 def as_parameter_value(name: str, old: Any, value: Any, owner: str = "context") -> Any:
-    """`value` as an array with the dtype and shape of `old` where it fits. A
-    Python number for a numeric scalar parameter becomes a host scalar
-    (`_host_scalar`); a pytree parameter (`old` not an array) keeps the new
-    value as it is (`same_tree_value`)."""
-    if old is not None and not hasattr(old, "dtype") and jax.tree_util.treedef_is_leaf(
-            jax.tree_util.tree_structure(old)) is False:
+    """`value` as the new value of parameter `name`, which holds `old`: promoted with it, never
+    narrowed (`parameter_dtypes.promoted_value`: `Gain(2)` given 0.5 holds a float, a Python
+    number stays weakly typed). A pytree parameter (`old` not an array) keeps the new value as
+    it is (`same_tree_value`)."""
+    if old is not None and not hasattr(old, "dtype") and type(old) not in (bool, int, float, complex) and \
+            jax.tree_util.treedef_is_leaf(jax.tree_util.tree_structure(old)) is False:
         return same_tree_value(owner, name, old, value)
-    if type(value) in (float, int) and getattr(old, "shape", None) == () and hasattr(old, "dtype") \
-            and np.dtype(old.dtype).kind in "fiu":
-        return _host_scalar(value, old.dtype)
     try:
-        new = jnp.asarray(value, dtype=jnp.result_type(old)) if old is not None else jnp.asarray(value)
-    except TypeError as exc:  # pragma: no cover - exotic dtypes
-        raise ParameterError(f"parameter '{name}': cannot use value {value!r}: {exc}") from None
-    return new
+        return promoted_value(old, value) if old is not None else declared_value(value)
+    except (TypeError, ValueError) as exc:
+        raise ParameterError(f"{owner}: parameter '{name}': cannot use value {value!r}: {exc}; pass a number "
+                             "or an array") from None
 
 
 class LeafContext:

@@ -19,6 +19,7 @@ import numpy as np
 
 from .context import LeafContext, same_tree_value, time_array
 from .errors import BuildError, JaxonomyError, ParameterError, StaticParameterError
+from .parameter_dtypes import promoted_value
 from .parameters import Parameter, parameter_values, resolve
 from .ports import DependencyTicket, InputPort, OutputPort
 from .state import LeafState
@@ -73,15 +74,11 @@ class CacheSpec:
     callback: Callable | None
 
 
-def _strong_array(value: Any) -> Any:
-    """`value` as a strongly typed array. A Python number would give a weakly typed
-    one, which `simulate` would have to convert (a copy off the device) on every call."""
-    if not isinstance(value, jax.Array) or not value.weak_type:
-        return value
-    return jnp.asarray(value, dtype=value.dtype)
-
-
-def _array_default(name: str, block: "LeafSystem", value: Any, shape=None, dtype=None, as_array=True) -> Any:
+def _array_default(name: str, block: "LeafSystem", value: Any, shape=None, dtype=None, as_array=True,
+                   keep_integers: bool = False) -> Any:
+    """A declared default as arrays. States and caches hold floats unless `dtype` says otherwise;
+    a parameter (`keep_integers`) keeps an integer value integer and a Python number weakly
+    typed (`parameter_dtypes`)."""
     value = resolve(value)
     if value is None:
         if shape is None:
@@ -97,7 +94,7 @@ def _array_default(name: str, block: "LeafSystem", value: Any, shape=None, dtype
         arr = jnp.asarray(value, dtype=dtype)
     except (TypeError, ValueError) as exc:
         raise ParameterError(f"{type(block).__name__} '{block.name}': {name}={value!r} is not numeric: {exc}") from None
-    if arr.dtype == jnp.int64 and dtype is None and name != "mode":
+    if arr.dtype == jnp.int64 and dtype is None and name != "mode" and not keep_integers:
         arr = arr.astype(jnp.float64) if not isinstance(value, (bool, np.bool_)) else arr
     return arr
 
@@ -140,7 +137,7 @@ class LeafSystem(SystemBase):
             raise StaticParameterError(
                 f"{type(self).__name__} '{self.name}': parameter '{name}' is already static; it cannot also be dynamic"
             )
-        value = jax.tree_util.tree_map(_strong_array, _array_default(name, self, default_value, shape, dtype, as_array))
+        value = _array_default(name, self, default_value, shape, dtype, as_array, keep_integers=True)
         if value is None:
             raise ParameterError(f"{type(self).__name__} '{self.name}': dynamic parameter '{name}' needs a value")
         self._dynamic_parameters[name] = value
@@ -226,7 +223,7 @@ class LeafSystem(SystemBase):
         old = self._dynamic_parameters[name]
         if not hasattr(old, "dtype"):
             return same_tree_value(f"{type(self).__name__} '{self.name}'", name, old, value)
-        new = jnp.asarray(resolve(value), dtype=jnp.result_type(old))
+        new = promoted_value(old, resolve(value))
         if jnp.shape(new) != jnp.shape(old):
             raise ParameterError(
                 f"{type(self).__name__} '{self.name}': parameter '{name}' ({self.name}.{name}) has shape "
@@ -598,13 +595,13 @@ class LeafSystem(SystemBase):
     def default_parameters(self) -> dict:
         params = dict(self._dynamic_parameters)
         for name, (source, dtype, as_array, first) in self._parameter_sources.items():
-            value = jax.tree_util.tree_map(_strong_array, _array_default(name, self, source, None, dtype, as_array))
+            value = _array_default(name, self, source, None, dtype, as_array, keep_integers=True)
             if jax.tree_util.tree_map(np.shape, value) != jax.tree_util.tree_map(np.shape, first):
                 raise ParameterError(
                     f"{type(self).__name__} '{self.name}': Parameter {source.name or '<expr>'} now gives "
                     f"'{name}' shape {np.shape(value)}, but the block was built for {np.shape(first)}; set a "
                     "value of the same shape, or build the block again")
-            params[name] = jnp.asarray(value, dtype=jnp.result_type(first)) if as_array else value
+            params[name] = promoted_value(first, value) if as_array and hasattr(first, "dtype") else value
         return params
 
     def create_context(self, time: float = 0.0, check_types: bool = True) -> LeafContext:

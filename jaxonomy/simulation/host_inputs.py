@@ -1,8 +1,10 @@
 """The inputs of one run, normalised on the host before a program is looked up.
 
-`prepare_inputs` checks the context and t_span and converts every state and
-parameter leaf to a strongly typed array (`_conv`), so that a Python float
-never makes a program trace again; `_resolve_recorded` turns
+`prepare_inputs` checks the context and t_span and converts every state leaf
+to a strongly typed array (`_conv`) and every parameter to the type its
+default promotes it to (`_conv_param`: weakly typed parameters stay weak,
+nothing is narrowed), so that a Python number never makes a program trace
+again; `_resolve_recorded` turns
 `recorded_signals={name: port}` into (leaf, port) indices of the plan. What
 the conversions keep between calls lives on the plan, in one `HostCache`.
 """
@@ -18,6 +20,7 @@ import numpy as np
 
 from ..framework.errors import BuildError, OptionsError
 from ..framework.leaf_system import LeafSystem
+from ..framework.parameter_dtypes import parameter_type, promoted_type, weak_scalar
 from ..framework.plan import context_arrays, get_plan
 from ..framework.ports import OutputPort
 
@@ -78,7 +81,9 @@ class HostCache:
     """What the simulator keeps on a plan between calls (`EvaluationPlan.host_cache`),
     dropped with the plan when the structure changes.
 
-    - `param_dtypes`: per leaf, per parameter, the dtype values are converted to;
+    - `param_dtypes`: per leaf, per parameter, the (dtype, weak) of its default, which a value
+      is promoted with (`_conv_param`);
+    - `weak_values`: weakly typed device scalars of the Python numbers seen (at most 256);
     - `time_values`: device scalars of the t_span numbers seen (at most 256);
     - `states_seen`: the state objects of the last call whose conversion changed nothing;
     - `last_call`: the last host call's inputs and program (`_LastHostCall`).
@@ -86,6 +91,7 @@ class HostCache:
 
     param_dtypes: tuple | None = None
     time_values: dict = dataclasses.field(default_factory=dict)
+    weak_values: dict = dataclasses.field(default_factory=dict)
     states_seen: tuple | None = None
     last_call: Any = None
 
@@ -97,22 +103,61 @@ def _host_cache(plan) -> HostCache:
     return cache
 
 
-def _param_dtypes(plan) -> tuple:
-    """Per leaf, per parameter: the dtype (array parameters) or a pytree of dtypes."""
+def _param_types(plan) -> tuple:
+    """Per leaf, per parameter: (dtype, weak) of its default (array parameters), or a pytree of dtypes."""
     cache = _host_cache(plan)
     if cache.param_dtypes is None:
-        cache.param_dtypes = tuple({k: jax.tree_util.tree_map(lambda a: np.asarray(a).dtype, v)
-                                    for k, v in leaf.default_parameters().items()} for leaf in plan.leaves)
+        cache.param_dtypes = tuple(
+            {k: parameter_type(v) if hasattr(v, "dtype") else
+             jax.tree_util.tree_map(lambda a: np.asarray(a).dtype, v)
+             for k, v in leaf.default_parameters().items()} for leaf in plan.leaves)
     return cache.param_dtypes
 
 
-def _conv_param(value, dtypes):
-    if isinstance(dtypes, np.dtype) or dtypes is None:
-        return _conv(value, dtypes)
-    try:  # a structured parameter (NamedTuple, dict): convert leaf by leaf
-        return jax.tree_util.tree_map(_conv, value, dtypes)
-    except ValueError:
-        return jax.tree_util.tree_map(_conv, value)
+def _weak_value(plan, value, dtype):
+    """A weakly typed device scalar of `value`, kept on the plan (at most 256): a Python number
+    given for a weakly typed parameter must reach the program weak, or it would compile again."""
+    cache = _host_cache(plan).weak_values
+    key = (dtype, np.asarray(value, dtype=dtype).tobytes())  # bytes: -0.0 and NaN are values too
+    out = cache.get(key)
+    if out is None:
+        out = weak_scalar(value, dtype)
+        if isinstance(out, jax.core.Tracer):  # inside the user's `jit`: staged, never kept
+            return out
+        if len(cache) >= 256:
+            cache.clear()
+        cache[key] = out
+    return out
+
+
+def _conv_param(plan, value, target):
+    """A parameter value as `simulate` hands it to the program: its type promoted with the
+    default's (`target`, from `_param_types`), never narrowed (`parameter_dtypes`), a weak
+    type kept weak. Exact-type fast paths first: this runs for every parameter of every
+    plain call whose inputs changed."""
+    if target is None:
+        return _conv(value)
+    if type(target) is not tuple:  # a pytree parameter: leaf by leaf
+        try:
+            return jax.tree_util.tree_map(_conv, value, target)
+        except ValueError:
+            return jax.tree_util.tree_map(_conv, value)
+    dtype, weak = target
+    kind = type(value)
+    if kind is _ARRAY_TYPE and value.dtype == dtype and value.weak_type == weak:
+        return value  # a default, or a value `with_parameter` made
+    if kind is np.ndarray and value.dtype == dtype and not weak:
+        return value
+    if isinstance(value, jax.core.Tracer):
+        return value
+    new_dtype, new_weak = promoted_type(target, value)
+    if new_weak and np.shape(value) == () and new_dtype.kind in "ifc":
+        if kind is _ARRAY_TYPE and value.weak_type and value.dtype == new_dtype:
+            return value
+        return _weak_value(plan, value, new_dtype)
+    if kind is _ARRAY_TYPE and not value.weak_type and value.dtype == new_dtype:
+        return value
+    return np.asarray(value, dtype=new_dtype)
 
 
 def _time_value(plan, t):
@@ -184,8 +229,8 @@ def prepare_inputs(system, context, t_span):
     _check_t_span(t_span)
     plan = get_plan(system)
     _, states, params = context_arrays(plan, context)
-    dtypes = _param_dtypes(plan)
-    params = tuple({k: _conv_param(v, dtypes[i].get(k)) for k, v in p.items()} for i, p in enumerate(params))
+    types = _param_types(plan)
+    params = tuple({k: _conv_param(plan, v, types[i].get(k)) for k, v in p.items()} for i, p in enumerate(params))
     states = _conv_states(plan, states)
     t0, tf = (_time_value(plan, t) for t in t_span)
     ext = tuple(None if v is None else _conv(v) for v in plan.fixed_external_inputs())

@@ -171,16 +171,19 @@ def test_diagram_context_parameters_write_through():
 
 
 def test_context_time_and_scalar_parameter_values_are_read_only():
-    """A context's time and a number written with `with_parameter(s)` are host
-    scalars (cheap to make); they cannot be changed in place, so contexts stay
-    immutable, and the old context keeps its value."""
+    """A context's time is a host scalar (cheap to make) and a number written with
+    `with_parameter(s)` for a parameter declared as a Python number a weakly typed
+    JAX scalar (`parameter_dtypes`); neither can be changed in place, so contexts
+    stay immutable, and the old context keeps its value."""
     decay = jx.Decay(k=2.0, x0=1.0)
     ctx = decay.create_context(time=0.25)
     new = ctx.with_parameter("k", 3.0).with_time(0.5)
     assert float(ctx.time) == 0.25 and float(new.time) == 0.5
     assert float(ctx.parameters["k"]) == 2.0 and float(new.parameters["k"]) == 3.0
     assert new.parameters["k"].dtype == ctx.parameters["k"].dtype
-    for value in (ctx.time, new.time, new.parameters["k"]):
+    for value in (ctx.time, new.time):
         with pytest.raises(ValueError, match="read-only"):
             value[...] = 9.0
+    with pytest.raises(TypeError, match="immutable"):
+        new.parameters["k"][...] = 9.0
     assert float(new.parameters["k"]) == 3.0
