@@ -80,17 +80,25 @@ class CarryPack:
     device arrays inside `jit` and on NumPy arrays on the host."""
 
     SIDE = ("buf_t", "buf_y", "pend_t", "pend_y")
+    # Large fields touched only at events (the event log): each is a group of its own, so the
+    # packed groups stay small and an iteration does not copy them.
+    LOOSE = ("log_t", "log_z")
 
     def __init__(self, carry: Carry):
         leaves, self.treedef = jax.tree_util.tree_flatten(self._core(carry))
-        self.dtypes = sorted({np.dtype(leaf.dtype) for leaf in leaves}, key=str)
+        self.index = jax.tree_util.tree_unflatten(self.treedef, list(range(len(leaves))))
+        loose = [getattr(self.index, name) for name in self.LOOSE if getattr(carry, name) is not None]
+        # `dtypes`: the dtype of each group (one per dtype of the packed leaves, then the loose ones).
+        self.dtypes = sorted({np.dtype(leaf.dtype) for k, leaf in enumerate(leaves) if k not in loose}, key=str)
+        packed = len(self.dtypes)
+        self.dtypes += [np.dtype(leaves[k].dtype) for k in loose]
         self.slots = []  # per leaf: (group, start, size, shape)
         used = [0] * len(self.dtypes)
-        for leaf in leaves:
-            g, n = self.dtypes.index(np.dtype(leaf.dtype)), int(np.prod(leaf.shape))
+        for k, leaf in enumerate(leaves):
+            n = int(np.prod(leaf.shape))
+            g = packed + loose.index(k) if k in loose else self.dtypes.index(np.dtype(leaf.dtype))
             self.slots.append((g, used[g], n, tuple(leaf.shape)))
             used[g] += n
-        self.index = jax.tree_util.tree_unflatten(self.treedef, list(range(len(leaves))))
 
     def _core(self, carry: Carry) -> Carry:
         return carry._replace(**{name: None for name in self.SIDE})

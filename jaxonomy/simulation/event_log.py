@@ -1,7 +1,7 @@
 """The event log: when each zero-crossing event fired (`record_event_times=True`).
 
 With `SimulatorOptions(record_event_times=True)` the hybrid loop's carry holds
-a log of fixed size, `max_event_times` entries for all events together: the
+a log of fixed size, `max_event_times` entries (default 64) for all events together: the
 time of each event in the order they fired, and which event it was (its index
 in `plan.zero_crossings`, which is `diagram.zero_crossing_events.events`).
 `HybridLoop._apply_events` appends one entry per event that fires (several at
@@ -21,11 +21,14 @@ so the number that did not fit is known.
 `None` when the option is off or the system has no zero-crossing events.
 Without the option the carry has no log: nothing is traced or copied.
 
-Cost: the log rides in the loop's packed carry, which is copied every
-iteration and, past 512 bytes, moves the loop off XLA's sequential path
-(docs/architecture.md). A bouncing ball over [0, 8] took 0.09-0.13 ms without
-the log, 0.2-0.4 ms with 8 entries and 0.7-0.8 ms with the default 1000 on
-the shared 2-core machine; a smaller `max_event_times` is faster.
+Cost: each of the log's two arrays is a loop-carried array of its own
+(`CarryPack.LOOSE`: an iteration does not copy it), and XLA's CPU runtime
+keeps a loop on its sequential path only while every array the body touches
+is at most 512 bytes (docs/architecture.md), so the default, 64 entries, is
+the longest log that costs next to nothing. A bouncing ball over [0, 8] (5
+bounces) on the shared 2-core machine, minimum of 301 runs: 0.08-0.13 ms
+without the log, 0.15-0.17 ms with 64 entries, 0.25-0.30 ms with 65 and
+0.17-0.26 ms with 1000 (medians 0.4-0.7 ms).
 """
 
 from __future__ import annotations
@@ -47,8 +50,9 @@ class EventTimes(dict):
 
 
 def empty_log(capacity: int) -> tuple:
-    """(times, event indices) of an empty log: +inf and -1 everywhere."""
-    return jnp.full((capacity,), jnp.inf), jnp.full((capacity,), -1, jnp.int64)
+    """(times, event indices) of an empty log: +inf and -1 everywhere. The indices are float64
+    (exact for any count of events): a host run hands float64 arrays back at no conversion."""
+    return jnp.full((capacity,), jnp.inf), jnp.full((capacity,), -1.0)
 
 
 def log_events(log_t, log_z, counts, t_event, trig) -> tuple:
@@ -58,7 +62,7 @@ def log_events(log_t, log_z, counts, t_event, trig) -> tuple:
     at = jnp.sum(counts) + jnp.cumsum(trig.astype(jnp.int64)) - 1
     at = jnp.where(trig, at, log_t.shape[0])  # out of range: not written
     log_t = log_t.at[at].set(jnp.broadcast_to(t_event, (n_events,)).astype(log_t.dtype), mode="drop")
-    log_z = log_z.at[at].set(jnp.arange(n_events, dtype=jnp.int64), mode="drop")
+    log_z = log_z.at[at].set(jnp.arange(n_events, dtype=log_z.dtype), mode="drop")
     return log_t, log_z
 
 

@@ -81,13 +81,13 @@ class SimulatorOptions:
     - `record_event_times`: True logs when each zero-crossing event fires:
       `results.event_times` is `{k: times}` with one key per event of
       `diagram.zero_crossing_events.events` (its index k). The log holds
-      `max_event_times` entries for all events together (default 1000); events
+      `max_event_times` entries for all events together (default 64); events
       past that are counted (`results.event_times.dropped`, host runs) and
       warned about, not logged. Under `jax.jit`/`vmap` each value has shape
       (max_event_times,), NaN after the event's times. None when off (the
       default: the loop then carries no log) or without zero-crossing events.
-      The log slows the loop (several times for 1000 entries on a small
-      model; fewer entries cost less): `jaxonomy/simulation/event_log.py`.
+      Up to 64 entries the loop stays on XLA's fast path; a longer log costs
+      2-4x on a small model (`jaxonomy/simulation/event_log.py`).
     """
 
     math_backend: str = "jax"
@@ -111,7 +111,7 @@ class SimulatorOptions:
     save_time_series: bool = False
     int_time_scale: Any = "auto"
     record_event_times: bool = False
-    max_event_times: int = 1000
+    max_event_times: int = 64
 
     def __init__(self, **kwargs: Any):
         names = [f.name for f in dataclasses.fields(self)]
