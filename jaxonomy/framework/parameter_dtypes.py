@@ -21,6 +21,7 @@ decision, docs/compat.md).
 
 from __future__ import annotations
 
+import functools
 from typing import Any
 
 import jax
@@ -52,6 +53,7 @@ def parameter_type(value: Any) -> tuple[np.dtype, bool]:
 
 
 def _python_dtype(value: Any) -> np.dtype:
+    """The dtype JAX gives a Python int, float or complex (int64/float64/complex128 under x64)."""
     return np.dtype(jax.dtypes.canonicalize_dtype(
         {int: np.int64, float: np.float64, complex: np.complex128}[type(value)]))
 
@@ -68,22 +70,28 @@ def promoted_type(old: tuple[np.dtype, bool], value: Any) -> tuple[np.dtype, boo
     float32); a strongly typed one as NumPy promotes the two dtypes (a float64 parameter given
     a NumPy float32 stays float64). A weakly typed parameter stays weak where the dtype is the
     old one or a Python number's, so a NumPy float64 for `Gain(2)` runs the program 0.5 compiled."""
-    value_dtype, value_weak = parameter_type(value)
-    if value_weak:
-        dtype, weak = jax.dtypes.result_type(_spec(*old), value, return_weak_type_flag=True)
+    return _promoted(old[0], old[1], *parameter_type(value), jax.config.jax_enable_x64)
+
+
+@functools.lru_cache(maxsize=512)
+def _promoted(old_dtype: np.dtype, old_weak: bool, dtype: np.dtype, weak: bool, x64: bool) -> tuple[np.dtype, bool]:
+    """`promoted_type` on types alone (a pure function of them, memoised: JAX's promotion
+    costs some 5 us, and `with_parameter` runs it for every value)."""
+    if weak:
+        dtype, weak = jax.dtypes.result_type(_spec(old_dtype, old_weak), _spec(dtype, True),
+                                             return_weak_type_flag=True)
         dtype = np.dtype(dtype)
     else:
-        dtype, weak = np.promote_types(old[0], value_dtype), False
-    if dtype == old[0] or (old[1] and dtype == _default_dtype(dtype)):
-        weak = old[1]
+        dtype, weak = np.promote_types(old_dtype, dtype), False
+    if dtype == old_dtype or (old_weak and dtype == _default_dtype(dtype)):
+        weak = old_weak
     return dtype, bool(weak)
 
 
 def _default_dtype(dtype: np.dtype) -> np.dtype | None:
-    """The dtype a Python number of `dtype`'s kind has (int64/float64/complex128 under x64)."""
+    """The dtype a Python number of `dtype`'s kind has (`_python_dtype`), None for bool and unsigned."""
     kind = _WEAK_SPEC.get(dtype.kind)
-    return None if kind is None else np.dtype(jax.dtypes.canonicalize_dtype(
-        {int: np.int64, float: np.float64, complex: np.complex128}[kind]))
+    return None if kind is None else _python_dtype(kind(0))
 
 
 def weak_scalar(value: Any, dtype: np.dtype) -> Any:
@@ -98,7 +106,12 @@ def promoted_value(old: Any, value: Any) -> Any:
     scalar as a weak device scalar, a strong one as a read-only NumPy scalar, an array in its
     promoted dtype; a tracer is converted only where its dtype differs (under a trace a weak
     result of a strong tracer stays strong: JAX offers no public way to weaken one)."""
-    if type(value) not in _PY_SCALARS and not hasattr(value, "dtype"):
+    if type(value) in _PY_SCALARS:  # the common case first: a Python number
+        dtype, weak = promoted_type(parameter_type(old), value)
+        if weak and dtype.kind in _WEAK_SPEC:
+            return jnp.asarray(_WEAK_SPEC[dtype.kind](value))
+        return _host_scalar(value, dtype)
+    if not hasattr(value, "dtype"):
         value = np.asarray(value)  # a list or tuple of numbers: a strong array, as `jnp.asarray` makes it
     dtype, weak = promoted_type(parameter_type(old), value)
     if isinstance(value, jax.core.Tracer):
@@ -108,8 +121,13 @@ def promoted_value(old: Any, value: Any) -> Any:
     scalar = np.shape(value) == ()
     if weak and scalar and dtype.kind in _WEAK_SPEC:
         return weak_scalar(value, dtype)
-    if scalar and (type(value) in _PY_SCALARS or isinstance(value, (np.ndarray, np.generic))):
-        out = np.array(value, dtype=dtype)
-        out.flags.writeable = False  # contexts are immutable (context.py)
-        return out
+    if scalar and isinstance(value, (np.ndarray, np.generic)):
+        return _host_scalar(value, dtype)
     return jnp.asarray(value, dtype=dtype)
+
+
+def _host_scalar(value: Any, dtype: np.dtype) -> np.ndarray:
+    """A read-only NumPy scalar (about 0.3 us to make; contexts are immutable, context.py)."""
+    out = np.array(value, dtype=dtype)
+    out.flags.writeable = False
+    return out
