@@ -237,21 +237,24 @@ _NO_ROWS = 2
 
 def _window(size: int) -> int:
     """Grid points written per member and iteration (`_GridRecord.write`) for a padded grid
-    of `size` points: 2 up to 256 (a member's steps rarely span more), then more for
-    grids much denser than the steps. A step that spans more waits (`_GridRecord.pending`)."""
-    return int(min(_MAX_WINDOW, max(2, 1 << ((size - 1) // 128).bit_length())))
-
-
-_MAX_WINDOW = 32
+    of `size` points (a power of two): 2 up to 256 (a member's steps rarely span more),
+    then more for grids much denser than the steps, at most 32 (always below `size`).
+    A step that spans more waits (`_GridRecord.pending`)."""
+    return int(min(32, max(2, 1 << ((size - 1) // 128).bit_length())))
 
 
 def _padded(grid: np.ndarray) -> np.ndarray:
-    """The grid padded with +inf to a power of two (at least 16), plus `_MAX_WINDOW` points so
-    a window written at any grid index stays inside: programs are compiled per padded
-    length, so nearby lengths share one. Padding points are past every run's end and
-    take its last value (cut off on the host)."""
+    """The grid padded with +inf to a power of two (at least 16), plus one window so a
+    window written at any grid index stays inside: programs are compiled per padded
+    length, so nearby lengths share one. Padding points are past every run's end;
+    their columns are cut off on the host."""
     size = max(16, 1 << (grid.size - 1).bit_length())
-    return np.concatenate([grid, np.full(size - grid.size + _MAX_WINDOW, np.inf)])
+    return np.concatenate([grid, np.full(size - grid.size + _window(size), np.inf)])
+
+
+def _window_of(length: int) -> int:
+    """`_window` of the size a padded grid of `length` points was padded to."""
+    return _window(1 << (length.bit_length() - 1))
 
 
 class _GridRecord(NamedTuple):
@@ -312,12 +315,13 @@ class _GridRecord(NamedTuple):
                              rows=self.rows + c.pend_n)
 
     def finish(self, grid, width: int) -> tuple:
-        """The outputs once the runs ended: the last segments written, and grid points at
-        or past a run's last row given its last value."""
+        """The outputs once the runs ended: the last segments written, then the grid
+        points at or past a run's last row (short of the padding) given its last value."""
         rec = jax.lax.while_loop(lambda r: jnp.any(r.pending(grid)), lambda r: r.write(grid, width), self)
-        past = jnp.arange(grid.shape[0])[None, :] >= rec.at[:, None]
-        return tuple(jnp.where(past.reshape(past.shape + (1,) * (o.ndim - 2)), y[:, None], o)
-                     for o, y in zip(rec.out, rec.after[1]))
+        last = rec.after
+        rec = rec._replace(left=last, right=(jnp.full_like(last[0], jnp.inf), last[1]))
+        rec = jax.lax.while_loop(lambda r: jnp.any(r.pending(grid)), lambda r: r.write(grid, width), rec)
+        return rec.out
 
 
 # From this many members on, the batch program is compiled with XLA's default CPU options
@@ -349,7 +353,7 @@ def _runner(program, param_slots: tuple, state_slots: tuple, many: bool):
 
     def batched(t0, tf, states, params, ext, pvals, svals, grid):
         program.trace_count += 1
-        width = _window(grid.shape[0] - _MAX_WINDOW)
+        width = _window_of(grid.shape[0])
         per_member = jax.vmap(lambda s, p, pv, sv: _member_inputs(param_slots, state_slots, s, p, pv, sv),
                               in_axes=(None, None, 0, 0))
         b_states, b_params = per_member(states, params, pvals, svals)
