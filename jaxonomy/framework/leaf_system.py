@@ -270,15 +270,16 @@ class LeafSystem(SystemBase):
             bound.pop("self", None)
             var_kw = next((n for n, prm in signature.parameters.items() if prm.kind is prm.VAR_KEYWORD), None)
             extra = bound.pop(var_kw, {}) if var_kw else {}
-            self._rebuild(cls, {**bound, **extra, **rebuild})
+            self._rebuild(cls, signature, {**bound, **extra, **rebuild})
         for name, value in defaults.items():
             self._set_parameter_default(name, value)
 
-    def _rebuild(self, cls: type, arguments: dict) -> None:
+    def _rebuild(self, cls: type, signature: inspect.Signature, arguments: dict) -> None:
         keep = {k: self.__dict__[k] for k in ("system_id", "parent", "_plan_cache") if k in self.__dict__}
         old_inputs, old_outputs = list(self.input_ports), list(self.output_ports)
-        self.__dict__["_init_arguments"] = (cls, (), arguments)
-        cls.__init__(self, **arguments)
+        args, kwargs = _call_arguments(signature, arguments)
+        self.__dict__["_init_arguments"] = (cls, args, kwargs)
+        cls.__init__(self, *args, **kwargs)
         if keep.get("parent") is not None and (len(self.input_ports), len(self.output_ports)) != (
                 len(old_inputs), len(old_outputs)):
             counts = (len(self.input_ports), len(self.output_ports))
@@ -627,6 +628,29 @@ class LeafSystem(SystemBase):
             raise BuildError(f"{type(self).__name__} '{self.name}' is not part of '{root.name}'; pass its root context")
         t, states, params = context_arrays(plan, context)
         return plan.derivatives(t, states, params, plan.fixed_external_inputs())[plan.index[self.system_id]]
+
+
+def _call_arguments(signature: inspect.Signature, arguments: dict) -> tuple[tuple, dict]:
+    """(args, kwargs) that call a constructor with `arguments` (by name, as `bind` gives them).
+    With a `*args` parameter, the values of `*args` and of the parameters before it go by
+    position (by name they would clash with it); the rest by name."""
+    arguments = dict(arguments)
+    params = [p for n, p in signature.parameters.items() if n != "self"]
+    var_pos = next((p.name for p in params if p.kind is p.VAR_POSITIONAL), None)
+    if var_pos is None:
+        return (), arguments
+    args = []
+    for p in params:
+        if p.kind is p.VAR_POSITIONAL:
+            args.extend(arguments.pop(var_pos, ()))
+            break
+        if p.name in arguments:
+            args.append(arguments.pop(p.name))
+        elif p.default is not p.empty:
+            args.append(p.default)
+        else:  # pragma: no cover - the constructor call recorded would have failed
+            break
+    return tuple(args), arguments
 
 
 def _same_value(a: Any, b: Any) -> bool:

@@ -379,6 +379,34 @@ def test_initialize_reconfigures_a_block_in_place():
         g.initialize(gian=1.0)
 
 
+class _WeightedSum(jx.LeafSystem):
+    """A block whose constructor takes *args: y = scale * sum_i w_i u_i, one input per weight."""
+
+    def __init__(self, scale, *weights, offset=0.0, **kw):
+        super().__init__(**kw)
+        for _ in weights:
+            self.declare_input_port()
+        self.declare_dynamic_parameter("scale", scale)
+        self.declare_dynamic_parameter("weights", jnp.asarray(weights, dtype=float))
+        self.declare_dynamic_parameter("offset", offset)
+        self.declare_output_port(lambda t, s, *u, scale, weights, offset: scale * jnp.dot(weights, jnp.stack(u))
+                                 + offset)
+
+
+def test_initialize_rebuilds_a_block_whose_constructor_takes_star_args():
+    blk = _WeightedSum(2.0, 1.0, -3.0, offset=0.5, name="ws")
+    blk.input_ports[0].fix_value(4.0)
+    blk.input_ports[1].fix_value(1.0)
+    blk.initialize(scale=3.0)  # a constructor argument: rebuilt, the *args kept
+    assert len(blk.input_ports) == 2 and blk.name == "ws"
+    y = float(blk.output_ports[0].eval(blk.create_context()))
+    assert y == 3.0 * (1.0 * 4.0 - 3.0 * 1.0) + 0.5  # fixed inputs survive the rebuild
+    blk.initialize(offset=-1.0)  # a keyword-only argument after *args
+    assert float(blk.output_ports[0].eval(blk.create_context())) == 3.0 * 1.0 - 1.0
+    blk.initialize(**blk.parameters)  # unchanged
+    assert float(blk.output_ports[0].eval(blk.create_context())) == 3.0 * 1.0 - 1.0
+
+
 def test_create_dependency_graph_checks_loops():
     b = jx.DiagramBuilder()
     g1 = b.add(lib.Gain(1.0, name="g1"))
