@@ -54,13 +54,12 @@ def test_int_time_scale_is_validated():
             jx.SimulatorOptions(int_time_scale=bad)
 
 
-def test_record_event_times_off_gives_none_and_on_says_why(ramp):
+def test_record_event_times_off_gives_none(ramp):
+    """Off, `event_times` is None (on: tests/compat/test_event_times.py)."""
     d, _, i = ramp
     res = jx.simulate(d, d.create_context(), (0.0, 0.5), options=jx.SimulatorOptions(record_event_times=False),
                       recorded_signals={"x": i.output_ports[0]})
     assert res.event_times is None
-    with pytest.raises(OptionsError, match="record_event_times=True is not available.*event_counts"):
-        jx.SimulatorOptions(record_event_times=True)
 
 
 def test_query_raises_value_error_with_the_key_phrases(ramp):
