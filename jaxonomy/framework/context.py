@@ -277,9 +277,11 @@ class DiagramContext:
         return self.with_parameters({path: value})
 
     def with_parameters(self, values: dict) -> "DiagramContext":
-        """Copy with parameters replaced, addressed by dot path `"block.param"`."""
+        """Copy with parameters replaced, addressed by dot path `"block.param"`, or by the name of a
+        diagram-level parameter (`"k"`, `"sub.k"`: every block parameter built from it follows;
+        framework/diagram_parameters.py)."""
         subs = dict(self.subcontexts)
-        for path, value in values.items():
+        for path, value in self.owning_system.expand_diagram_parameters(values).items():
             leaf, name = self.owning_system.resolve_parameter_path(path)
             subs[leaf.system_id] = subs[leaf.system_id].with_parameter(name, value)
         return self._replace_subs(subs)
