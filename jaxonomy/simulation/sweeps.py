@@ -140,9 +140,9 @@ def simulate_distributed(
     `jax.default_device(devices[k])`, so its arrays and its compiled program live
     on that device; the chunks run in threads, one per device, and are joined in
     order into one `BatchSimulationResults` (NumPy arrays). All chunks are
-    resampled onto one grid: `time_grid` if given, else the recorded times of
+    recorded onto one grid: `time_grid` if given, else the recorded times of
     member 0 from a host run before the chunks start (the grid `simulate_batch`
-    takes, up to rounding). The results are those of `simulate_batch` on the
+    takes by default). The results are those of `simulate_batch` on the
     whole batch.
 
     Arguments are those of `simulate_batch`. Raises `ParameterError` when N is
@@ -192,11 +192,11 @@ def simulate_distributed(
 
 
 def _first_member_grid(diagram, t_span, param_batches, initial_states, options, recorded_signals) -> np.ndarray:
-    """The recorded times of member 0, the grid `simulate_batch` resamples onto.
+    """The recorded times of member 0, the grid `simulate_batch` records onto by default.
 
-    A host `simulate` of that member: the batch's own pilot run compiles the same
-    program, so this costs one short run and no extra compilation. Fixing the grid
-    first lets every device start at once."""
+    A host `simulate` of that member: `simulate_batch` finds its default grid with the
+    same host program, so this costs one short run and no extra compilation. Fixing
+    the grid first lets every device start at once."""
     context = diagram.create_context()
     if param_batches:
         context = context.with_parameters({p: np.asarray(v)[0] for p, v in param_batches.items()})
