@@ -15,6 +15,11 @@ Run: `.venv/bin/python bench/bench_fmi.py [--rounds N]` (needs ../shared/fmi/ref
 Timings on a shared 2-core machine are noisy: read the ratios, not the
 absolute numbers.
 
+`--against DIR [--alternations N]` compares the model-exchange rows with another
+checkout of the project (e.g. `git archive <commit> | tar -x -C DIR`): each
+tree's rows in a process of its own, the two alternated N times, one line per
+case and run (ours / fmpy in each process, so the load cancels in the ratio).
+
 `--corpus [--only NAME ...]` prints errors instead of timings: every Reference
 FMU x interface x FMI version, our block against `fmpy.simulate_fmu` (CS: at
 the communication points, dt = 0.1 over [0, 3]; ME: rtol 1e-8 against CVode at
@@ -26,8 +31,11 @@ StateSpace y = exp(t) u, VanDerPol our native block, Roberts SciPy Radau).
 from __future__ import annotations
 
 import argparse
+import json
 import pathlib
 import statistics
+import subprocess
+import sys
 import time
 
 import fmpy
@@ -231,12 +239,34 @@ def corpus_table(only: set | None = None):
                 yield (name, "ME", version, err, closed)
 
 
+_ROWS_OF_TREE = ("import json, sys; sys.path[:0] = [{tree!r}, {tree!r} + '/bench']; import bench_fmi, jaxonomy; "
+                 "assert jaxonomy.__file__.startswith({tree!r}); print(json.dumps(bench_fmi.model_exchange_rows({r})))")
+
+
+def compare_trees(other: str, rounds: int, alternations: int) -> None:
+    """The model-exchange rows of this tree and of `other`, each in its own process, alternated."""
+    trees = {"this": str(pathlib.Path(__file__).resolve().parents[1]), "other": str(pathlib.Path(other).resolve())}
+    print(f"other = {trees['other']}; {alternations} alternations of {rounds} rounds (medians) per tree")
+    for k in range(alternations):
+        for name, tree in trees.items():
+            out = subprocess.run([sys.executable, "-c", _ROWS_OF_TREE.format(tree=tree, r=rounds)], cwd=tree,
+                                 capture_output=True, text=True, check=True)
+            for case, ours, theirs, ratio, n in json.loads(out.stdout.strip().splitlines()[-1]):
+                print(f"{k} {name:5s} {case:22s} ours {ours:8.2f} ms  fmpy {theirs:8.2f} ms  ours/fmpy {ratio:5.2f}",
+                      flush=True)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--rounds", type=int, default=5)
     parser.add_argument("--corpus", action="store_true", help="print the corpus table (errors, not timings)")
     parser.add_argument("--only", nargs="*", default=None, help="with --corpus: only these FMUs (e.g. Roberts)")
+    parser.add_argument("--against", help="another checkout: its model-exchange rows alternated with ours")
+    parser.add_argument("--alternations", type=int, default=3)
     args = parser.parse_args()
+    if args.against:
+        compare_trees(args.against, args.rounds, args.alternations)
+        return
     if args.corpus:
         print(f"{'FMU':14s} {'type':4s} {'ver':5s} {'max err vs fmpy':>16s}  closed form / native")
         for name, kind, version, err, closed in corpus_table(set(args.only) if args.only else None):
