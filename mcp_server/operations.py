@@ -141,10 +141,26 @@ def _budget_error(exc: Exception, request: dict) -> ToolError:
                      "the model is stiff")
 
 
+EVENT_LOG_ENTRIES = 64
+
+
+def _event_times(counts: dict, logged: Any) -> dict[str, list[float]]:
+    """{'block.event': its first MAX_TIMES times} for the events that fired; the engine's log is keyed by
+    the index of the event in the plan's list, the order of `stats.event_counts`."""
+    from .summaries import MAX_TIMES
+
+    names = list(counts)
+    if not logged or any(not 0 <= int(k) < len(names) for k in logged):
+        return {}
+    return {names[int(k)]: [float(t) for t in np.asarray(times)[:MAX_TIMES]] for k, times in logged.items()
+            if len(times)}
+
+
 def simulate_op(spec: dict, request: dict) -> dict:
     """request: stop_time, signals (None: every output up to max_signals), solver, max_steps, wall_time_s,
     max_signals, max_stop_time. Returns time, outputs {name: (T, ...)}, steps, rejected_steps,
-    event_counts, wall_time_s, recompiled, structure_cached."""
+    event_counts, event_times (the first `MAX_TIMES` times of each event that fired, by 'block.event'),
+    wall_time_s, recompiled, structure_cached."""
     start = time.perf_counter()
     model, context, parsed, reused = model_for(spec, request.get("max_compiled"))
     stop_time = float(request.get("stop_time") or parsed.stop_time)
@@ -153,7 +169,9 @@ def simulate_op(spec: dict, request: dict) -> dict:
         model.check_inputs_connected()
     limit = int(request.get("max_signals", 24))
     names = _signals(model, request.get("signals"), limit)
-    options = options_for(parsed, request, stop_time)
+    # The engine's event log (64 entries, the size that keeps the loop as fast as without: event_log.py)
+    # gives each zero-crossing event's times; a model without such events carries no log.
+    options = options_for(parsed, request, stop_time, record_event_times=True, max_event_times=EVENT_LOG_ENTRIES)
     ports = _record(model, names, limit)
     # Counted from before the estimate: it traces the program that the run then reuses.
     traced_before = model.compile_count()
@@ -167,6 +185,7 @@ def simulate_op(spec: dict, request: dict) -> dict:
         "time": run.time, "outputs": _select(run.outputs, names), "stop_time": stop_time,
         "steps": int(stats.accepted_steps), "rejected_steps": int(stats.rejected_steps),
         "event_counts": {str(k): int(v) for k, v in stats.event_counts.items() if v},
+        "event_times": _event_times(stats.event_counts, run.event_times),
         "wall_time_s": time.perf_counter() - start, "recompiled": model.compile_count() > traced_before, "structure_cached": reused,
     }
 

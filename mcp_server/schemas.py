@@ -180,6 +180,7 @@ class SimulationAnswer(_Out):
     stop_time: float
     signals: dict[str, SignalSummary] = Field(description="Per recorded 'block.port' (vectors per component).")
     events: dict[str, int] = Field(description="Events that fired, by 'block.event', with counts.")
+    event_times: dict[str, list[float]] = Field(default_factory=dict, description="Their first 10 times.")
     steps: int = Field(description="Accepted solver steps.")
     rejected_steps: int
     samples: int = Field(description="Recorded samples; get_signal returns them downsampled.")

@@ -154,6 +154,7 @@ class Run:
     stats: Any
     wall_time_s: float
     compiled: bool  # this call traced (compiled) a new program
+    event_times: dict | None = None  # {zero-crossing event index: times} with record_event_times
 
 
 class CompiledModel:
@@ -279,7 +280,7 @@ class CompiledModel:
         results = jx.simulate(self.diagram, context, (0.0, float(stop_time)), options, recorded_signals=ports)
         outputs = {k: np.asarray(v) for k, v in results.outputs.items()}
         return Run(np.asarray(results.time), outputs, results.stats, _time.perf_counter() - start,
-                   self.compile_count() > before)
+                   self.compile_count() > before, results.event_times)
 
     def parameter(self, context: DiagramContext, path: str) -> np.ndarray:
         """The value of dynamic parameter `path` in `context` (raises for static or unknown ones)."""

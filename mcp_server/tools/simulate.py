@@ -85,6 +85,7 @@ def register(server: MCPServer) -> None:
         result = SimulationAnswer(
             run_id=record.run_id, model_id=model_id, stop_time=t_end,
             signals=summaries_of(out["time"], out["outputs"], thresholds), events=out["event_counts"],
+            event_times={name: rnd_list(times) for name, times in out["event_times"].items()},
             steps=out["steps"], rejected_steps=out["rejected_steps"], samples=len(out["time"]),
             wall_time_s=rnd(out["wall_time_s"], 3), recompiled=out["recompiled"],
         )

@@ -89,3 +89,24 @@ def test_one_name_per_signal_in_fit_sweep_linearize():
         assert key == name and sweep.structured_content["table"][key]["max"][1] == pytest.approx(
             2 * sweep.structured_content["table"][key]["max"][0], rel=1e-4)  # solver tolerance
         assert lin.structured_content["A"] == [[-2.5]] and lin.structured_content["B"] == [[2.5]]
+
+
+def test_simulate_gives_the_times_of_each_event_by_block():
+    """The bouncing ball's bounce times from the engine's event log, against the closed form
+    t_k = t_1 (1 + 2e + ... + 2e^(k-1)), t_1 = sqrt(2 h0 / g) (h0 = 5, g = 9.81, e = 0.8)."""
+    spec = {"name": "ball", "stop_time": 8.0, "blocks": [{"type": "BouncingBall", "name": "ball"}]}
+
+    async def main():
+        async with Client(build_server()) as client:
+            r = await client.call_tool("import_model", {"spec": spec})
+            mid = r.structured_content["model_id"]
+            sim = (await client.call_tool("simulate", {"model_id": mid, "plot": False})).structured_content
+            return sim
+
+    sim = anyio.run(main)
+    times = sim["event_times"]["ball.bounce"]
+    t1, e = np.sqrt(2 * 5.0 / 9.81), 0.8
+    expected = [t1 * (1 + 2 * sum(e**j for j in range(1, k))) for k in range(1, 1 + sim["events"]["ball.bounce"])]
+    expected = [t for t in expected if t <= 8.0][:10]
+    assert len(times) == len(expected) >= 4
+    np.testing.assert_allclose(times, expected, rtol=1e-5)  # answers carry 6 significant digits
