@@ -8,6 +8,20 @@ import jaxonomy as jx
 from jaxonomy.acausal import AcausalCompiler
 
 
+def series_loop(ad, source, elements, ground, sensor=None, across=None):
+    """Connect `source` ('p' -> 'n') through `elements` in series back to itself, ground its 'n' pin,
+    and put `sensor` (if given) across `across` (default: the last element), its 'n' pin on ground."""
+    previous, pin = source, "p"
+    for element in elements:
+        ad.connect(previous, pin, element, "p")
+        previous, pin = element, "n"
+    ad.connect(previous, pin, source, "n")
+    ad.connect(source, "n", ground, "p")
+    if sensor is not None:
+        ad.connect(sensor, "p", across if across is not None else elements[-1], "p")
+        ad.connect(sensor, "n", ground, "p")
+
+
 def compile_block(ev, ad, name="plant"):
     return AcausalCompiler(ev, ad)(name=name)
 

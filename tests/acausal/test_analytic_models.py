@@ -12,7 +12,7 @@ from jaxonomy.acausal import rotational as rot
 from jaxonomy.acausal import thermal as th
 from jaxonomy.acausal import translational as tr
 
-from .helpers import compile_block, run
+from .helpers import compile_block, run, series_loop
 
 TOL = 1e-6
 ERRORS: dict[str, float] = {}
@@ -31,13 +31,7 @@ def _series_rlc(R, L, C, V, t_end):
     c = elec.Capacitor(ev, name="c", C=C, initial_voltage=0.0, initial_voltage_fixed=True)
     g = elec.Ground(ev, name="g")
     vm = elec.VoltageSensor(ev, name="vm")
-    ad.connect(vs, "p", r, "p")
-    ad.connect(r, "n", ind, "p")
-    ad.connect(ind, "n", c, "p")
-    ad.connect(c, "n", vs, "n")
-    ad.connect(vs, "n", g, "p")
-    ad.connect(vm, "p", c, "p")
-    ad.connect(vm, "n", g, "p")
+    series_loop(ad, vs, [r, ind, c], g, vm)
     return run(compile_block(ev, ad), t_end, ["vm_v"])
 
 
@@ -47,12 +41,7 @@ def test_rc_charge():
     vs, r = elec.VoltageSource(ev, name="vs", v=V), elec.Resistor(ev, name="r", R=R)
     c = elec.Capacitor(ev, name="c", C=C, initial_voltage=0.0, initial_voltage_fixed=True)
     g, vm = elec.Ground(ev, name="g"), elec.VoltageSensor(ev, name="vm")
-    ad.connect(vs, "p", r, "p")
-    ad.connect(r, "n", c, "p")
-    ad.connect(c, "n", vs, "n")
-    ad.connect(vs, "n", g, "p")
-    ad.connect(vm, "p", c, "p")
-    ad.connect(vm, "n", g, "p")
+    series_loop(ad, vs, [r, c], g, vm)
     t, y = run(compile_block(ev, ad), 3.0, ["vm_v"])
     _check("RC charge", np.max(np.abs(y["vm_v"] - V * (1 - np.exp(-t / (R * C))))))
 
@@ -214,12 +203,7 @@ def test_series_resonance():
     ind = elec.Inductor(ev, name="l", L=L, initial_current_fixed=True)
     c = elec.Capacitor(ev, name="c", C=C, initial_voltage_fixed=True)
     g, vm = elec.Ground(ev, name="g"), elec.VoltageSensor(ev, name="vm")
-    ad.connect(src, "p", ind, "p")
-    ad.connect(ind, "n", c, "p")
-    ad.connect(c, "n", src, "n")
-    ad.connect(src, "n", g, "p")
-    ad.connect(vm, "p", c, "p")
-    ad.connect(vm, "n", g, "p")
+    series_loop(ad, src, [ind, c], g, vm)
     t, y = run(compile_block(ev, ad), 5.0, ["vm_v"])
     q = V / (2 * L * w0 ** 2) * np.sin(w0 * t) - V / (2 * L * w0) * t * np.cos(w0 * t)
     _check("series resonance", np.max(np.abs(y["vm_v"] - q / C)))

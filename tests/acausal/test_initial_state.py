@@ -19,6 +19,8 @@ from jaxonomy.acausal import AcausalCompiler, AcausalDiagram, AcausalModelError,
 from jaxonomy.acausal import electrical as elec
 from jaxonomy.simulation.simulator import compile_count
 
+from .helpers import series_loop
+
 V_SRC, I0, CAP = 1.0, 0.2, 0.5
 
 
@@ -38,12 +40,7 @@ def _rc_fixed_current(R=1.0, scale=False):
     vs, r = elec.VoltageSource(ev, name="vs", v=V_SRC), _StartCurrentResistor(ev, name="r1", R=R)
     c = elec.Capacitor(ev, name="c1", C=CAP, initial_voltage=0.0)
     g, vm = elec.Ground(ev, name="g"), elec.VoltageSensor(ev, name="vm")
-    ad.connect(vs, "p", r, "p")
-    ad.connect(r, "n", c, "p")
-    ad.connect(c, "n", vs, "n")
-    ad.connect(vs, "n", g, "p")
-    ad.connect(vm, "p", c, "p")
-    ad.connect(vm, "n", g, "p")
+    series_loop(ad, vs, [r, c], g, vm)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # the weak initial voltage is overridden (warned)
         return AcausalCompiler(ev, ad, scale=scale)(name="rc")

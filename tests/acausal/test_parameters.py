@@ -11,18 +11,15 @@ import jaxonomy as jx
 from jaxonomy.acausal import AcausalCompiler, AcausalDiagram, EqnEnv
 from jaxonomy.acausal import electrical as elec
 
+from .helpers import series_loop
+
 
 def _rc_block(R=1.0, C=0.5):
     ev, ad = EqnEnv(), AcausalDiagram()
     vs, r = elec.VoltageSource(ev, name="vs", v=1.0), elec.Resistor(ev, name="r1", R=R)
     c = elec.Capacitor(ev, name="c1", C=C, initial_voltage=0.0, initial_voltage_fixed=True)
     g, vm = elec.Ground(ev, name="g"), elec.VoltageSensor(ev, name="vm")
-    ad.connect(vs, "p", r, "p")
-    ad.connect(r, "n", c, "p")
-    ad.connect(c, "n", vs, "n")
-    ad.connect(vs, "n", g, "p")
-    ad.connect(vm, "p", c, "p")
-    ad.connect(vm, "n", g, "p")
+    series_loop(ad, vs, [r, c], g, vm)
     return AcausalCompiler(ev, ad)(name="rc"), c
 
 
