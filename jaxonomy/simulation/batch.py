@@ -367,7 +367,13 @@ def _runner(program, param_slots: tuple, state_slots: tuple, many: bool):
                           rows=carry.idx)
         carry = carry._replace(buf_t=None, buf_y=None, idx=jnp.zeros_like(carry.idx))
         go_of = jax.vmap(lambda c: loop.cond(c, tf))
-        step = jax.vmap(lambda ci, p: loop.body(ci, t0, tf, p, ext))
+        # Every member enters an iteration with an empty stage: `pend_n` goes in as one
+        # unbatched 0, so the loop stages its rows at a fixed index (no scatter per member).
+        axes = carry._replace(**{f: (None if f == "pend_n" else 0) for f in carry._fields})
+        vstep = jax.vmap(lambda ci, p: loop.body(ci, t0, tf, p, ext), in_axes=(axes, 0))
+
+        def step(c, p):
+            return vstep(c._replace(pend_n=jnp.zeros((), c.pend_n.dtype)), p)
 
         def keep_where(active, new, old):
             def keep(a, b):
