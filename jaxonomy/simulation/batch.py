@@ -370,10 +370,15 @@ def _runner(program, param_slots: tuple, state_slots: tuple, many: bool):
         # Every member enters an iteration with an empty stage: `pend_n` goes in as one
         # unbatched 0, so the loop stages its rows at a fixed index (no scatter per member).
         axes = carry._replace(**{f: (None if f == "pend_n" else 0) for f in carry._fields})
-        vstep = jax.vmap(lambda ci, p: loop.body(ci, t0, tf, p, ext), in_axes=(axes, 0))
+        # The parameters go in as the template and the batched values only, so the unbatched
+        # ones stay scalars in the step.
+        def member_step(c, pv):
+            return loop.body(c, t0, tf, _member_inputs(param_slots, (), states, params, pv, ())[1], ext)
 
-        def step(c, p):
-            return vstep(c._replace(pend_n=jnp.zeros((), c.pend_n.dtype)), p)
+        vstep = jax.vmap(member_step, in_axes=(axes, 0))
+
+        def step(c):
+            return vstep(c._replace(pend_n=jnp.zeros((), c.pend_n.dtype)), pvals)
 
         def keep_where(active, new, old):
             def keep(a, b):
@@ -390,7 +395,7 @@ def _runner(program, param_slots: tuple, state_slots: tuple, many: bool):
             # spreads over its thread pool at a hand-off each (1.6x the CPU time, bench/README.md).
             # A member that does not step keeps its carry and stages no rows.
             c, _ = jax.lax.while_loop(lambda s: s[1] == 0,
-                                      lambda s: (keep_where(stepping, step(s[0], b_params), s[0]), 1), (c, 0))
+                                      lambda s: (keep_where(stepping, step(s[0]), s[0]), 1), (c, 0))
             rec = rec.take(c, c.pend_n >= 1, two_rows)
             return c._replace(pend_n=jnp.zeros_like(c.pend_n)), rec
 
