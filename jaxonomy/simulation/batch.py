@@ -114,7 +114,7 @@ def simulate_batch(
             diagram, path.rpartition(".")[2])
         i = plan.index[leaf.system_id]
         ref = params[i][pname]
-        arr = _batch_array(values, np.asarray(ref).dtype)
+        arr = _batch_array(values, _member_dtype(ref, values))
         if arr.shape[1:] != jnp.shape(ref):
             raise ParameterError(
                 f"simulate_batch: '{path}' has shape {jnp.shape(ref)} per member, got {arr.shape[1:]} after the batch axis"
@@ -175,6 +175,21 @@ def _apply_results_options(results_options, options, time_grid, t_span):
         t0, tf = (float(t) for t in t_span)
         time_grid = t0 + h * np.arange(int(np.floor((tf - t0) / h * (1 + 1e-12))) + 1)
     return options, time_grid
+
+
+def _member_dtype(ref, values) -> np.dtype:
+    """The dtype of a batch of new values for a parameter that holds `ref`: promoted with it as
+    `with_parameter` promotes one value (`framework/parameter_dtypes.py`), never narrowed, so
+    `Gain(2)` swept over [0.5, 1.5] runs 0.5 and 1.5. A list of Python numbers counts as weakly
+    typed (a float32 parameter stays float32), an array by its dtype."""
+    from ..framework.parameter_dtypes import parameter_type, promoted_type
+
+    rank = {bool: 0, int: 1, float: 2, complex: 3}
+    if isinstance(values, (list, tuple)) and values and all(type(v) in rank for v in values):
+        sample = max(values, key=lambda v: rank[type(v)])  # the widest Python number stands for all
+    else:
+        sample = values if hasattr(values, "dtype") else np.asarray(values)
+    return promoted_type(parameter_type(ref), sample)[0]
 
 
 def _batch_array(values, dtype):

@@ -174,15 +174,24 @@ def test_grad_with_respect_to_an_integer_declared_gain_is_the_float_derivative()
     np.testing.assert_allclose(dy(3.0), float(jnp.sum(F64)), rtol=1e-12)
 
 
-@pytest.mark.xfail(strict=True, reason="simulate_batch casts a batch to the default's dtype "
-                   "(jaxonomy/simulation/batch.py, `_batch_array(values, np.asarray(ref).dtype)`), so "
-                   "[0.5, 1.5] for Gain(2) runs as [0, 1]; it must promote instead (docs/compat.md)")
-def test_simulate_batch_over_floats_of_an_integer_declared_gain():
+@pytest.mark.parametrize("gains", [np.array([0.5, 1.5]), [0.5, 1.5], [2, 0.5]], ids=["array", "list", "mixed"])
+def test_simulate_batch_over_floats_of_an_integer_declared_gain(gains):
+    """A batch of floats for Gain(2) is promoted, as with_parameter promotes one value (it ran as
+    [0, 1] when the batch was cast to the default's dtype)."""
     diagram, x = _integrated_gain(2)
-    gains = np.array([0.5, 1.5])
     res = jx.simulate_batch(diagram, (0.0, 2.0), {"g.gain": gains}, recorded_signals={"x": x.output_ports[0]})
     final = np.asarray(res.outputs["x"])[:, -1]
-    np.testing.assert_allclose(final, 0.25 + gains * 1.5 * 2.0, rtol=1e-9)
+    np.testing.assert_allclose(final, 0.25 + np.asarray(gains, dtype=float) * 1.5 * 2.0, rtol=1e-9)
+
+
+def test_simulate_batch_keeps_a_float32_parameter_for_python_floats():
+    """Python numbers are weakly typed: they do not widen a float32 parameter (NumPy float64 arrays do)."""
+    from jaxonomy.simulation.batch import _member_dtype
+
+    ref = jnp.float32(1.0)
+    assert _member_dtype(ref, [0.5, 1.5]) == np.float32
+    assert _member_dtype(ref, np.array([0.5, 1.5])) == np.float64
+    assert _member_dtype(jnp.asarray(2), [1, 2]).kind == "i"
 
 
 # -- structural identity: compiled once per dtype ---------------------------------------
