@@ -539,16 +539,19 @@ class HybridLoop:
         active = self.plan.guards_active(self.join(x_a, rest))
         lo, hi = self._search(jnp.asarray(lo, jnp.float64), jnp.asarray(hi, jnp.float64),
                               jax.lax.stop_gradient((dense, t_a, h, rest, params, ext, w0, active)))
-        # An edge (a guard that jumps, `edge_detection`) is located to the rounding of
-        # time itself; the event time then sits a few ulps into the triggered side, so
-        # every later evaluation there (computed again, maybe fused differently by XLA)
-        # sees the jump. Sign crossings are smooth and need no margin.
-        if np.any(self.codes == 3):
-            at_hi = triggered(self.codes, w0, jax.lax.stop_gradient(
-                self.located_guards(t_a + hi * h, interp(dense, hi), rest, params, ext, w0))) & active
-            edge = jnp.any(at_hi & jnp.asarray(self.codes == 3))
-            margin = 4 * np.finfo(np.float64).eps * jnp.abs(t_a + hi * h) / jnp.maximum(jnp.abs(h), TINY)
-            hi = jax.lax.stop_gradient(jnp.where(edge, jnp.minimum(hi + margin, 1.0), hi))
+        # The crossing is located to the rounding of time. Where the guard that crossed is
+        # an edge (`edge_detection`) or is driven by time itself (t - 0.3), the event time
+        # then sits a few ulps into the triggered side, so every later evaluation there sees
+        # the crossing: the trigger test below, the re-stepped state's, the guards left
+        # after the resets. XLA may round t_a + theta * h differently in each of them, and
+        # the reverse pass recomputes the step in another program: a time guard read
+        # -5.5e-17 there, fired again one ulp later, and the recomputed steps drifted from
+        # the recorded ones (gradients 9-13% off once equinox's loop nested its
+        # checkpoints). A guard driven by the state is read on the state at the event
+        # (re-stepped or interpolated, `confirms` below) and keeps its ulp-level time.
+        margin = 4 * np.finfo(np.float64).eps * jnp.abs(t_a + hi * h) / jnp.maximum(jnp.abs(h), TINY)
+        needs = self._needs_margin(jax.lax.stop_gradient((dense, t_a, h, rest, params, ext, w0, active)), hi)
+        hi = jax.lax.stop_gradient(jnp.where(needs, jnp.minimum(hi + margin, 1.0), hi))
         theta = hi
         x_b = interp(jax.lax.stop_gradient(dense), theta)
         w_b = self.located_guards(t_a + theta * h, x_b, rest, params, ext, w0)
@@ -569,6 +572,23 @@ class HybridLoop:
         good = jnp.all(jnp.isfinite(restep.x1)) & confirms
         x_event = jnp.where(good, restep.x1, x_interp)
         return self._apply_events(c, t_event, x_event, trig, params, ext, x_a, h)
+
+    def _needs_margin(self, closure, hi):
+        """Whether a guard triggered at step fraction `hi` is an edge or is driven by time
+        more than by the state (its rate in t at fixed state against its rate along the
+        dense output at fixed t): its event time then gets a margin (`_locate_and_apply`)."""
+        dense, t_a, h, rest, params, ext, w0, active = closure
+        interp = self.solver.interpolate
+        t_hi, x_hi = t_a + hi * h, interp(dense, hi)
+
+        def g(tt, xx):
+            return self.located_guards(tt, xx, rest, params, ext, w0)
+
+        w_hi, rate_t = jax.jvp(lambda tt: g(tt, x_hi), (t_hi,), (jnp.ones_like(t_hi),))
+        _, rate_x = jax.jvp(lambda th: g(t_hi, interp(dense, th)), (hi,), (jnp.ones_like(hi),))
+        at_hi = triggered(self.codes, w0, w_hi) & active
+        timed = jnp.abs(rate_t * h) >= jnp.abs(rate_x)
+        return jnp.any(at_hi & (timed | jnp.asarray(self.codes == 3)))
 
     def _search(self, lo, hi, closure):
         """`crossings.search` on this loop's guards along the dense output."""

@@ -318,13 +318,14 @@ def test_an_event_at_time_zero_plus_is_located_without_running_out_the_search():
     assert res.stats.events == 1 and 1e-300 <= jumps[0] < 1e-12
 
 
-@pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="reverse mode across an event differs from forward mode once equinox's "
-                                       "bounded loop nests its checkpoints (max_steps > max_checkpoints); not fixed")
 def test_reverse_mode_gradient_across_a_time_event_matches_forward_mode():
-    """x' = -x with an event at t = 0.3 that only counts (x[1] += 1): d x0(2) / d x0(0) = exp(-2) whatever
-    the event. Forward mode gives it; reverse mode gives it with one checkpoint level (max_steps=64,
-    max_checkpoints=64) and is 11-13% off with nested levels (max_checkpoints=8: 0.1510; the default: 0.1534)."""
+    """x' = -x with an event at t = 0.3 that only counts (x[1] += 1): d x0(2) / d x0(0) = exp(-2)
+    whatever the event. Reverse mode gave it with one checkpoint level (max_steps=64,
+    max_checkpoints=64) and was 11-13% off with nested levels (max_checkpoints=8: 0.1510; the
+    default: 0.1534): the backward pass recomputed the event step with t_a + theta * h rounded
+    one ulp short, the guard read -5.5e-17 there and fired again. The event time now sits a
+    few ulps into the triggered side (hybrid_loop.py, `_needs_margin`); the sweep over
+    checkpoint counts and models is in test_grad_checkpoints.py."""
     import jax
 
     class Mark(jx.LeafSystem):
