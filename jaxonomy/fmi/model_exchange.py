@@ -258,15 +258,10 @@ class ModelicaFMUME(FmuBlockMixin, LeafSystem):
         host = self._host
         # The FMI functions themselves, not fmpy's wrappers (a few us each, and the loop sets t and x
         # for every derivative evaluation), into buffers made once.
-        fns, component = host.fmu._functions, host.fmu.component
-        status = fns[self._fmi_names[0]](component, float(t))
-        if status > 1:
-            host._failed(self._fmi_names[0], status)
+        self._fmi_call(0, float(t))
         if self._nx:
             self._x_buffer[:] = x
-            status = fns[self._fmi_names[1]](component, self._x_pointer, self._nx)
-            if status > 1:
-                host._failed(self._fmi_names[1], status)
+            self._fmi_call(1, self._x_pointer, self._nx)
         group = self._in_group if group is None else group
         if not event:
             cached = self._continuous_groups.get(id(group))
@@ -280,21 +275,23 @@ class ModelicaFMUME(FmuBlockMixin, LeafSystem):
         if group.variables:
             host.set(group, u)
 
+    def _fmi_call(self, which: int, *args) -> None:
+        """FMI function `self._fmi_names[which]` (set time, set states, get derivatives, get event
+        indicators) on the instance, called directly; a status above warning fails the run."""
+        host = self._host
+        status = host.fmu._functions[self._fmi_names[which]](host.fmu.component, *args)
+        if status > 1:
+            host._failed(self._fmi_names[which], status)
+
     def _host_derivatives(self, t, x, u, n, p):
         self._at(t, x, u, n, p)
-        host = self._host
-        status = host.fmu._functions[self._fmi_names[2]](host.fmu.component, self._dx_pointer, self._nx)
-        if status > 1:
-            host._failed(self._fmi_names[2], status)
+        self._fmi_call(2, self._dx_pointer, self._nx)
         return self._dx_buffer.copy()
 
     def _host_indicators(self, t, x, u, n, p):
         """The event indicators at (t, x)."""
         self._at(t, x, u, n, p)
-        host = self._host
-        status = host.fmu._functions[self._fmi_names[3]](host.fmu.component, self._z_pointer, self._nz)
-        if status > 1:
-            host._failed(self._fmi_names[3], status)
+        self._fmi_call(3, self._z_pointer, self._nz)
         return self._z_buffer.copy()
 
     def _host_indicators_and_step(self, t, x, u, n, p):
