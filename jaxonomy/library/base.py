@@ -14,6 +14,26 @@ from ..simulation.time_scales import unknown_time_scale
 __all__ = ["FeedthroughBlock", "SourceBlock", "ReduceBlock"]
 
 
+def floating(x: Any) -> Any:
+    """`x` as a floating-point array for a block's arithmetic: a float or complex signal keeps its
+    dtype (a float32 signal stays float32, as in Jaxonomy 3.1), integers and booleans become the
+    default float."""
+    import jax.numpy as jnp
+
+    x = jnp.asarray(x)
+    return x if jnp.issubdtype(x.dtype, jnp.inexact) else x.astype(float)
+
+
+def float_parameter(value: Any) -> Any:
+    """A numeric block parameter as a float without fixing its precision: a Python number stays a
+    Python float (weakly typed when declared: it follows the signal's dtype), an array or list
+    becomes a float64 array."""
+    value = resolve(value)
+    if isinstance(value, (int, float)) and not isinstance(value, bool):
+        return float(value)
+    return np.asarray(value, dtype=float)
+
+
 def count_argument(block: LeafSystem, name: str, value: Any, minimum: int = 1) -> int:
     """`value` as an int >= `minimum`, or a ParameterError naming block and argument."""
     value = resolve(value)

@@ -15,7 +15,7 @@ from ..framework.leaf_system import LeafSystem
 from ..framework.metadata import ParamDoc, PortDoc, block_info
 from ..framework.parameters import resolve
 from ..framework.errors import raise_block_error as _fail
-from .base import FeedthroughBlock
+from .base import FeedthroughBlock, floating
 from .nonlinear import _crossing_guard, _level_guard
 
 __all__ = ["Sign", "Rounding", "Polynomial", "Atan2", "VectorNorm", "WrapToPi", "Modulo", "SumOfSquares"]
@@ -56,7 +56,7 @@ _ROUNDING = {"floor": jnp.floor, "ceil": jnp.ceil, "round": jnp.round, "fix": jn
 class Rounding(FeedthroughBlock):
     def __init__(self, function="round", **kwargs):
         fn = _ROUNDING.get(function) if isinstance(function, str) else None
-        super().__init__(lambda u: (fn or jnp.round)(jnp.asarray(u, float)), **kwargs)
+        super().__init__(lambda u: (fn or jnp.round)(floating(u)), **kwargs)
         if fn is None:
             _fail(self, f"function={function!r} is not one of {list(_ROUNDING)}")
         self.declare_static_parameter("function", function)
@@ -146,7 +146,7 @@ class VectorNorm(FeedthroughBlock):
 )
 class WrapToPi(FeedthroughBlock):
     def __init__(self, **kwargs):
-        super().__init__(lambda u: jnp.mod(jnp.asarray(u, float) + jnp.pi, 2 * jnp.pi) - jnp.pi, **kwargs)
+        super().__init__(lambda u: jnp.mod(floating(u) + jnp.pi, 2 * jnp.pi) - jnp.pi, **kwargs)
         self.declare_zero_crossing(
             lambda t, s, u, **p: _level_guard(jnp.floor((jnp.asarray(u, float) + jnp.pi) / (2 * jnp.pi))),
             direction="edge_detection", name="wrap")

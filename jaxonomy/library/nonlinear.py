@@ -20,6 +20,7 @@ from ..framework.leaf_system import LeafSystem
 from ..framework.metadata import ParamDoc, PortDoc, block_info
 from ..framework.parameters import resolve
 from ..framework.errors import block_error as _error
+from .base import float_parameter, floating
 from .discrete import check_period, held
 
 __all__ = [
@@ -47,7 +48,7 @@ def soft_saturate(x, lower_limit=-jnp.inf, upper_limit=jnp.inf, sharpness=10.0):
     about 1/s of a limit it bends smoothly; it tends to `jnp.clip` as the
     sharpness `s` grows and stays finite with infinite limits.
     """
-    x = jnp.asarray(x, float)
+    x = floating(x)
     s = sharpness
     return x - jax.nn.softplus(s * (x - upper_limit)) / s + jax.nn.softplus(s * (lower_limit - x)) / s
 
@@ -55,7 +56,7 @@ def soft_saturate(x, lower_limit=-jnp.inf, upper_limit=jnp.inf, sharpness=10.0):
 def soft_dead_zone(x, half_range=1.0, sharpness=10.0):
     """A smooth dead zone: about 0 on [-half_range, half_range] and x -/+ half_range outside
     (the smooth counterpart of the shifted dead zone, `x - soft_saturate(x, -h, h)`)."""
-    return jnp.asarray(x, float) - soft_saturate(x, -half_range, half_range, sharpness)
+    return floating(x) - soft_saturate(x, -half_range, half_range, sharpness)
 
 
 def _check_choice(block: LeafSystem, name: str, value: Any, choices: tuple) -> None:
@@ -113,9 +114,9 @@ class Saturate(LeafSystem):
                                    f"upper_limit={upper_limit!r} or lower_limit={lower_limit!r}")
             if np.any(np.asarray(resolve(limit)) < 0):
                 raise _error(self, f"limit={limit!r} must not be negative (the limits are -limit and +limit)")
-            upper_limit, lower_limit = resolve(limit), -np.asarray(resolve(limit), dtype=float)
-        upper = np.inf if upper_limit is None else np.asarray(resolve(upper_limit), dtype=float)
-        lower = -np.inf if lower_limit is None else np.asarray(resolve(lower_limit), dtype=float)
+            upper_limit, lower_limit = resolve(limit), -float_parameter(limit)
+        upper = np.inf if upper_limit is None else float_parameter(upper_limit)
+        lower = -np.inf if lower_limit is None else float_parameter(lower_limit)
         if np.any(lower > upper):
             raise _error(self, f"lower_limit={_show(lower_limit)} is above upper_limit={_show(upper_limit)}; "
                                "swap them")
@@ -142,7 +143,7 @@ class Saturate(LeafSystem):
                                            name="lower_limit")
 
     def _u(self, inputs):
-        return jnp.asarray(inputs[self._port["u"]], float)
+        return floating(inputs[self._port["u"]])
 
     def _limits(self, inputs, params):
         upper = inputs[self._port["upper"]] if "upper" in self._port else params["upper_limit"]
@@ -224,7 +225,7 @@ class DeadZone(LeafSystem):
             self.declare_zero_crossing(lambda t, s, u, half_range, **p: _crossing_guard(u + half_range), name="lower")
 
     def _output(self, time, state, u, half_range, sharpness):
-        u = jnp.asarray(u, float)
+        u = floating(u)
         if self._mode == "soft":
             if self._shifted:
                 return soft_dead_zone(u, half_range, sharpness)
@@ -251,7 +252,7 @@ class DeadZoneInverse(LeafSystem):
             raise _error(self, f"half_range={half_range!r} must not be negative")
         self.declare_dynamic_parameter("half_range", half_range)
         self.declare_input_port()
-        self.declare_output_port(lambda t, s, u, half_range: jnp.asarray(u, float) + jnp.sign(u) * half_range,
+        self.declare_output_port(lambda t, s, u, half_range: floating(u) + jnp.sign(u) * half_range,
                                  requires_inputs=True)
         self.declare_zero_crossing(lambda t, s, u, **p: _crossing_guard(u), name="zero")
 
@@ -283,7 +284,7 @@ class Quantizer(LeafSystem):
         self.declare_static_parameter("mode", mode)
         rounding = self._ROUNDING[mode]
         self.declare_input_port()
-        self.declare_output_port(lambda t, s, u, interval: interval * rounding(jnp.asarray(u, float) / interval),
+        self.declare_output_port(lambda t, s, u, interval: interval * rounding(floating(u) / interval),
                                  requires_inputs=True)
         self.declare_zero_crossing(lambda t, s, u, interval: _level_guard(rounding(jnp.asarray(u, float) / interval)),
                                    direction="edge_detection", name="level")

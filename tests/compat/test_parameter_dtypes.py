@@ -226,3 +226,29 @@ def test_an_integer_initial_state_gives_a_float64_continuous_state():
     assert res.context.continuous_state.dtype == np.float64
     np.testing.assert_allclose(res.context.continuous_state, 1.5, rtol=1e-9)
     assert res.context.time.dtype == np.float64
+
+
+NONLINEAR = {  # block, NumPy reference
+    "Saturate": (lambda: lib.Saturate(upper_limit=1.0, lower_limit=-1.0), lambda u: np.clip(u, -1.0, 1.0)),
+    "Saturate(limit=)": (lambda: lib.Saturate(limit=1.0), lambda u: np.clip(u, -1.0, 1.0)),
+    "DeadZone": (lambda: lib.DeadZone(half_range=0.5), lambda u: np.where(np.abs(u) <= 0.5, 0.0, u)),
+    "DeadZoneInverse": (lambda: lib.DeadZoneInverse(half_range=0.5), lambda u: u + np.sign(u) * 0.5),
+    "Quantizer": (lambda: lib.Quantizer(interval=0.5), lambda u: 0.5 * np.round(u / 0.5)),
+    "Rounding": (lambda: lib.Rounding(), np.round),
+    "WrapToPi": (lambda: lib.WrapToPi(), lambda u: np.mod(u + np.pi, 2 * np.pi) - np.pi),
+    "SoftSaturate": (lambda: lib.SoftSaturate(lower_limit=-1.0, upper_limit=1.0, sharpness=1e4),
+                     lambda u: np.clip(u, -1.0, 1.0)),
+}
+
+
+@pytest.mark.parametrize("name", sorted(NONLINEAR))
+def test_nonlinear_blocks_follow_a_float32_signal_and_float_an_integer_one(name):
+    """Python-number parameters are weak, so a float32 signal stays float32 (3.1); an integer signal
+    becomes the default float."""
+    make, reference = NONLINEAR[name]
+    for u, dtype in ((np.array([0.3, -2.0, 1.7, 0.8], np.float32), np.float32), (np.array([1, -3, 2, 0]), np.float64)):
+        block = make()
+        block.input_ports[0].fix_value(jnp.asarray(u))
+        y = block.output_ports[0].eval(block.create_context())
+        assert y.dtype == dtype, (name, u.dtype, y.dtype)
+        np.testing.assert_allclose(np.asarray(y, float), reference(u.astype(float)), atol=2e-4)
