@@ -49,6 +49,14 @@ class AcausalSystem(LeafSystem):
 
             self.declare_continuous_state(default_value=jnp.asarray(z0, dtype=jnp.float64), ode=ode,
                                           mass_matrix=mm, requires_inputs=bool(model.rhs_inputs))
+            if model.initial_solver.depends_on_parameters:
+                # `simulate` re-solves the initial state at t0 for the parameters the context holds;
+                # a state set by hand keeps its differential rows (docs/acausal.md).
+                self.declare_initial_state(
+                    lambda time, state, **params: state.with_continuous_state(self.solve_initial_state(params)),
+                    None if model.n_ode == n else
+                    lambda time, state, **params: state.with_continuous_state(
+                        self._algebraic_rows_solved(state.continuous_state, params)))
         for k, oname in enumerate(model.output_names):
             def out(time, state, *inputs, _k=k, **params):
                 z = state.continuous_state if n else jnp.zeros((0,))
@@ -113,15 +121,21 @@ class AcausalSystem(LeafSystem):
         leaf = context[self.system_id]
         params = dict(leaf.parameters)
         if keep_differential:
-            z = jnp.asarray(leaf.continuous_state, dtype=jnp.float64)
-            d = None if self.state_scale is None else jnp.asarray(self.state_scale)
-            solver = self._model.initial_solver
-            z = solver.algebraic(z, self._own_parameters(params)) if d is None else (
-                solver.algebraic(z * d, self._own_parameters(params)) / d)
+            z = self._algebraic_rows_solved(leaf.continuous_state, params)
         else:
             z = self.solve_initial_state(params)
         new = leaf.with_continuous_state(z)
         return new if leaf is context else context.with_subcontext(self.system_id, new)
+
+    def _algebraic_rows_solved(self, z, params: dict):
+        """The block's state `z` (scaled as the block integrates it) with its algebraic rows solved
+        for its differential rows at the parameters `params` (JAX; NaN where Newton fails)."""
+        z = jnp.asarray(z, dtype=jnp.float64)
+        solver = self._model.initial_solver
+        if self.state_scale is None:
+            return solver.algebraic(z, self._own_parameters(params))
+        d = jnp.asarray(self.state_scale)
+        return solver.algebraic(z * d, self._own_parameters(params)) / d
 
     def initial_states_for(self, param_batches: dict):
         """The consistent initial states (shape (N, n_states)) for `simulate_batch`'s

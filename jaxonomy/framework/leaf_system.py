@@ -130,6 +130,7 @@ class LeafSystem(SystemBase):
         self._zero_crossings: list[ZeroCrossingEvent] = []
         self._caches: list[CacheSpec] = []
         self._project: Callable | None = None
+        self._initial_state: tuple[Callable, Callable | None] | None = None
 
     # -- parameters -------------------------------------------------------------
     def declare_dynamic_parameter(self, name: str, default_value: Any = None, shape=None, dtype=None, as_array=True):
@@ -413,6 +414,20 @@ class LeafSystem(SystemBase):
                 self._input_indices(tickets))
         self._continuous = ContinuousStateSpec(default, ode, mm, bool(requires_inputs))
         self._project = project
+        self._structure_changed()
+
+    def declare_initial_state(self, solve: Callable, complete: Callable | None = None) -> None:
+        """Declare how this block's initial state follows its parameters: `simulate` (and the first
+        segment of `simulate_segment`, and each member of `simulate_batch`) calls
+        `solve(time, state, **params) -> LeafState` once at t0, with the block's default state,
+        when the context holds that default state; when the state was set by hand (it differs
+        from the default), `complete(time, state, **params) -> LeafState` instead (say, algebraic
+        rows re-solved for the given differential ones), or, with `complete=None`, the state is
+        kept as it is. Both are traced JAX (one compile serves every value; `jax.grad` sees them)."""
+        if not callable(solve) or (complete is not None and not callable(complete)):
+            raise BuildError(f"{type(self).__name__} '{self.name}': declare_initial_state needs callables "
+                             "solve(time, state, **params) and optionally complete(time, state, **params)")
+        self._initial_state = (solve, complete)
         self._structure_changed()
 
     def configure_continuous_state(self, *args, **kwargs) -> None:

@@ -76,6 +76,8 @@ class EvaluationPlan:
         self.periodic = [PeriodicEntry(i, up) for i, leaf in enumerate(self.leaves) for up in leaf._periodic
                          if up.callback is not None]
         self.has_continuous = [leaf._continuous is not None for leaf in self.leaves]
+        # Leaves that declared an initial-state function (`LeafSystem.declare_initial_state`).
+        self.initial_state_leaves = tuple(i for i, leaf in enumerate(self.leaves) if leaf._initial_state is not None)
         self.num_external_inputs = len(root.input_ports)
         # What the simulator keeps between host calls on this plan (`simulation.simulator.HostCache`).
         self.host_cache: Any = None
@@ -293,6 +295,48 @@ class EvaluationPlan:
         for i, leaf in enumerate(self.leaves):
             if leaf._project is not None:
                 new[i] = states[i].with_continuous_state(leaf._project(states[i].continuous_state))
+        return tuple(new)
+
+    def given_initial_states(self, states) -> tuple:
+        """Per leaf of `initial_state_leaves`: whether its continuous state in `states` counts as set
+        by hand whatever its value (a traced state: the user differentiates or maps over it; or one
+        whose shapes differ from the default's). Static, decided before tracing; any other state
+        is compared with the block's default inside the program (`initial_states`)."""
+        given = []
+        for i in self.initial_state_leaves:
+            x, default = states[i].continuous_state, self.leaves[i]._continuous.default
+            if x is default:
+                given.append(False)
+                continue
+            xs, ds = jax.tree_util.tree_leaves(x), jax.tree_util.tree_leaves(default)
+            given.append(len(xs) != len(ds) or any(isinstance(a, jax.core.Tracer) for a in xs)
+                         or any(np.shape(a) != np.shape(b) for a, b in zip(xs, ds)))
+        return tuple(given)
+
+    def initial_states(self, t, states, params, given: tuple) -> tuple:
+        """`states` with each declaring leaf's initial-state function applied (traced JAX):
+        `solve` when the leaf's continuous state equals its default, `complete` when it was set
+        by hand (it differs, or `given`, from `given_initial_states`, says so); without
+        `complete` a hand-set state stays as it is. The comparison is traced, so a default
+        context and one with a state set by hand run the same program."""
+        new = list(states)
+        for i, by_hand in zip(self.initial_state_leaves, given):
+            leaf, state, p = self.leaves[i], states[i], params[i]
+            solve, complete = leaf._initial_state
+
+            def solved(s, fn=solve, leaf=leaf, p=p):
+                out = fn(t, s, **p)
+                _check_state(leaf, s, out, "initial-state function")
+                return out
+
+            kept = (lambda s: s) if complete is None else (lambda s, fn=complete, leaf=leaf, p=p: solved(s, fn, leaf, p))
+            if by_hand:
+                new[i] = kept(state)
+                continue
+            x, default = state.continuous_state, leaf._continuous.default
+            differs = jnp.any(jnp.stack([jnp.any(a != b) for a, b in zip(jax.tree_util.tree_leaves(x),
+                                                                          jax.tree_util.tree_leaves(default))]))
+            new[i] = jax.lax.cond(differs, kept, solved, state)
         return tuple(new)
 
 

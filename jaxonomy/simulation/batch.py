@@ -364,7 +364,14 @@ def _runner(program, param_slots: tuple, state_slots: tuple, many: bool):
     if fn is not None:
         return fn
     loop = program.loop
-    two_rows = bool(loop.codes.size)  # only an event stages two rows in one iteration
+    two_rows = bool(loop.codes.size)
+    # Declared initial-state functions run per member at t0; a batched initial state is set by hand.
+    plan = program.plan
+    given = tuple(g or i in state_slots for i, g in zip(plan.initial_state_leaves, program.given))
+
+    def initial(t0, s, p):
+        return program.initial_states(t0, s, p, given=given) if given else s
+  # only an event stages two rows in one iteration
 
     def batched(t0, tf, states, params, ext, pvals, svals, grid):
         program.trace_count += 1
@@ -372,7 +379,7 @@ def _runner(program, param_slots: tuple, state_slots: tuple, many: bool):
         per_member = jax.vmap(lambda s, p, pv, sv: _member_inputs(param_slots, state_slots, s, p, pv, sv),
                               in_axes=(None, None, 0, 0))
         b_states, b_params = per_member(states, params, pvals, svals)
-        carry = jax.vmap(lambda s, p: loop.init(t0, tf, s, p, ext))(b_states, b_params)
+        carry = jax.vmap(lambda s, p: loop.init(t0, tf, initial(t0, s, p), p, ext))(b_states, b_params)
         # The first row is in the loop's (two-row) buffers: it starts the grid record, and
         # the loop then never advances `idx`, so its buffers are never needed again.
         dtypes = tuple(_out_dtype(b.dtype) for b in carry.buf_y)

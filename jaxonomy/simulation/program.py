@@ -43,8 +43,11 @@ _CHUNK_ITERATIONS = 50_000  # host runs return between chunks (progress, wall-ti
 class Program:
     """The compiled functions for one structure and one set of static options."""
 
-    def __init__(self, plan, states, options: SimulatorOptions, record_ports, mode: str):
+    def __init__(self, plan, states, options: SimulatorOptions, record_ports, mode: str, given: tuple = ()):
         self.plan = plan
+        # Per leaf that declared an initial-state function: whether its state was set by hand
+        # (`EvaluationPlan.given_initial_states`); () for the models that declare none.
+        self.given = given
         self.options = options
         # "host", "forward" (traced, lax loop), "reverse" (checkpointed loop) or "batch" (`simulate_batch`)
         self.mode = mode
@@ -131,14 +134,31 @@ class Program:
         it is None (a plain run: None is no input at all, so the common program has
         one argument less)."""
         self.trace_count += 1
+        if self.given:  # only on the first chunk (a resumed one starts from `prev`)
+            states = self.initial_states(t0, states, params, origin, first=prev[0] < 0)
         carry = self.loop.init(t0, tf, states, params, ext, isolate=True, origin=origin,
                                resume=(prev[0] >= 0, lambda: self.out.decode_packs(prev)))
         t0 = t0 if origin is None else origin
         carry = carry._replace(iter_stop=carry.n_iter + _CHUNK_ITERATIONS)
         return self._host_out(self._loop(carry, t0, tf, params, ext))
 
+    def initial_states(self, t0, states, params, origin=None, first=None, given=None):
+        """`states` with the declared initial-state functions applied at t0
+        (`EvaluationPlan.initial_states`), once per run: not in a continued segment of
+        `simulate_segment` (t0 after its tick `origin`) nor, with `first` (a traced flag) false,
+        in a host run's later chunk. `given` overrides `self.given` (`simulate_batch`'s
+        batched states are set by hand)."""
+        given = self.given if given is None else given
+        if origin is not None:
+            first = (t0 == origin) if first is None else first & (t0 == origin)
+        if first is None:
+            return self.plan.initial_states(t0, states, params, given)
+        return jax.lax.cond(first, lambda s: self.plan.initial_states(t0, s, params, given), lambda s: s, states)
+
     def run_traced(self, t0, tf, states, params, ext, origin=None):
         loop = self.loop
+        if self.given:
+            states = self.initial_states(t0, states, params, origin)
         carry = loop.init(t0, tf, states, params, ext, origin=origin)
         t0 = t0 if origin is None else origin  # the loop's time base from here on
         if self.mode == "reverse":
@@ -176,10 +196,13 @@ def get_program(system, plan, states, params, options, record_ports, mode, flat=
     # Leaves are arrays here (`prepare_inputs`); tracers have shape and dtype too.
     shapes = tuple((a.shape, a.dtype) for a in leaves)
     key = ("program", options, tuple(record_ports), mode, treedef, shapes)
+    given = plan.given_initial_states(states) if plan.initial_state_leaves else ()
+    if any(given):  # a traced state: set by hand, statically (`EvaluationPlan.given_initial_states`)
+        key = key + (given,)
     cache = system._plan_cache
     program = cache.get(key)
     if program is None:
-        program = Program(plan, states, options, record_ports, mode)
+        program = Program(plan, states, options, record_ports, mode, given)
         cache[key] = program
     return program
 

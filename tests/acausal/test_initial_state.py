@@ -183,8 +183,8 @@ def test_linear_circuit_new_resistance_against_closed_form_and_fresh_compile():
         fresh = _rc_fixed_current(R)
         assert got == pytest.approx(float(_final_voltage(fresh, fresh.create_context())), abs=1e-10)
         assert got == pytest.approx(_closed_form(R, 1.0), abs=1e-9)
-        # without the re-solve the run starts from V(0) = 1 - 1.0 i0, the default's
-        assert float(_final_voltage(rc, ctx.with_parameter("r1_R", R))) != pytest.approx(got, abs=1e-3)
+        # without the manual call simulate re-solves V(0) = 1 - R i0 itself (declare_initial_state)
+        assert float(_final_voltage(rc, ctx.with_parameter("r1_R", R))) == pytest.approx(got, abs=1e-10)
     assert compile_count(rc) == compiled
 
 
