@@ -102,13 +102,16 @@ def _sampled(options):
 MODELS = {"time_event": _time_event, "ball": _ball, "sampled": _sampled}
 
 
-# Iterations per run (steps, ticks, events): 57 for the time event, 52 for the ball (its
+# Iterations per run (steps, ticks, events): 25 for the time event, 52 for the ball (its
 # steps capped at 0.05 s so the loop nests), 65 for the periodic update.
 MAX_STEPS = {"time_event": 64, "ball": 128, "sampled": 128}
 
 
 def _options(model, count):
-    return jx.SimulatorOptions(rtol=1e-10, atol=1e-12, enable_autodiff=True, max_steps=MAX_STEPS[model],
+    # The time event at rtol=1e-8 has the steps on which the recomputed event time rounded
+    # one ulp short (at 1e-10 it happened not to).
+    tol = dict(rtol=1e-8, atol=1e-10) if model == "time_event" else dict(rtol=1e-10, atol=1e-12)
+    return jx.SimulatorOptions(**tol, enable_autodiff=True, max_steps=MAX_STEPS[model],
                                max_checkpoints=count or MAX_STEPS[model],
                                max_minor_step_size=0.05 if model == "ball" else None)
 
