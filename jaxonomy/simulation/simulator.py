@@ -70,7 +70,10 @@ def simulate(
     Returns `SimulationResults(context, time, outputs, ...)`; `time` and
     `outputs` are None unless `recorded_signals={name: port}` is given. Works
     under `jax.jit`, `jax.grad` (set `enable_autodiff=True`), `jax.jacfwd`
-    (`diff_mode="forward"`) and `jax.vmap`.
+    (`diff_mode="forward"`) and `jax.vmap`. A block that declared an initial-state
+    function (`LeafSystem.declare_initial_state`, e.g. an acausal block whose consistent
+    initial state depends on its parameters) starts from the state it solves at t0 for the
+    context's parameter values (`simulate_segment`: in the first segment only).
 
     Raises `StepBudgetExceededError`, `SimulationError` (non-finite state,
     step-size underflow), `ZenoError`, or `BufferFullError` (traced mode only).

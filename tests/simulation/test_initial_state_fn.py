@@ -118,6 +118,15 @@ def test_traced_simulate_and_derivatives_see_the_initial_state():
     assert grad == pytest.approx(analytic, rel=1e-7)
 
 
+def test_vmap_over_the_parameter_solves_each_value():
+    block = Settle()
+    ctx = block.create_context()
+    a = jnp.array([0.5, 1.0, 3.0])
+    got = np.asarray(jax.vmap(lambda a: _final(block, ctx.with_parameter("a", a)))(a))
+    for k, value in enumerate(np.asarray(a)):
+        np.testing.assert_allclose(got[k], _fresh_final(float(value)), rtol=0, atol=1e-10)
+
+
 def test_gradient_wrt_a_traced_state_keeps_it():
     """A traced state counts as set by hand: the derivative w.r.t. x(0) at its default value is e^{-a t}."""
     block = Settle(with_complete=False)
