@@ -540,15 +540,16 @@ class HybridLoop:
         lo, hi = self._search(jnp.asarray(lo, jnp.float64), jnp.asarray(hi, jnp.float64),
                               jax.lax.stop_gradient((dense, t_a, h, rest, params, ext, w0, active)))
         # The crossing is located to the rounding of time. Where the guard that crossed is
-        # an edge (`edge_detection`) or is driven by time itself (t - 0.3), the event time
-        # then sits a few ulps into the triggered side, so every later evaluation there sees
-        # the crossing: the trigger test below, the re-stepped state's, the guards left
-        # after the resets. XLA may round t_a + theta * h differently in each of them, and
-        # the reverse pass recomputes the step in another program: a time guard read
-        # -5.5e-17 there, fired again one ulp later, and the recomputed steps drifted from
-        # the recorded ones (gradients 9-13% off once equinox's loop nested its
-        # checkpoints). A guard driven by the state is read on the state at the event
-        # (re-stepped or interpolated, `confirms` below) and keeps its ulp-level time.
+        # an edge (`edge_detection`) or reads time itself (t - 0.3, a source into a
+        # comparator), the event time then sits a few ulps into the triggered side, so every
+        # later evaluation there sees the crossing: the trigger test below, the re-stepped
+        # state's, the guards left after the resets. XLA may round t_a + theta * h
+        # differently in each of them, and the reverse pass recomputes the step in another
+        # program: a time guard read -5.5e-17 there, fired again one ulp later, and the
+        # recomputed steps drifted from the recorded ones (gradients 9-13% off once
+        # equinox's loop nested its checkpoints). A guard of the state alone is read on the
+        # state at the event (re-stepped or interpolated, `confirms` below) and keeps its
+        # ulp-level time (a margin on each bounce added up to 1e-13 s over six).
         margin = 4 * np.finfo(np.float64).eps * jnp.abs(t_a + hi * h) / jnp.maximum(jnp.abs(h), TINY)
         needs = self._needs_margin(jax.lax.stop_gradient((dense, t_a, h, rest, params, ext, w0, active)), hi)
         hi = jax.lax.stop_gradient(jnp.where(needs, jnp.minimum(hi + margin, 1.0), hi))
@@ -574,21 +575,18 @@ class HybridLoop:
         return self._apply_events(c, t_event, x_event, trig, params, ext, x_a, h)
 
     def _needs_margin(self, closure, hi):
-        """Whether a guard triggered at step fraction `hi` is an edge or is driven by time
-        more than by the state (its rate in t at fixed state against its rate along the
-        dense output at fixed t): its event time then gets a margin (`_locate_and_apply`)."""
+        """Whether a guard triggered at step fraction `hi` is an edge or reads time itself
+        (its derivative in t at a fixed state is not zero): its event time then gets a
+        margin (`_locate_and_apply`). A guard of the state alone has a zero derivative here,
+        which XLA folds away: the ball's events cost nothing more. (Its rate along the dense
+        output as well, to keep the margin for guards driven by time more than by the
+        state, made the ball's run 2x slower: 0.07 -> 0.14 ms.)"""
         dense, t_a, h, rest, params, ext, w0, active = closure
-        interp = self.solver.interpolate
-        t_hi, x_hi = t_a + hi * h, interp(dense, hi)
-
-        def g(tt, xx):
-            return self.located_guards(tt, xx, rest, params, ext, w0)
-
-        w_hi, rate_t = jax.jvp(lambda tt: g(tt, x_hi), (t_hi,), (jnp.ones_like(t_hi),))
-        _, rate_x = jax.jvp(lambda th: g(t_hi, interp(dense, th)), (hi,), (jnp.ones_like(hi),))
+        t_hi, x_hi = t_a + hi * h, self.solver.interpolate(dense, hi)
+        w_hi, rate_t = jax.jvp(lambda tt: self.located_guards(tt, x_hi, rest, params, ext, w0), (t_hi,),
+                               (jnp.ones_like(t_hi),))
         at_hi = triggered(self.codes, w0, w_hi) & active
-        timed = jnp.abs(rate_t * h) >= jnp.abs(rate_x)
-        return jnp.any(at_hi & (timed | jnp.asarray(self.codes == 3)))
+        return jnp.any(at_hi & ((rate_t != 0) | jnp.asarray(self.codes == 3)))
 
     def _search(self, lo, hi, closure):
         """`crossings.search` on this loop's guards along the dense output."""
