@@ -130,7 +130,7 @@ class LeafSystem(SystemBase):
         self._zero_crossings: list[ZeroCrossingEvent] = []
         self._caches: list[CacheSpec] = []
         self._project: Callable | None = None
-        self._initial_state: tuple[Callable, Callable | None] | None = None
+        self._initial_state_fn: tuple[Callable, Callable | None] | None = None
 
     # -- parameters -------------------------------------------------------------
     def declare_dynamic_parameter(self, name: str, default_value: Any = None, shape=None, dtype=None, as_array=True):
@@ -427,7 +427,7 @@ class LeafSystem(SystemBase):
         if not callable(solve) or (complete is not None and not callable(complete)):
             raise BuildError(f"{type(self).__name__} '{self.name}': declare_initial_state needs callables "
                              "solve(time, state, **params) and optionally complete(time, state, **params)")
-        self._initial_state = (solve, complete)
+        self._initial_state_fn = (solve, complete)
         self._structure_changed()
 
     def configure_continuous_state(self, *args, **kwargs) -> None:

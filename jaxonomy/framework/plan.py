@@ -77,7 +77,7 @@ class EvaluationPlan:
                          if up.callback is not None]
         self.has_continuous = [leaf._continuous is not None for leaf in self.leaves]
         # Leaves that declared an initial-state function (`LeafSystem.declare_initial_state`).
-        self.initial_state_leaves = tuple(i for i, leaf in enumerate(self.leaves) if leaf._initial_state is not None)
+        self.initial_state_leaves = tuple(i for i, leaf in enumerate(self.leaves) if leaf._initial_state_fn is not None)
         self.num_external_inputs = len(root.input_ports)
         # What the simulator keeps between host calls on this plan (`simulation.simulator.HostCache`).
         self.host_cache: Any = None
@@ -322,7 +322,7 @@ class EvaluationPlan:
         new = list(states)
         for i, by_hand in zip(self.initial_state_leaves, given):
             leaf, state, p = self.leaves[i], states[i], params[i]
-            solve, complete = leaf._initial_state
+            solve, complete = leaf._initial_state_fn
 
             def solved(s, fn=solve, leaf=leaf, p=p):
                 out = fn(t, s, **p)
