@@ -365,12 +365,10 @@ def _runner(program, param_slots: tuple, state_slots: tuple, many: bool):
         return fn
     loop = program.loop
     two_rows = bool(loop.codes.size)
-    # Declared initial-state functions run per member at t0; a batched initial state is set by hand.
-    plan = program.plan
-    given = tuple(g or i in state_slots for i, g in zip(plan.initial_state_leaves, program.given))
-
+    # Declared initial-state functions run per member at t0; each member's state is compared with the
+    # block's default in the program, as `simulate` (and `_member0_times`' host run) compares it.
     def initial(t0, s, p):
-        return program.initial_states(t0, s, p, given=given) if given else s
+        return program.initial_states(t0, s, p) if program.given else s
   # only an event stages two rows in one iteration
 
     def batched(t0, tf, states, params, ext, pvals, svals, grid):

@@ -142,13 +142,12 @@ class Program:
         carry = carry._replace(iter_stop=carry.n_iter + _CHUNK_ITERATIONS)
         return self._host_out(self._loop(carry, t0, tf, params, ext))
 
-    def initial_states(self, t0, states, params, origin=None, first=None, given=None):
+    def initial_states(self, t0, states, params, origin=None, first=None):
         """`states` with the declared initial-state functions applied at t0
         (`EvaluationPlan.initial_states`), once per run: not in a continued segment of
         `simulate_segment` (t0 after its tick `origin`) nor, with `first` (a traced flag) false,
-        in a host run's later chunk. `given` overrides `self.given` (`simulate_batch`'s
-        batched states are set by hand)."""
-        given = self.given if given is None else given
+        in a host run's later chunk."""
+        given = self.given
         if origin is not None:
             first = (t0 == origin) if first is None else first & (t0 == origin)
         if first is None:

@@ -151,13 +151,16 @@ def test_simulate_batch_solves_each_member_like_a_fresh_block():
     for k, value in enumerate(a):
         np.testing.assert_allclose(out[k, 0], [1.0, 1.0 / value], rtol=0, atol=1e-12)
         np.testing.assert_allclose(final[k], _fresh_final(float(value)), rtol=0, atol=1e-10)
-    # batched initial states are set by hand: completed (x kept, y = x / a)
-    x0 = np.array([[2.0, 0.0], [1.0, 9.0], [0.5, 0.0]])
+    # batched initial states are set by hand: completed (x kept, y = x / a), each member as simulate
+    # treats that state (member 1 equals the default by value: solved, here to the same state)
+    x0 = np.array([[2.0, 0.0], [1.0, 0.5], [0.5, 0.0]])
     res = jx.simulate_batch(diagram, (0.0, T_END), param_batches={"s.a": a}, initial_states={"s": x0},
                             options=OPTS, recorded_signals={"x": blk.output_ports[0]})
     final = np.asarray(res.final_states[0].continuous_state)
     for k, value in enumerate(a):
         np.testing.assert_allclose(final[k], _closed_form(value, x0[k, 0], T_END), rtol=1e-9)
+        ctx = blk.create_context().with_parameter("a", float(value)).with_continuous_state(jnp.asarray(x0[k]))
+        np.testing.assert_allclose(final[k], _final(blk, ctx), rtol=0, atol=1e-10)
 
 
 def test_a_model_without_the_declaration_is_untouched():
