@@ -316,33 +316,3 @@ def test_an_event_at_time_zero_plus_is_located_without_running_out_the_search():
     res = jx.simulate(blk, blk.create_context(), (0.0, 1.0), recorded_signals={"x": blk.output_ports[0]})
     jumps = res.time[1:][np.diff(res.time) == 0]
     assert res.stats.events == 1 and 1e-300 <= jumps[0] < 1e-12
-
-
-def test_reverse_mode_gradient_across_a_time_event_matches_forward_mode():
-    """x' = -x with an event at t = 0.3 that only counts (x[1] += 1): d x0(2) / d x0(0) = exp(-2)
-    whatever the event. Reverse mode gave it with one checkpoint level (max_steps=64,
-    max_checkpoints=64) and was 11-13% off with nested levels (max_checkpoints=8: 0.1510; the
-    default: 0.1534): the backward pass recomputed the event step with t_a + theta * h rounded
-    one ulp short, the guard read -5.5e-17 there and fired again. The event time now sits a
-    few ulps into the triggered side (hybrid_loop.py, `_needs_margin`); the sweep over
-    checkpoint counts and models is in test_grad_checkpoints.py."""
-    import jax
-
-    class Mark(jx.LeafSystem):
-        def __init__(self, **kwargs):
-            super().__init__(**kwargs)
-            self.declare_continuous_state(default_value=jnp.array([1.0, 0.0]),
-                                          ode=lambda t, s: jnp.array([-s.continuous_state[0], 0.0]))
-            self.declare_zero_crossing(lambda t, s: t - 0.3,
-                                       lambda t, s: s.with_continuous_state(s.continuous_state.at[1].add(1.0)),
-                                       direction="negative_then_non_negative")
-
-    blk = Mark()
-    ctx = blk.create_context()
-    opts = jx.SimulatorOptions(rtol=1e-8, atol=1e-10, enable_autodiff=True, max_steps=64, max_checkpoints=8)
-
-    def final(x0):
-        c = ctx.with_continuous_state(jnp.stack([x0, 0.0]))
-        return jx.simulate(blk, c, (0.0, 2.0), options=opts).context.continuous_state[0]
-
-    np.testing.assert_allclose(float(jax.grad(final)(1.0)), np.exp(-2.0), rtol=1e-6)

@@ -8,7 +8,7 @@ from the carry saved at the chunk's start. A recomputation that takes another di
 path (an event firing twice, one ulp apart) ends its chunk away from the carry saved
 for the next one, and the gradient misses those steps: a time event gave 0.151 for
 exp(-2) = 0.1353 with max_checkpoints=8 (hybrid_loop.py, `_needs_margin`; the fast
-case is test_events.py::test_reverse_mode_gradient_across_a_time_event_matches_forward_mode).
+case, run by default, is `test_reverse_mode_gradient_across_a_time_event_matches_forward_mode`).
 max_checkpoints = max_steps is a single level; smaller counts nest 2 to 7.
 """
 
@@ -25,13 +25,13 @@ COUNTS = [2, 4, 8, 16, None]  # None: max_checkpoints = max_steps, a single leve
 class TimeEvent(jx.LeafSystem):
     """x' = -x with an event at t = 0.3 that only counts (x[1] += 1): d x0(2)/d x0(0) = exp(-2)."""
 
-    def __init__(self, **kwargs):
+    def __init__(self, direction="crosses_zero", **kwargs):
         super().__init__(**kwargs)
         self.declare_continuous_state(default_value=jnp.array([1.0, 0.0]),
                                       ode=lambda t, s: jnp.array([-s.continuous_state[0], 0.0]))
         self.declare_zero_crossing(lambda t, s: t - 0.3,
                                    lambda t, s: s.with_continuous_state(s.continuous_state.at[1].add(1.0)),
-                                   direction="crosses_zero")
+                                   direction=direction)
 
 
 class Ball(jx.LeafSystem):
@@ -60,8 +60,8 @@ class Sampled(jx.LeafSystem):
         self.declare_periodic_update(lambda t, s: 0.5 * s.continuous_state[0], period=0.25, offset=0.0)
 
 
-def _time_event(options):
-    blk = TimeEvent()
+def _time_event(options, direction="crosses_zero"):
+    blk = TimeEvent(direction)
     ctx = blk.create_context()
 
     def final(x0):
@@ -125,3 +125,15 @@ def test_reverse_mode_gradients_match_forward_mode_for_every_checkpoint_count(mo
     for count in COUNTS:
         final, _, _ = MODELS[model](_options(model, count))
         np.testing.assert_allclose(float(jax.grad(final)(x)), forward, rtol=1e-8, err_msg=f"max_checkpoints={count}")
+
+
+def test_reverse_mode_gradient_across_a_time_event_matches_forward_mode():
+    """x' = -x with an event at t = 0.3 that only counts (x[1] += 1): d x0(2) / d x0(0) = exp(-2)
+    whatever the event. Reverse mode gave it with one checkpoint level (max_steps=64,
+    max_checkpoints=64) and was 11-13% off with nested levels (max_checkpoints=8: 0.1510; the
+    default: 0.1534): the backward pass recomputed the event step with t_a + theta * h rounded
+    one ulp short, the guard read -5.5e-17 there and fired again. The event time now sits a
+    few ulps into the triggered side (hybrid_loop.py, `_needs_margin`)."""
+    opts = jx.SimulatorOptions(rtol=1e-8, atol=1e-10, enable_autodiff=True, max_steps=64, max_checkpoints=8)
+    final, x0, expected = _time_event(opts, "negative_then_non_negative")
+    np.testing.assert_allclose(float(jax.grad(final)(x0)), expected, rtol=1e-6)
