@@ -99,6 +99,7 @@ def test_segments_solve_only_the_first():
                                np.array([1.0, 0.5]) * np.exp(-0.5 * (T_END - 0.7)), rtol=1e-9)
 
 
+@pytest.mark.slow  # 12 s on 2 cores (jit, jvp and grad compiles); the acausal jvp check stays in the default run
 def test_traced_simulate_and_derivatives_see_the_initial_state():
     block = Settle()
     ctx = block.create_context()
