@@ -98,23 +98,13 @@ def evaluate(expr: Any, env: dict[int, Any]) -> Any:
 def find_diagram_parameter(diagram: Any, path: str) -> tuple[Any, Parameter] | None:
     """(the diagram that holds it, the Parameter) for a diagram-level parameter path ("k", "sub.k"),
     or None when `path` names none."""
-    *head, name = path.split(".")
-    owner = diagram
-    for part in head:
-        owner = next((s for s in getattr(owner, "nodes", ()) if s.name == part and hasattr(s, "nodes")), None)
-        if owner is None:
-            return None
-    param = getattr(owner, "parameters", {}).get(name) if isinstance(getattr(owner, "parameters", None),
-                                                                        dict) else None
+    head, _, name = path.rpartition(".")
+    try:
+        owner = diagram.find_system_with_path(head) if head else diagram
+    except KeyError:
+        return None
+    param = owner.parameters.get(name) if hasattr(owner, "nodes") else None  # a leaf's `parameters` are values
     return (owner, param) if isinstance(param, Parameter) else None
-
-
-def _leaves(diagram: Any) -> Iterator[Any]:
-    for node in getattr(diagram, "nodes", ()):
-        if hasattr(node, "nodes"):
-            yield from _leaves(node)
-        else:
-            yield node
 
 
 def _constructor_arguments(leaf: Any) -> dict[str, Any]:
@@ -155,7 +145,7 @@ def leaf_updates(diagram: Any, values: dict[str, Any]) -> list[tuple[Any, str, A
         owners.append((owner, param, path))
     updates: dict[tuple[int, str], tuple[Any, str, Any]] = {}
     for owner, param, path in owners:
-        for leaf in _leaves(owner):
+        for leaf in owner.leaves():
             _check_not_static(leaf, param, path)
             for name, (source, *_rest) in leaf._parameter_sources.items():
                 if references(source, param):
